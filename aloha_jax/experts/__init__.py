@@ -1,0 +1,21 @@
+"""Experts that generate demonstrations: jittable, batched with jax.vmap.
+
+Interface: `es = expert.init(rng)`, `action, es = expert.act(es, env_state)`;
+`expert.strategy(es)` is the per-episode strategy label, `expert.STRATEGIES` their names.
+"""
+
+from __future__ import annotations
+
+from aloha_jax.experts.pusht_expert import PushTExpert
+
+_EXPERTS = {"pusht": PushTExpert}
+
+
+def make(env_name: str, env):
+    """The expert for `env_name` (an `envs` name), bound to `env`."""
+    if env_name not in _EXPERTS:
+        raise ValueError(f"no expert for environment {env_name!r}; experts exist for: {sorted(_EXPERTS)}")
+    return _EXPERTS[env_name](env)
+
+
+__all__ = ["PushTExpert", "make"]

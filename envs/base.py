@@ -1,0 +1,131 @@
+"""The environment contract: a `State` pytree and the `Env` base class.
+
+Every task is a single, unbatched episode (brax / MuJoCo Playground style): batch it with
+`jax.vmap`, and add episode length or auto-reset with the wrappers in `envs.wrappers`.
+`reset` and `step` are pure: they return a new `State` and never touch their input.
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import Any, Mapping
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+import mujoco
+from flax import struct
+from mujoco import mjx
+
+
+@struct.dataclass
+class State:
+    """One environment's state.
+
+    data:    the `mjx.Data` being simulated.
+    obs:     observation, an array `[observation_size]` or a dict of arrays.
+    reward:  scalar float32.
+    done:    scalar float32 (1.0 once the episode has ended: success, failure or time limit).
+    metrics: dict of per-step scalars (e.g. "success", "coverage", "nan").
+    info:    dict of per-episode bookkeeping (e.g. "rng", "step", task-specific carry).
+    """
+
+    data: mjx.Data
+    obs: Any
+    reward: jax.Array
+    done: jax.Array
+    metrics: dict[str, jax.Array] = struct.field(default_factory=dict)
+    info: dict[str, Any] = struct.field(default_factory=dict)
+
+    @property
+    def pipeline_state(self) -> mjx.Data:
+        """Alias for `data`, the name brax's wrappers and agents use."""
+        return self.data
+
+
+def apply_overrides(config: ml_collections.ConfigDict, overrides: Mapping[str, Any], what: str):
+    """Returns a copy of `config` with `overrides` applied; unknown keys raise ValueError."""
+    config = ml_collections.ConfigDict(config.to_dict())
+    unknown = sorted(set(overrides) - set(config.keys()))
+    if unknown:
+        raise ValueError(
+            f"unknown config key(s) {unknown} for {what}; valid keys: {sorted(config.keys())}"
+        )
+    with config.unlocked():
+        for key, value in overrides.items():
+            config[key] = value
+    config.lock()
+    return config
+
+
+class Env(abc.ABC):
+    """Base class of every task. Subclasses define `default_config`, `reset`, `step`."""
+
+    def __init__(self, config: ml_collections.ConfigDict, mj_model: mujoco.MjModel):
+        self._config = config
+        self._mj_model = mj_model
+        self._mjx_model = mjx.put_model(mj_model)
+
+    @classmethod
+    @abc.abstractmethod
+    def default_config(cls) -> ml_collections.ConfigDict:
+        """The task's settings; `envs.load(name, **overrides)` may change any of them."""
+
+    @abc.abstractmethod
+    def reset(self, rng: jax.Array) -> State:
+        """Samples an initial state. rng: a PRNG key."""
+
+    @abc.abstractmethod
+    def step(self, state: State, action: jax.Array) -> State:
+        """Advances one control step. action: `[action_size]`."""
+
+    @property
+    def config(self) -> ml_collections.ConfigDict:
+        return self._config
+
+    @property
+    def mj_model(self) -> mujoco.MjModel:
+        return self._mj_model
+
+    @property
+    def mjx_model(self) -> mjx.Model:
+        return self._mjx_model
+
+    @property
+    def dt(self) -> float:
+        """Seconds per control step."""
+        return float(self._mj_model.opt.timestep) * self.n_substeps
+
+    @property
+    def n_substeps(self) -> int:
+        return int(self._config.n_substeps)
+
+    @property
+    @abc.abstractmethod
+    def action_size(self) -> int:
+        ...
+
+    @property
+    def observation_size(self):
+        """An int for flat observations, a shape tuple for an image, a dict of these for dicts."""
+        obs = jax.eval_shape(self.reset, jax.random.PRNGKey(0)).obs
+
+        def size(x):
+            return x.shape[0] if len(x.shape) == 1 else tuple(x.shape)
+
+        return jax.tree.map(size, obs)
+
+    @property
+    def unwrapped(self) -> "Env":
+        return self
+
+
+def nan_guard(prev: mjx.Data, new: mjx.Data) -> tuple[mjx.Data, jax.Array]:
+    """Keeps `prev` where the physics produced a non-finite state.
+
+    Returns (data, is_nan): the episode is then marked failed by the caller, and the batch it
+    belongs to carries on with finite numbers.
+    """
+    is_nan = ~(jnp.all(jnp.isfinite(new.qpos)) & jnp.all(jnp.isfinite(new.qvel)))
+    data = jax.tree.map(lambda p, n: jnp.where(is_nan, p, n), prev, new)
+    return data, is_nan
