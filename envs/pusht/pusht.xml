@@ -11,6 +11,13 @@
           clampctrl="disable" warmstart="disable" filterparent="disable" eulerdamp="disable"/>
   </option>
   <visual><global offwidth="512" offheight="512"/></visual>
+  <asset>
+    <!-- The T's convex hull, extruded: a flat wall can only touch a shape on its convex hull, so
+         T-wall contact through the hull is exact, and one convex geom per wall (4 contacts)
+         costs half of the two boxes' 8. -->
+    <mesh name="t_hull" vertex="-60 0 -20  60 0 -20  60 30 -20  15 120 -20  -15 120 -20  -60 30 -20
+                                -60 0 20   60 0 20   60 30 20   15 120 20   -15 120 20   -60 30 20"/>
+  </asset>
   <default>
     <geom contype="0" conaffinity="0"/>
   </default>
@@ -33,6 +40,7 @@
       <!-- gym-pusht: mass 1, centre of gravity (0, 45), moment 3000 (pymunk's moment_for_poly
            of the bar, counted twice by a quirk of gym-pusht that we keep). -->
       <inertial pos="0 45 0" mass="1" diaginertia="3000 3000 3000"/>
+      <geom name="hull" type="mesh" mesh="t_hull" rgba="0 0 0 0"/>
       <geom name="bar" type="box" pos="0 15 0" size="60 15 20" rgba=".47 .53 .6 1"/>
       <geom name="stem" type="box" pos="0 75 0" size="15 45 20" rgba=".47 .53 .6 1"/>
     </body>
@@ -49,13 +57,9 @@
          approach velocity in one substep, as pymunk's velocity-level contact solve does. -->
     <pair geom1="agent" geom2="bar" condim="1" solref="0.02 1" solimp="0.99 0.99 0.001"/>
     <pair geom1="agent" geom2="stem" condim="1" solref="0.02 1" solimp="0.99 0.99 0.001"/>
-    <pair geom1="wall_left" geom2="bar" condim="1" solref="0.02 1" solimp="0.99 0.99 0.001"/>
-    <pair geom1="wall_left" geom2="stem" condim="1" solref="0.02 1" solimp="0.99 0.99 0.001"/>
-    <pair geom1="wall_right" geom2="bar" condim="1" solref="0.02 1" solimp="0.99 0.99 0.001"/>
-    <pair geom1="wall_right" geom2="stem" condim="1" solref="0.02 1" solimp="0.99 0.99 0.001"/>
-    <pair geom1="wall_bottom" geom2="bar" condim="1" solref="0.02 1" solimp="0.99 0.99 0.001"/>
-    <pair geom1="wall_bottom" geom2="stem" condim="1" solref="0.02 1" solimp="0.99 0.99 0.001"/>
-    <pair geom1="wall_top" geom2="bar" condim="1" solref="0.02 1" solimp="0.99 0.99 0.001"/>
-    <pair geom1="wall_top" geom2="stem" condim="1" solref="0.02 1" solimp="0.99 0.99 0.001"/>
+    <pair geom1="wall_left" geom2="hull" condim="1" solref="0.02 1" solimp="0.99 0.99 0.001"/>
+    <pair geom1="wall_right" geom2="hull" condim="1" solref="0.02 1" solimp="0.99 0.99 0.001"/>
+    <pair geom1="wall_bottom" geom2="hull" condim="1" solref="0.02 1" solimp="0.99 0.99 0.001"/>
+    <pair geom1="wall_top" geom2="hull" condim="1" solref="0.02 1" solimp="0.99 0.99 0.001"/>
   </contact>
 </mujoco>

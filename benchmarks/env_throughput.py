@@ -1,0 +1,145 @@
+"""Push-T control steps per second: MJX (batched, jitted) vs MuJoCo C vs gym-pusht.
+
+    python -m benchmarks.env_throughput [--batches=1024,4096,16384] [--steps=200]
+
+Rows:
+  mjx        envs.load("pusht") under vmap + lax.scan, random target actions, one jit; the whole
+             control step (10 physics substeps, coverage, reward, observation) is counted.
+  mujoco_c   mujoco.rollout of the same MJCF on all CPU threads, 10 physics steps counted as one
+             control step (bare physics: no coverage, no observation, no PD agent update).
+  gym_pusht  gym-pusht 0.1.8 (pymunk) in a gymnasium AsyncVectorEnv, one process per core,
+             random actions (only where gym-pusht is installed, i.e. on CPU machines).
+The ratio column is each row's throughput over the MuJoCo C row's of the same run.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+from absl import app, flags
+
+FLAGS = flags.FLAGS
+flags.DEFINE_list("batches", ["1024", "4096", "16384"], "MJX batch sizes")
+flags.DEFINE_list("obs_types", ["state", "pixels"], "observation types timed for MJX")
+flags.DEFINE_integer("steps", 100, "control steps per timed MJX run")
+flags.DEFINE_integer("c_batch", 4096, "episodes for the MuJoCo C reference")
+flags.DEFINE_integer("c_steps", 20, "control steps for the MuJoCo C reference")
+flags.DEFINE_integer("gym_steps", 200, "vector steps for gym-pusht")
+flags.DEFINE_integer("pixel_batch_limit", 4096, "largest batch timed for pixel observations")
+flags.DEFINE_bool("gym", True, "also time gym-pusht where it is importable")
+
+
+def time_mjx(obs_type: str, batch: int, steps: int) -> float:
+    import jax
+    import jax.numpy as jnp
+
+    import envs
+
+    env = envs.load("pusht", obs_type=obs_type)
+
+    def run(rng):
+        state = jax.vmap(env.reset)(jax.random.split(rng, batch))
+
+        def body(carry, t):
+            state, rng = carry
+            rng, k = jax.random.split(rng)
+            action = jax.random.uniform(k, (batch, 2), minval=50.0, maxval=460.0)
+            state = jax.vmap(env.step)(state, action)
+            # Reduce the observation too, or XLA would drop its computation as unused.
+            obs_sum = sum(jnp.sum(x.astype(jnp.float32)) for x in jax.tree.leaves(state.obs))
+            return (state, rng), state.reward.mean() + 1e-9 * obs_sum
+
+        (state, _), rewards = jax.lax.scan(body, (state, rng), jnp.arange(steps))
+        return rewards.sum() + jnp.sum(state.done)
+
+    fn = jax.jit(run)
+    jax.block_until_ready(fn(jax.random.PRNGKey(0)))  # compile + warm up
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(jax.random.PRNGKey(1)))
+    return batch * steps / (time.perf_counter() - t0)
+
+
+def time_mujoco_c(batch: int, control_steps: int) -> tuple[float, int]:
+    import mujoco
+    import numpy as np
+    from mujoco import rollout
+
+    import envs
+
+    env = envs.load("pusht")
+    model = env.mj_model
+    nthread = os.cpu_count() or 1
+    datas = [mujoco.MjData(model) for _ in range(nthread)]
+    rng = np.random.default_rng(0)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state0 = np.zeros((batch, mujoco.mj_stateSize(model, spec)))
+    d = mujoco.MjData(model)
+    for i in range(batch):  # random block pose, agent heading for the block at 100-300 px/s
+        d.qpos[:] = [*rng.uniform(100, 400, 2), rng.uniform(-np.pi, np.pi), *rng.uniform(50, 450, 2)]
+        heading = d.qpos[0:2] - d.qpos[3:5]
+        d.qvel[:] = 0
+        d.qvel[3:5] = heading / (np.linalg.norm(heading) + 1e-9) * rng.uniform(100, 300)
+        mujoco.mj_getState(model, d, state0[i], spec)
+    nstep = 10 * control_steps
+    rollout.rollout(model, datas, state0[:64], nstep=nstep)  # warm up the pool
+    t0 = time.perf_counter()
+    rollout.rollout(model, datas, state0, nstep=nstep, persistent_pool=True)
+    return batch * control_steps / (time.perf_counter() - t0), nthread
+
+
+def time_gym_pusht(steps: int) -> tuple[float, int] | None:
+    try:
+        import gym_pusht  # noqa: F401
+        import gymnasium as gym
+    except ImportError:
+        return None
+    import numpy as np
+
+    n = os.cpu_count() or 1
+    vec = gym.vector.AsyncVectorEnv([lambda: gym.make("gym_pusht/PushT-v0", obs_type="state")] * n)
+    vec.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        vec.step(rng.uniform(50, 460, (n, 2)))
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        vec.step(rng.uniform(50, 460, (n, 2)))
+    rate = n * steps / (time.perf_counter() - t0)
+    vec.close()
+    return rate, n
+
+
+def main(argv):
+    del argv
+    import jax
+
+    device = jax.devices()[0]
+    print(f"# Push-T env throughput on {device.platform}: {getattr(device, 'device_kind', '')}, "
+          f"{os.cpu_count()} CPU threads, jax {jax.__version__}")
+    c_rate, nthread = time_mujoco_c(FLAGS.c_batch, FLAGS.c_steps)
+    rows = [("mujoco_c", "state(bare)", FLAGS.c_batch, f"{nthread} threads", c_rate)]
+    for obs_type in FLAGS.obs_types:
+        for b in map(int, FLAGS.batches):
+            if obs_type.startswith("pixels") and b > FLAGS.pixel_batch_limit:
+                continue
+            rows.append(("mjx", obs_type, b, device.platform, time_mjx(obs_type, b, FLAGS.steps)))
+            print(f"  ... mjx {obs_type} batch {b}: {rows[-1][-1]:,.0f} control steps/s", flush=True)
+    if FLAGS.gym:
+        g = time_gym_pusht(FLAGS.gym_steps)
+        if g is not None:
+            rows.append(("gym_pusht", "state", g[1], f"{g[1]} processes", g[0]))
+    print()
+    print(f"| impl | obs | batch | where | control steps/s | x MuJoCo C |")
+    print(f"|---|---|---:|---|---:|---:|")
+    for impl, obs, b, where, rate in rows:
+        print(f"| {impl} | {obs} | {b} | {where} | {rate:,.0f} | {rate / c_rate:.2f} |")
+    gym_rows = [r for r in rows if r[0] == "gym_pusht"]
+    if gym_rows:
+        g = gym_rows[0][-1]
+        best = max(r[-1] for r in rows if r[0] == "mjx" and r[1] == "state")
+        print(f"\nbest MJX state / gym-pusht: {best / g:.2f}x")
+
+
+if __name__ == "__main__":
+    app.run(main)

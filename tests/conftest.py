@@ -1,0 +1,35 @@
+"""Shared fixtures: environments and their jitted functions are built once per session, because
+an MJX compile costs seconds on the CPU."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import pytest
+
+import envs
+
+
+@functools.lru_cache(maxsize=None)
+def jitted(name: str, **overrides):
+    env = envs.load(name, **overrides)
+    return env, jax.jit(env.reset), jax.jit(env.step)
+
+
+@pytest.fixture(scope="session")
+def pusht():
+    """(env, reset, step) for Push-T with state observations."""
+    return jitted("pusht")
+
+
+@pytest.fixture(scope="session")
+def gym_pusht():
+    """gym-pusht's reference env (pymunk), state observations."""
+    import warnings
+
+    warnings.filterwarnings("ignore")
+    import gym_pusht  # noqa: F401
+    import gymnasium as gym
+
+    return gym.make("gym_pusht/PushT-v0", obs_type="state")

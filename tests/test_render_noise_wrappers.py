@@ -1,0 +1,102 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from conftest import jitted
+from envs.noise import ActionNoise, BlockDrift
+from envs.wrappers import AutoResetWrapper, EpisodeWrapper, VmapWrapper
+
+
+@pytest.mark.parametrize("init", [[100, 100, 300, 300, 0.5], [400, 200, 200, 350, 2.0]])
+def test_pixels_match_gym_pusht_render(init):
+    import warnings
+
+    warnings.filterwarnings("ignore")
+    import gym_pusht  # noqa: F401
+    import gymnasium as gym
+
+    ref_env = gym.make("gym_pusht/PushT-v0", obs_type="pixels")
+    ref, _ = ref_env.reset(options={"reset_to_state": np.asarray(init, np.float64)})
+    env, _, _ = jitted("pusht", obs_type="pixels")
+    ours = np.asarray(jax.jit(env.reset_to)(jax.random.PRNGKey(0), jnp.asarray(init, jnp.float32)).obs)
+    assert ours.shape == ref.shape == (96, 96, 3) and ours.dtype == np.uint8
+    diff = np.abs(ours.astype(float) - ref.astype(float))
+    assert diff.mean() < 3.0  # out of 255: edges differ by anti-aliasing only
+    assert np.mean(diff.max(-1) < 40) > 0.98
+
+
+def test_pixels_render_batched_and_show_agent():
+    env, _, _ = jitted("pusht", obs_type="pixels_agent_pos")
+    inits = jnp.asarray([[100, 100, 300, 300, 0.5], [400, 420, 200, 150, 2.0]], jnp.float32)
+    states = jax.jit(jax.vmap(env.reset_to))(jax.random.split(jax.random.PRNGKey(0), 2), inits)
+    img = np.asarray(states.obs["pixels"])
+    assert img.shape == (2, 96, 96, 3)
+    for b, (ax, ay) in enumerate(np.asarray(states.obs["agent_pos"])):
+        r, c = int(ay / 512 * 96), int(ax / 512 * 96)
+        assert img[b, r, c, 2] > 200 and img[b, r, c, 0] < 120  # blue agent disc (rows = y)
+
+
+def test_action_noise_level_zero_is_identity_and_formula_holds():
+    noise = ActionNoise()
+    ns = noise.init(jax.random.PRNGKey(0), 2)
+    actions = jnp.asarray(np.random.default_rng(0).uniform(0, 512, (12, 2)), jnp.float32)
+    apply = jax.jit(noise.apply)
+    out0, out1, factors = [], [], []
+    ns0 = ns1 = ns
+    for a in actions:
+        e0, ns0 = apply(ns0, a, 0.0)
+        e1, ns1 = apply(ns1, a, 1.5)
+        out0.append(e0), out1.append(e1), factors.append(ns1.factor)
+    np.testing.assert_array_equal(np.array(out0), np.asarray(actions))
+    factors = np.array(factors)
+    assert np.all((np.abs(factors) >= 0.5) & (np.abs(factors) <= 1.5))
+    # Redrawn every 5 steps, constant in between.
+    for t in range(12):
+        same = np.array_equal(factors[t], factors[t - 1]) if t else True
+        assert same == (t % 5 != 0 or t == 0)
+    # executed_t = a_t + level * sum_{s<=t} factor_s * (a_s - a_{s-1})
+    expected_offset = np.cumsum(factors[1:] * np.diff(np.asarray(actions), axis=0), axis=0)
+    np.testing.assert_allclose(np.array(out1)[1:], np.asarray(actions)[1:] + 1.5 * expected_offset, rtol=1e-5, atol=1e-3)
+
+
+def test_block_drift_displaces_the_block(pusht):
+    env, reset, step = pusht
+    state = reset(jax.random.PRNGKey(0))
+    moved = jax.jit(lambda s: BlockDrift(3.0).apply(env, s))(state)
+    np.testing.assert_allclose(moved.obs[2:4] - state.obs[2:4], [3.0, 3.0], atol=1e-4)
+    np.testing.assert_array_equal(moved.obs[:2], state.obs[:2])
+
+
+def test_episode_and_autoreset_wrappers(pusht):
+    env, _, _ = pusht
+    wrapped = VmapWrapper(AutoResetWrapper(EpisodeWrapper(env, episode_length=3)), batch_size=2)
+    reset, step = jax.jit(wrapped.reset), jax.jit(wrapped.step)
+    state = reset(jax.random.PRNGKey(0))
+    first_obs = np.asarray(state.obs)
+    assert first_obs.shape == (2, 5) and wrapped.action_size == 2
+    action = jnp.full((2, 2), 256.0)
+    dones = []
+    for _ in range(3):
+        state = step(state, action)
+        dones.append(np.asarray(state.done))
+    assert np.all(dones[-1] == 1) and np.all(np.asarray(state.info["truncation"]) == 1)
+    assert np.all(np.asarray(dones[0]) == 0)
+    # Auto-reset: the step that ends the episode returns the first observation again.
+    np.testing.assert_allclose(np.asarray(state.obs), first_obs)
+    assert np.all(np.asarray(state.info["steps"]) == 0)
+
+
+def test_nan_ends_one_episode_and_the_batch_goes_on(pusht):
+    env, reset, _ = pusht
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+    states = jax.jit(jax.vmap(env.reset))(keys)
+    actions = jnp.asarray([[200.0, 200.0], [jnp.nan, 100.0], [300.0, 300.0]])
+    vstep = jax.jit(jax.vmap(env.step))
+    for _ in range(2):
+        states = vstep(states, actions)
+    nan = np.asarray(states.metrics["nan"])
+    np.testing.assert_array_equal(nan, [0, 1, 0])
+    assert np.asarray(states.done)[1] == 1 and np.asarray(states.metrics["success"])[1] == 0
+    assert np.all(np.isfinite(np.asarray(states.obs)))
+    assert np.all(np.isfinite(np.asarray(states.data.qpos)))
