@@ -26,17 +26,27 @@ flags.DEFINE_integer("steps", 100, "control steps per timed MJX run")
 flags.DEFINE_integer("c_batch", 4096, "episodes for the MuJoCo C reference")
 flags.DEFINE_integer("c_steps", 20, "control steps for the MuJoCo C reference")
 flags.DEFINE_integer("gym_steps", 200, "vector steps for gym-pusht")
-flags.DEFINE_integer("pixel_batch_limit", 4096, "largest batch timed for pixel observations")
+flags.DEFINE_integer("pixel_batch_limit", 16384, "largest batch timed for pixel observations")
 flags.DEFINE_bool("gym", True, "also time gym-pusht where it is importable")
+flags.DEFINE_list("variants", [], "extra MJX rows at the largest batch, state obs: env overrides "
+                  "as key=value;key=value (e.g. substep_unroll=10)")
 
 
-def time_mjx(obs_type: str, batch: int, steps: int) -> float:
+def _parse_overrides(text: str) -> dict:
+    out = {}
+    for item in filter(None, text.split(";")):
+        key, value = item.split("=")
+        out[key] = int(value) if value.lstrip("-").isdigit() else value
+    return out
+
+
+def time_mjx(obs_type: str, batch: int, steps: int, **overrides) -> float:
     import jax
     import jax.numpy as jnp
 
     import envs
 
-    env = envs.load("pusht", obs_type=obs_type)
+    env = envs.load("pusht", obs_type=obs_type, **overrides)
 
     def run(rng):
         state = jax.vmap(env.reset)(jax.random.split(rng, batch))
@@ -123,8 +133,18 @@ def main(argv):
         for b in map(int, FLAGS.batches):
             if obs_type.startswith("pixels") and b > FLAGS.pixel_batch_limit:
                 continue
-            rows.append(("mjx", obs_type, b, device.platform, time_mjx(obs_type, b, FLAGS.steps)))
+            try:
+                rate = time_mjx(obs_type, b, FLAGS.steps)
+            except Exception as e:  # e.g. out of device memory for big pixel batches
+                print(f"  ... mjx {obs_type} batch {b}: failed ({type(e).__name__}: {str(e)[:120]})")
+                continue
+            rows.append(("mjx", obs_type, b, device.platform, rate))
             print(f"  ... mjx {obs_type} batch {b}: {rows[-1][-1]:,.0f} control steps/s", flush=True)
+    for variant in FLAGS.variants:
+        b = max(map(int, FLAGS.batches))
+        rows.append(("mjx", f"state {variant}", b, device.platform,
+                     time_mjx("state", b, FLAGS.steps, **_parse_overrides(variant))))
+        print(f"  ... mjx {variant} batch {b}: {rows[-1][-1]:,.0f} control steps/s", flush=True)
     if FLAGS.gym:
         g = time_gym_pusht(FLAGS.gym_steps)
         if g is not None:

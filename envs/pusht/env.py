@@ -39,6 +39,11 @@ def default_config() -> ml_collections.ConfigDict:
     config.episode_length = 300  # applied by envs.wrappers.EpisodeWrapper, not by the task
     config.image_size = 96
     config.render_supersample = 2
+    # Speed knobs (benchmarks/env_throughput.py measures them): constraint-solver iterations,
+    # and how many of the substeps XLA unrolls into one loop body.
+    config.solver_iterations = 1
+    config.ls_iterations = 3
+    config.substep_unroll = 1
     # gym-pusht's reset distribution: agent U{50..449}^2, block U{100..399}^2, angle U(-pi, pi).
     config.agent_range = (50, 450)
     config.block_range = (100, 400)
@@ -55,7 +60,10 @@ class PushT(Env):
             raise ValueError(f"unknown obs_type {config.obs_type!r} for pusht; valid: {list(OBS_TYPES)}")
         if config.n_substeps < 1:
             raise ValueError(f"n_substeps must be >= 1, got {config.n_substeps}")
-        super().__init__(config, mujoco.MjModel.from_xml_path(_XML))
+        mj_model = mujoco.MjModel.from_xml_path(_XML)
+        mj_model.opt.iterations = config.solver_iterations
+        mj_model.opt.ls_iterations = config.ls_iterations
+        super().__init__(config, mj_model)
         self._dt_physics = float(self.mj_model.opt.timestep)
 
     @classmethod
@@ -87,7 +95,8 @@ class PushT(Env):
             v = v + (cfg.kp * (action - p) - cfg.kv * v) * dt
             return self._physics_step(data, v), None
 
-        data, _ = jax.lax.scan(substep, data, None, length=self.n_substeps)
+        data, _ = jax.lax.scan(substep, data, None, length=self.n_substeps,
+                               unroll=self.config.substep_unroll)
         return data
 
     # ---- observation, reward -------------------------------------------------------------
