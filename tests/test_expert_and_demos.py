@@ -117,3 +117,14 @@ def test_corrupt_or_wrong_dataset_is_rejected(tmp_path):
         demos.load(str(tmp_path))
     with pytest.raises(ValueError, match="no dataset at"):
         demos.load(str(tmp_path / "missing"))
+
+
+def test_demo_rollout_is_a_function_of_the_seed(pusht):
+    env, _, _ = pusht
+    rollout = demos.make_rollout(env, PushTExpert(env), max_steps=20)
+    seeds = jax.numpy.asarray(demos.episode_seeds(3, 2))
+    a, b = jax.device_get(rollout(seeds)), jax.device_get(rollout(seeds))
+    for key in ("obs", "action", "reward", "initial_state", "strategy"):
+        np.testing.assert_array_equal(a[key], b[key])
+    c = jax.device_get(rollout(jax.numpy.asarray(demos.episode_seeds(4, 2))))
+    assert not np.array_equal(a["initial_state"], c["initial_state"])
