@@ -24,6 +24,12 @@ def pusht():
 
 
 @pytest.fixture(scope="session")
+def pusht_reset_to(pusht):
+    """Jitted `reset_to` of the same Push-T env."""
+    return jax.jit(pusht[0].reset_to)
+
+
+@pytest.fixture(scope="session")
 def gym_pusht():
     """gym-pusht's reference env (pymunk), state observations."""
     import warnings

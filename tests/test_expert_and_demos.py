@@ -128,3 +128,15 @@ def test_demo_rollout_is_a_function_of_the_seed(pusht):
         np.testing.assert_array_equal(a[key], b[key])
     c = jax.device_get(rollout(jax.numpy.asarray(demos.episode_seeds(4, 2))))
     assert not np.array_equal(a["initial_state"], c["initial_state"])
+
+
+def test_generate_demos_with_no_success_leaves_no_stale_dataset(tmp_path):
+    out = tmp_path / "again"
+    out.mkdir()
+    (out / "demos.npz").write_bytes(b"an older run's dataset")
+    res = _generate(tmp_path, "--env=pusht", "--num_episodes=2", "--batch_size=2", "--max_steps=2",
+                    "--obs_type=pixels_agent_pos", f"--workdir={out}")
+    assert res.returncode == 0, res.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["episodes"] == 2 and summary["successes"] == 0 and summary["success_rate"] == 0.0
+    assert not (out / "demos.npz").exists()

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 
-def _run_both(pusht, gym_env, init, actions):
+def _run_both(pusht, reset_to, gym_env, init, actions):
     env, _, step = pusht
     obs_g, _ = gym_env.reset(options={"reset_to_state": np.asarray(init, np.float64)})
-    state = env.reset_to(jax.random.PRNGKey(0), jnp.asarray(init, jnp.float32))
+    state = reset_to(jax.random.PRNGKey(0), jnp.asarray(init, jnp.float32))
     gym_traj, mjx_traj = [obs_g], [np.asarray(state.obs)]
     for a in actions:
         obs_g, *_ = gym_env.step(np.asarray(a, np.float64))
@@ -22,19 +22,19 @@ def _run_both(pusht, gym_env, init, actions):
     return gym_traj, mjx_traj, diff
 
 
-def test_reset_to_reproduces_gym_pusht_quirk(pusht, gym_pusht):
+def test_reset_to_reproduces_gym_pusht_quirk(pusht, pusht_reset_to, gym_pusht):
     """Position first, then angle about the centre of gravity: [.., 350, 300, 0.3] -> (363.3, 302.0)."""
-    g, m, diff = _run_both(pusht, gym_pusht, [100, 100, 350, 300, 0.3], [])
+    g, m, diff = _run_both(pusht, pusht_reset_to, gym_pusht, [100, 100, 350, 300, 0.3], [])
     np.testing.assert_allclose(m[0], [100, 100, 363.3, 302.0, 0.3], atol=0.05)
     assert np.abs(diff).max() < 1e-3
 
 
-def test_agent_pd_motion_matches_gym_pusht(pusht, gym_pusht):
+def test_agent_pd_motion_matches_gym_pusht(pusht, pusht_reset_to, gym_pusht):
     rng = np.random.default_rng(0)
     actions = rng.uniform(0, 512, (60, 2))
     # The T sits in the bottom-left corner; the agent stays right of x = 230, out of its reach.
     actions[:, 0] = np.maximum(actions[:, 0], 230)
-    _, _, diff = _run_both(pusht, gym_pusht, [300, 300, 70, 40, 0.0], actions)
+    _, _, diff = _run_both(pusht, pusht_reset_to, gym_pusht, [300, 300, 70, 40, 0.0], actions)
     assert np.abs(diff[:, :2]).max() < 0.1
     assert np.abs(diff[:, 2:]).max() < 1e-3  # and the T was never touched
 
@@ -49,10 +49,10 @@ PUSHES = [  # (initial state, push target): contacts off the T's symmetry axis
 
 
 @pytest.mark.parametrize("init,target", PUSHES)
-def test_block_trajectory_matches_gym_pusht(pusht, gym_pusht, init, target):
+def test_block_trajectory_matches_gym_pusht(pusht, pusht_reset_to, gym_pusht, init, target):
     a0 = np.asarray(init[:2], np.float64)
     actions = [a0 + (np.asarray(target) - a0) * min(1.0, (k + 1) / 20) for k in range(30)]
-    g, m, diff = _run_both(pusht, gym_pusht, init, actions)
+    g, m, diff = _run_both(pusht, pusht_reset_to, gym_pusht, init, actions)
     moved = np.abs(g[-1, 2:4] - g[0, 2:4]).max()
     turned = abs((g[-1, 4] - g[0, 4] + np.pi) % (2 * np.pi) - np.pi)
     assert moved > 10 or turned > 0.3  # the push really moved the T
@@ -62,14 +62,14 @@ def test_block_trajectory_matches_gym_pusht(pusht, gym_pusht, init, target):
     assert final_pos_err < 3.0 and final_ang_err < 0.03
 
 
-def test_wall_pushes_a_block_placed_inside_it_back_into_the_workspace(pusht):
+def test_wall_pushes_a_block_placed_inside_it_back_into_the_workspace(pusht, pusht_reset_to):
     """Our walls are half-spaces at 7 and 504 px. (gym-pusht's are thin pymunk segments: a T
     whose bar overlaps one by less than half is pushed out through it, off the workspace, as
     happens for this very state; we keep the T inside instead.)"""
     from envs.pusht import keypoints
 
     env, _, step = pusht
-    state = env.reset_to(jax.random.PRNGKey(0), jnp.asarray([250, 250, 480, 300, np.pi / 2], jnp.float32))
+    state = pusht_reset_to(jax.random.PRNGKey(0), jnp.asarray([250, 250, 480, 300, np.pi / 2], jnp.float32))
     assert float(jnp.max(keypoints(env.block_pose(state.data))[:, 0])) > 510  # starts in the wall
     for _ in range(3):
         state = step(state, jnp.asarray([250.0, 250.0]))
@@ -77,7 +77,7 @@ def test_wall_pushes_a_block_placed_inside_it_back_into_the_workspace(pusht):
     assert kp[:, 0].max() < 504.5 and kp[:, 0].min() > 7.0
 
 
-def test_reward_and_success_follow_coverage(pusht):
+def test_reward_and_success_follow_coverage(pusht, pusht_reset_to):
     env, _, step = pusht
     from envs.pusht import GOAL_POSE
 
@@ -85,9 +85,9 @@ def test_reward_and_success_follow_coverage(pusht):
     cog = np.array([0.0, 45.0])
     c, s = np.cos(GOAL_POSE[2]), np.sin(GOAL_POSE[2])
     pre = GOAL_POSE[:2] - cog + np.array([[c, -s], [s, c]]) @ cog
-    state = env.reset_to(jax.random.PRNGKey(0), jnp.asarray([20, 20, *pre, GOAL_POSE[2]], jnp.float32))
+    state = pusht_reset_to(jax.random.PRNGKey(0), jnp.asarray([20, 20, *pre, GOAL_POSE[2]], jnp.float32))
     assert float(state.metrics["coverage"]) > 0.999
     assert float(state.reward) == 1.0 and float(state.metrics["success"]) == 1.0 and float(state.done) == 1.0
-    far = env.reset_to(jax.random.PRNGKey(0), jnp.asarray([20, 20, 100, 400, 0.0], jnp.float32))
+    far = pusht_reset_to(jax.random.PRNGKey(0), jnp.asarray([20, 20, 100, 400, 0.0], jnp.float32))
     cov = float(far.metrics["coverage"])
     assert float(far.reward) == pytest.approx(min(cov / 0.95, 1.0)) and float(far.done) == 0.0
