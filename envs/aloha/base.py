@@ -1,0 +1,199 @@
+"""Bimanual ALOHA (two ViperX 300 arms) in MJX: what every ALOHA task shares.
+
+Action [14]: per arm (left, then right) 6 absolute joint targets and one gripper command
+normalised 0 = closed .. 1 = open (finger position 0.01844 .. 0.05800 m, both fingers
+mirrored), as in ACT's `sim_env.py`. Observation (`obs_type="state"`) [14 + 14 + object]:
+qpos (6 joints + normalised gripper position per arm), qvel (6 joints + normalised gripper
+velocity per arm) and the task's object pose(s). 50 Hz control: 10 physics steps of 2 ms.
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from envs.base import Env, State, apply_overrides, nan_guard
+
+XML_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "xmls")
+ARM_JOINTS = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
+SIDES = ("left", "right")
+GRIPPER_CLOSED, GRIPPER_OPEN = 0.01844, 0.05800  # ACT's PUPPET_GRIPPER_POSITION_{CLOSE,OPEN}
+# ACT's START_ARM_POSE: per arm 6 joints, then the two finger positions.
+START_ARM_POSE = np.array([0, -0.96, 1.16, 0, -0.3, 0, 0.02239, -0.02239] * 2, np.float32)
+
+
+def normalize_gripper(finger_pos):
+    return (finger_pos - GRIPPER_CLOSED) / (GRIPPER_OPEN - GRIPPER_CLOSED)
+
+
+def unnormalize_gripper(command):
+    return GRIPPER_CLOSED + command * (GRIPPER_OPEN - GRIPPER_CLOSED)
+
+
+def default_config() -> ml_collections.ConfigDict:
+    config = ml_collections.ConfigDict()
+    config.obs_type = "state"
+    config.n_substeps = 10  # 2 ms physics steps per 20 ms control step
+    config.episode_length = 400  # applied by envs.wrappers.EpisodeWrapper
+    config.solver_iterations = 4
+    config.ls_iterations = 8
+    config.lock()
+    return config
+
+
+class AlohaEnv(Env):
+    """Base of the ALOHA tasks. Subclasses set `xml`, `object_joints`, and define
+    `sample_object_qpos(rng)` and `stage(data)` (the ACT reward stage, 0..max_reward)."""
+
+    xml: str = ""
+    object_joints: tuple[str, ...] = ()
+    max_reward: int = 4
+    obs_types = ("state",)
+
+    def __init__(self, **overrides):
+        config = apply_overrides(self.default_config(), overrides, type(self).__name__)
+        if config.obs_type not in self.obs_types:
+            raise ValueError(f"unknown obs_type {config.obs_type!r} for {type(self).__name__}; "
+                             f"valid: {list(self.obs_types)}")
+        mj_model = mujoco.MjModel.from_xml_path(os.path.join(XML_DIR, self.xml))
+        mj_model.opt.iterations = config.solver_iterations
+        mj_model.opt.ls_iterations = config.ls_iterations
+        super().__init__(config, mj_model)
+        m = mj_model
+        jnt = lambda name: m.joint(name)
+        self._arm_qpos = np.array([jnt(f"{s}/{j}").qposadr[0] for s in SIDES for j in ARM_JOINTS]).reshape(2, 6)
+        self._arm_qvel = np.array([jnt(f"{s}/{j}").dofadr[0] for s in SIDES for j in ARM_JOINTS]).reshape(2, 6)
+        self._finger_qpos = np.array([jnt(f"{s}/left_finger").qposadr[0] for s in SIDES])
+        self._finger_qvel = np.array([jnt(f"{s}/left_finger").dofadr[0] for s in SIDES])
+        self._robot_qpos = np.concatenate([
+            [jnt(f"{s}/{j}").qposadr[0] for j in ARM_JOINTS + ("left_finger", "right_finger")] for s in SIDES])
+        self._object_qpos = np.concatenate([
+            np.arange(jnt(j).qposadr[0], jnt(j).qposadr[0] + 7) for j in self.object_joints]) \
+            if self.object_joints else np.zeros(0, int)
+        # Actuators in ACT's order: per arm 6 joints, left finger, right finger.
+        names = [m.actuator(i).name for i in range(m.nu)]
+        self._act_order = np.array([names.index(f"{s}/{j}") for s in SIDES
+                                    for j in ARM_JOINTS + ("left_finger", "right_finger")])
+        self._geom = lambda name: m.geom(name).id
+        # Which geoms each contact slot belongs to is fixed by the model (a block of slots per
+        # explicit pair); it is read once here. Jitted, XLA keeps only those index arrays, so
+        # this compiles in well under a second.
+        layout = jax.jit(lambda d: (lambda c: (c.geom1, c.geom2))(mjx.collision(self.mjx_model, d)._impl.contact))
+        self._contact_geoms = tuple(np.asarray(x) for x in layout(mjx.make_data(self.mjx_model)))
+
+    @classmethod
+    def default_config(cls) -> ml_collections.ConfigDict:
+        return default_config()
+
+    @property
+    def action_size(self) -> int:
+        return 14
+
+    @property
+    def action_low(self):
+        lo = [self.mj_model.actuator(f"{s}/{j}").ctrlrange[0] for s in SIDES for j in ARM_JOINTS]
+        return jnp.asarray(np.insert(np.array(lo).reshape(2, 6), 6, 0.0, axis=1).reshape(-1), jnp.float32)
+
+    @property
+    def action_high(self):
+        hi = [self.mj_model.actuator(f"{s}/{j}").ctrlrange[1] for s in SIDES for j in ARM_JOINTS]
+        return jnp.asarray(np.insert(np.array(hi).reshape(2, 6), 6, 1.0, axis=1).reshape(-1), jnp.float32)
+
+    # ---- action and observation mapping ---------------------------------------------------
+
+    def ctrl_from_action(self, action: jax.Array) -> jax.Array:
+        """action [14] (ACT layout) -> ctrl [nu] (actuator order of the model)."""
+        per_arm = action.reshape(2, 7)
+        finger = unnormalize_gripper(per_arm[:, 6])
+        full = jnp.concatenate([per_arm[:, :6], finger[:, None], -finger[:, None]], axis=1).reshape(-1)
+        return jnp.zeros(self.mj_model.nu).at[self._act_order].set(full)
+
+    def robot_qpos(self, data: mjx.Data) -> jax.Array:
+        """[14]: per arm 6 joint angles + normalised gripper position."""
+        q = data.qpos[self._arm_qpos]
+        g = normalize_gripper(data.qpos[self._finger_qpos])
+        return jnp.concatenate([q, g[:, None]], axis=1).reshape(-1)
+
+    def robot_qvel(self, data: mjx.Data) -> jax.Array:
+        v = data.qvel[self._arm_qvel]
+        g = data.qvel[self._finger_qvel] / (GRIPPER_OPEN - GRIPPER_CLOSED)
+        return jnp.concatenate([v, g[:, None]], axis=1).reshape(-1)
+
+    def object_state(self, data: mjx.Data) -> jax.Array:
+        return data.qpos[self._object_qpos]
+
+    def state_vector(self, data: mjx.Data) -> jax.Array:
+        """[nq]: the full qpos, enough to replay or re-render a step."""
+        return data.qpos
+
+    def _obs(self, data: mjx.Data) -> jax.Array:
+        return jnp.concatenate([self.robot_qpos(data), self.robot_qvel(data), self.object_state(data)])
+
+    # ---- contacts -------------------------------------------------------------------------
+
+    def touching(self, data: mjx.Data, geom_a: str, geom_b: str) -> jax.Array:
+        """Whether geoms a and b are in contact (a penetrating contact of their pair)."""
+        a, b = self._geom(geom_a), self._geom(geom_b)
+        contact = data._impl.contact
+        g1, g2 = self._contact_geoms
+        mask = ((g1 == a) & (g2 == b)) | ((g1 == b) & (g2 == a))
+        if not mask.any():
+            raise ValueError(f"no contact pair between {geom_a!r} and {geom_b!r} in {self.xml}")
+        return jnp.any(jnp.where(jnp.asarray(mask), contact.dist < 0, False))
+
+    # ---- the contract ---------------------------------------------------------------------
+
+    def sample_object_qpos(self, rng: jax.Array) -> jax.Array:
+        raise NotImplementedError
+
+    def stage(self, data: mjx.Data) -> jax.Array:
+        raise NotImplementedError
+
+    def reset(self, rng: jax.Array) -> State:
+        rng, k = jax.random.split(rng)
+        return self.reset_to(rng, self.sample_object_qpos(k))
+
+    def reset_to(self, rng: jax.Array, object_qpos: jax.Array) -> State:
+        """Starts with both arms at START_ARM_POSE and the objects at `object_qpos`
+        (per object [x, y, z, qw, qx, qy, qz])."""
+        object_qpos = jnp.asarray(object_qpos, jnp.float32)
+        if object_qpos.shape != self._object_qpos.shape:
+            raise ValueError(f"{type(self).__name__}.reset_to expects object qpos of shape "
+                             f"{self._object_qpos.shape}, got {object_qpos.shape}")
+        data = mjx.make_data(self.mjx_model)
+        qpos = data.qpos.at[self._robot_qpos].set(jnp.asarray(START_ARM_POSE))
+        qpos = qpos.at[self._object_qpos].set(object_qpos)
+        ctrl = jnp.zeros(self.mj_model.nu).at[self._act_order].set(jnp.asarray(START_ARM_POSE))
+        data = mjx.forward(self.mjx_model, data.replace(qpos=qpos, ctrl=ctrl))
+        info = {"rng": rng, "init_state": object_qpos, "max_stage": jnp.zeros((), jnp.float32)}
+        return self._finish(data, info, jnp.zeros((), bool))
+
+    def _finish(self, data, info, is_nan) -> State:
+        stage = jnp.where(is_nan, 0.0, self.stage(data).astype(jnp.float32))
+        max_stage = jnp.maximum(info["max_stage"], stage)
+        info = dict(info, max_stage=max_stage)
+        success = (stage >= self.max_reward) & ~is_nan
+        metrics = {"success": success.astype(jnp.float32), "stage": stage,
+                   "max_reward": max_stage, "nan": is_nan.astype(jnp.float32)}
+        # ACT's episodes run their full length; only a physics failure ends one early.
+        return State(data=data, obs=self._obs(data).astype(jnp.float32), reward=stage,
+                     done=is_nan.astype(jnp.float32), metrics=metrics, info=info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        action = jnp.asarray(action, jnp.float32)
+        if action.shape != (14,):
+            raise ValueError(f"ALOHA action must have shape (14,) (per arm 6 joints + gripper), got {action.shape}")
+        data = state.data.replace(ctrl=self.ctrl_from_action(action))
+
+        def substep(d, _):
+            return mjx.step(self.mjx_model, d), None
+
+        new, _ = jax.lax.scan(substep, data, None, length=self.n_substeps)
+        new, is_nan = nan_guard(state.data, new)
+        return self._finish(new, state.info, is_nan | (state.metrics["nan"] > 0))

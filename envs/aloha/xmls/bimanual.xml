@@ -1,0 +1,23 @@
+<!-- Two ViperX 300 arms facing each other across a table, as ACT's sim scene: bases at
+     x = -0.469 (left) and x = +0.469 (right, turned by pi), y = 0.5; table top at z = 0.
+     Tasks include this file and add their objects and contact pairs. -->
+<mujoco model="aloha_bimanual">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="0.002" integrator="implicitfast" iterations="4" ls_iterations="8" cone="pyramidal"/>
+  <asset>
+    <model name="vx300s" file="vx300s.xml"/>
+  </asset>
+  <worldbody>
+    <light pos="0 0.6 1.5" dir="0 0 -1" directional="true"/>
+    <!-- The table top is the plane z = 0 for collisions (plane-box contacts are MJX's cheapest);
+         the box only shows its extent. -->
+    <geom name="table" type="plane" size="0.6 0.4 0.01" pos="0 0.6 0" rgba="0.2 0.2 0.2 1"
+          contype="0" conaffinity="0"/>
+    <body name="left_mount" pos="-0.469 0.5 0">
+      <attach model="vx300s" body="base" prefix="left/"/>
+    </body>
+    <body name="right_mount" pos="0.469 0.5 0" euler="0 0 3.1416">
+      <attach model="vx300s" body="base" prefix="right/"/>
+    </body>
+  </worldbody>
+</mujoco>

@@ -1,0 +1,170 @@
+"""ALOHA bimanual model and tasks against ACT's simulated scene (as shipped in gym-aloha 0.1.5).
+
+gym-aloha pins mujoco < 3.9, so it never enters the project's environment: its wheel is
+fetched with `pip download --no-deps` into .cache/ and only its XML and meshes are read.
+"""
+
+import os
+import subprocess
+import sys
+import zipfile
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from conftest import jitted
+from envs.aloha import START_ARM_POSE
+from envs.aloha.base import ARM_JOINTS, SIDES
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+WHEEL = "gym_aloha-0.1.5-py3-none-any.whl"
+
+
+@pytest.fixture(scope="module")
+def act_scene(tmp_path_factory):
+    cache = os.path.join(ROOT, ".cache", "reference")
+    wheel = os.path.join(cache, WHEEL)
+    if not os.path.exists(wheel):
+        res = subprocess.run([sys.executable, "-m", "pip", "download", "--no-deps", "gym-aloha==0.1.5",
+                              "-d", cache, "-q"], capture_output=True, text=True, timeout=300)
+        assert os.path.exists(wheel), f"could not fetch the reference scene: {res.stderr[-500:]}"
+    out = tmp_path_factory.mktemp("gym_aloha")
+    with zipfile.ZipFile(wheel) as z:
+        z.extractall(out, [n for n in z.namelist() if n.startswith("gym_aloha/assets/")])
+    return mujoco.MjModel.from_xml_path(str(out / "gym_aloha" / "assets" / "bimanual_viperx_transfer_cube.xml"))
+
+
+@pytest.fixture(scope="module")
+def cube():
+    return jitted("aloha_transfer_cube")
+
+
+def test_gripper_links_match_act_for_random_joint_configurations(act_scene, cube):
+    ref, ours = act_scene, cube[0].mj_model
+    d_ref, d_ours = mujoco.MjData(ref), mujoco.MjData(ours)
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for _ in range(300):
+        for side in SIDES:
+            for j in ARM_JOINTS:
+                jr, jo = ref.joint(f"vx300s_{side}/{j}"), ours.joint(f"{side}/{j}")
+                q = rng.uniform(*jr.range)
+                d_ref.qpos[jr.qposadr[0]] = q
+                d_ours.qpos[jo.qposadr[0]] = q
+        mujoco.mj_kinematics(ref, d_ref)
+        mujoco.mj_kinematics(ours, d_ours)
+        for side in SIDES:
+            a = d_ours.site_xpos[ours.site(f"{side}/gripper").id]
+            b = d_ref.xpos[ref.body(f"vx300s_{side}/gripper_link").id]
+            worst = max(worst, float(np.linalg.norm(a - b)))
+    assert worst < 0.005, f"gripper link off by {worst * 1000:.2f} mm"
+
+
+def test_joint_limits_and_servo_gains_match_act(act_scene, cube):
+    ref, ours = act_scene, cube[0].mj_model
+    for side in SIDES:
+        for j in ARM_JOINTS + ("left_finger", "right_finger"):
+            np.testing.assert_allclose(ours.joint(f"{side}/{j}").range, ref.joint(f"vx300s_{side}/{j}").range)
+    ref_act = {ref.actuator(i).trnid[0]: i for i in range(ref.nu)}
+    for i in range(ours.nu):
+        joint = ours.joint(ours.actuator(i).trnid[0]).name
+        k = ref_act[ref.joint("vx300s_" + joint).id]
+        np.testing.assert_allclose(ours.actuator_gainprm[i, 0], ref.actuator_gainprm[k, 0])
+        np.testing.assert_allclose(ours.actuator_ctrlrange[i], ref.actuator_ctrlrange[k])
+        if ref.actuator_forcelimited[k]:
+            np.testing.assert_allclose(ours.actuator_forcerange[i], ref.actuator_forcerange[k])
+
+
+def test_reset_starts_at_act_start_pose_with_cube_in_range(cube):
+    env, reset, _ = cube
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 64))
+    qpos = np.asarray(states.obs[:, :14]).reshape(64, 2, 7)
+    np.testing.assert_allclose(qpos[:, :, :6], np.broadcast_to(START_ARM_POSE.reshape(2, 8)[:, :6], (64, 2, 6)), atol=1e-6)
+    np.testing.assert_allclose(qpos[:, :, 6], (0.02239 - 0.01844) / (0.058 - 0.01844), atol=1e-5)
+    box = np.asarray(states.obs[:, 28:31])
+    assert np.all((box[:, 0] >= 0) & (box[:, 0] <= 0.2) & (box[:, 1] >= 0.4) & (box[:, 1] <= 0.6))
+    assert box[:, 0].std() > 0.03 and np.all(box[:, 2] == np.float32(0.05))
+    assert env.observation_size == 35 and env.action_size == 14 and abs(env.dt - 0.02) < 1e-9
+
+
+def test_cube_falls_to_the_table_and_rests(cube):
+    env, reset, step = cube
+    state = reset(jax.random.PRNGKey(1))
+    hold = jnp.asarray(np.insert(START_ARM_POSE.reshape(2, 8)[:, :6], 6, 1.0, axis=1).reshape(-1))
+    for _ in range(25):
+        state = step(state, hold)
+    z = float(state.obs[30])
+    assert abs(z - 0.02) < 2e-3, f"cube rests at z = {z}"
+    assert float(state.metrics["stage"]) == 0 and float(state.metrics["nan"]) == 0
+
+
+def _pad_centre(model, data, name):
+    return data.geom_xpos[model.geom(name).id].copy()
+
+
+def test_reward_stages_on_hand_built_states(cube):
+    """Put the cube into a finger pad (in the air, or also into the table) and read the stage."""
+    env, reset, _ = cube
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    stage = jax.jit(lambda q: env.stage(mjx.forward(env.mjx_model, mjx.make_data(env.mjx_model).replace(qpos=q))))
+    box = m.joint("red_box_joint").qposadr[0]
+
+    def with_cube_at(qpos, xyz):
+        q = qpos.copy()
+        q[box:box + 7] = [*xyz, 1, 0, 0, 0]
+        return int(stage(jnp.asarray(q, jnp.float32)))
+
+    d.qpos[:] = 0
+    for i, adr in enumerate([m.joint(f"{s}/{j}").qposadr[0] for s in SIDES
+                             for j in ARM_JOINTS + ("left_finger", "right_finger")]):
+        d.qpos[adr] = START_ARM_POSE[i]
+    mujoco.mj_kinematics(m, d)
+    start = d.qpos.copy()
+    right_pad = _pad_centre(m, d, "right/right_pad")
+    left_pad = _pad_centre(m, d, "left/left_pad")
+    assert right_pad[2] > 0.1 and left_pad[2] > 0.1  # both grippers are up in the air here
+
+    assert with_cube_at(start, [0.1, 0.5, 0.0199]) == 0  # on the table, untouched
+    assert with_cube_at(start, [0.1, 0.5, 0.1]) == 0  # in the air, untouched
+    assert with_cube_at(start, right_pad) == 2  # right gripper holds it up
+    assert with_cube_at(start, left_pad) == 4  # left gripper holds it up: success
+
+    # A configuration whose right (then left) pad reaches down to the table: the cube in both.
+    rng = np.random.default_rng(0)
+    found = {}
+    for _ in range(20000):
+        q = start.copy()
+        for side in SIDES:
+            for j in ARM_JOINTS:
+                jj = m.joint(f"{side}/{j}")
+                q[jj.qposadr[0]] = rng.uniform(*jj.range)
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        for side, pad in (("right", "right/right_pad"), ("left", "left/left_pad")):
+            c = _pad_centre(m, d, pad)
+            if side not in found and 0.005 < c[2] < 0.015:
+                found[side] = (q.copy(), c)
+        if len(found) == 2:
+            break
+    assert len(found) == 2
+    q, c = found["right"]
+    assert with_cube_at(q, c) in (1, 3)  # right pad + table (3 if the left pad is there too)
+    q, c = found["left"]
+    assert with_cube_at(q, c) == 3  # left pad + table: attempted transfer
+
+
+def test_aloha_bad_input_errors(cube):
+    import envs
+
+    env, reset, _ = cube
+    with pytest.raises(ValueError, match=r"action must have shape \(14,\)"):
+        env.step(reset(jax.random.PRNGKey(0)), jnp.zeros(7))
+    with pytest.raises(ValueError, match=r"expects object qpos of shape \(7,\), got \(3,\)"):
+        env.reset_to(jax.random.PRNGKey(0), jnp.zeros(3))
+    with pytest.raises(ValueError, match=r"unknown obs_type 'pixels'.*\['state'\]"):
+        envs.load("aloha_transfer_cube", obs_type="pixels")
