@@ -1,12 +1,13 @@
-"""Push-T control steps per second: MJX (batched, jitted) vs MuJoCo C vs gym-pusht.
+"""Control steps per second of an env: MJX (batched, jitted) vs MuJoCo C (vs gym-pusht).
 
-    python -m benchmarks.env_throughput [--batches=1024,4096,16384] [--steps=200]
+    python -m benchmarks.env_throughput [--env=pusht] [--batches=1024,4096,16384] [--steps=200]
+    python -m benchmarks.env_throughput --env=aloha_transfer_cube --batches=1024,4096 --obs_types=state
 
 Rows:
-  mjx        envs.load("pusht") under vmap + lax.scan, random target actions, one jit; the whole
-             control step (10 physics substeps, coverage, reward, observation) is counted.
-  mujoco_c   mujoco.rollout of the same MJCF on all CPU threads, 10 physics steps counted as one
-             control step (bare physics: no coverage, no observation, no PD agent update).
+  mjx        envs.load(env) under vmap + lax.scan, random actions, one jit; the whole control
+             step (10 physics substeps, reward, observation) is counted.
+  mujoco_c   mujoco.rollout of the same MJCF on all CPU threads, a control step's physics steps
+             counted as one control step (bare physics: no reward, no observation; Push-T: no PD agent update).
   gym_pusht  gym-pusht 0.1.8 (pymunk) in a gymnasium AsyncVectorEnv, one process per core,
              random actions (only where gym-pusht is installed, i.e. on CPU machines).
 The ratio column is each row's throughput over the MuJoCo C row's of the same run.
@@ -20,6 +21,7 @@ import time
 from absl import app, flags
 
 FLAGS = flags.FLAGS
+flags.DEFINE_string("env", "pusht", "environment name (envs.ALL_ENVS)")
 flags.DEFINE_list("batches", ["1024", "4096", "16384"], "MJX batch sizes")
 flags.DEFINE_list("obs_types", ["state", "pixels"], "observation types timed for MJX")
 flags.DEFINE_integer("steps", 100, "control steps per timed MJX run")
@@ -46,7 +48,9 @@ def time_mjx(obs_type: str, batch: int, steps: int, **overrides) -> float:
 
     import envs
 
-    env = envs.load("pusht", obs_type=obs_type, **overrides)
+    env = envs.load(FLAGS.env, obs_type=obs_type, **overrides)
+    low = getattr(env, "action_low", jnp.full((env.action_size,), 50.0))  # Push-T: px targets
+    high = getattr(env, "action_high", jnp.full((env.action_size,), 460.0))
 
     def run(rng):
         state = jax.vmap(env.reset)(jax.random.split(rng, batch))
@@ -54,7 +58,7 @@ def time_mjx(obs_type: str, batch: int, steps: int, **overrides) -> float:
         def body(carry, t):
             state, rng = carry
             rng, k = jax.random.split(rng)
-            action = jax.random.uniform(k, (batch, 2), minval=50.0, maxval=460.0)
+            action = jax.random.uniform(k, (batch, env.action_size), minval=low, maxval=high)
             state = jax.vmap(env.step)(state, action)
             # Reduce the observation too, or XLA would drop its computation as unused.
             obs_sum = sum(jnp.sum(x.astype(jnp.float32)) for x in jax.tree.leaves(state.obs))
@@ -77,24 +81,35 @@ def time_mujoco_c(batch: int, control_steps: int) -> tuple[float, int]:
 
     import envs
 
-    env = envs.load("pusht")
+    import jax
+
+    env = envs.load(FLAGS.env)
     model = env.mj_model
     nthread = os.cpu_count() or 1
     datas = [mujoco.MjData(model) for _ in range(nthread)]
     rng = np.random.default_rng(0)
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     state0 = np.zeros((batch, mujoco.mj_stateSize(model, spec)))
+    qpos0 = np.asarray(jax.jit(jax.vmap(lambda k: env.reset(k).data.qpos))(
+        jax.random.split(jax.random.PRNGKey(0), batch)))
     d = mujoco.MjData(model)
-    for i in range(batch):  # random block pose, agent heading for the block at 100-300 px/s
-        d.qpos[:] = [*rng.uniform(100, 400, 2), rng.uniform(-np.pi, np.pi), *rng.uniform(50, 450, 2)]
-        heading = d.qpos[0:2] - d.qpos[3:5]
+    for i in range(batch):
+        d.qpos[:] = qpos0[i]
         d.qvel[:] = 0
-        d.qvel[3:5] = heading / (np.linalg.norm(heading) + 1e-9) * rng.uniform(100, 300)
+        if FLAGS.env == "pusht":  # agent heading for the block at 100-300 px/s
+            heading = d.qpos[0:2] - d.qpos[3:5]
+            d.qvel[3:5] = heading / (np.linalg.norm(heading) + 1e-9) * rng.uniform(100, 300)
         mujoco.mj_getState(model, d, state0[i], spec)
-    nstep = 10 * control_steps
-    rollout.rollout(model, datas, state0[:64], nstep=nstep)  # warm up the pool
+    nstep = env.n_substeps * control_steps
+    # Random targets within the actuators' ranges, held for a control step (ALOHA); none for Push-T.
+    control = None
+    if model.nu:
+        lo, hi = model.actuator_ctrlrange.T
+        per_step = rng.uniform(lo, hi, (batch, control_steps, model.nu))
+        control = np.repeat(per_step, nstep // control_steps, axis=1)
+    rollout.rollout(model, datas, state0[:64], None if control is None else control[:64], nstep=nstep)
     t0 = time.perf_counter()
-    rollout.rollout(model, datas, state0, nstep=nstep, persistent_pool=True)
+    rollout.rollout(model, datas, state0, control, nstep=nstep, persistent_pool=True)
     return batch * control_steps / (time.perf_counter() - t0), nthread
 
 
@@ -125,7 +140,7 @@ def main(argv):
     import jax
 
     device = jax.devices()[0]
-    print(f"# Push-T env throughput on {device.platform}: {getattr(device, 'device_kind', '')}, "
+    print(f"# {FLAGS.env} env throughput on {device.platform}: {getattr(device, 'device_kind', '')}, "
           f"{os.cpu_count()} CPU threads, jax {jax.__version__}")
     c_rate, nthread = time_mujoco_c(FLAGS.c_batch, FLAGS.c_steps)
     rows = [("mujoco_c", "state(bare)", FLAGS.c_batch, f"{nthread} threads", c_rate)]
@@ -145,7 +160,7 @@ def main(argv):
         rows.append(("mjx", f"state {variant}", b, device.platform,
                      time_mjx("state", b, FLAGS.steps, **_parse_overrides(variant))))
         print(f"  ... mjx {variant} batch {b}: {rows[-1][-1]:,.0f} control steps/s", flush=True)
-    if FLAGS.gym:
+    if FLAGS.gym and FLAGS.env == "pusht":
         g = time_gym_pusht(FLAGS.gym_steps)
         if g is not None:
             rows.append(("gym_pusht", "state", g[1], f"{g[1]} processes", g[0]))

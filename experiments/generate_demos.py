@@ -19,7 +19,7 @@ flags.DEFINE_string("workdir", None, "output folder", required=True)
 flags.DEFINE_integer("seed", 0, "run seed; episode seeds derive from it")
 flags.DEFINE_integer("batch_size", 64, "episodes simulated at once")
 flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_length)")
-flags.DEFINE_string("obs_type", "state", "observation stored with each step (Push-T: state, keypoints, pixels, pixels_agent_pos)")
+flags.DEFINE_string("obs_type", "state", "observation stored with each step (Push-T: state, keypoints, pixels, pixels_agent_pos; ALOHA: state)")
 
 
 def main(argv):
@@ -53,6 +53,7 @@ def main(argv):
     meta = {
         "env": FLAGS.env, "env_config": env.config.to_dict(), "expert": type(expert).__name__,
         "strategy_names": list(expert.STRATEGIES), "seed": FLAGS.seed, "max_steps": max_steps,
+        "phase_names": list(getattr(expert, "PHASES", ())),
         "kept_episodes": counts["successes"], "kept_steps": int(len(arrays.get("action", []))),
         "nan_failures": counts["nan_failures"], "wall_s": round(time.time() - t0, 2),
         "command": " ".join(sys.argv),

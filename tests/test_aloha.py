@@ -168,3 +168,32 @@ def test_aloha_bad_input_errors(cube):
         env.reset_to(jax.random.PRNGKey(0), jnp.zeros(3))
     with pytest.raises(ValueError, match=r"unknown obs_type 'pixels'.*\['state'\]"):
         envs.load("aloha_transfer_cube", obs_type="pixels")
+
+
+def test_transfer_cube_expert_succeeds_and_labels_phases(cube, tmp_path):
+    """Two episodes through experiments.generate_demos: full 400-step joint-space episodes that
+    reach stage 4, with phases in order."""
+    import json
+
+    from aloha_jax.experts import TransferCubeExpert
+
+    out = tmp_path / "cube"
+    res = subprocess.run([sys.executable, "-m", "experiments.generate_demos", "--env=aloha_transfer_cube",
+                          "--num_episodes=2", "--batch_size=2", f"--workdir={out}"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    # Measured on 1000 resets in benchmarks/RESULTS.md; both of two is the floor here.
+    assert summary["episodes"] == 2 and summary["successes"] == 2
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["phase_names"] == list(TransferCubeExpert.PHASES)
+    from aloha_jax.data import demos
+
+    data = demos.load(str(out))
+    assert data["action"].shape == (800, 14) and data["obs"].shape == (800, 35)
+    assert np.all(data["episode_length"] == 400)
+    for e in range(2):
+        phase = data["phase"][data["episode_index"] == e]
+        assert np.all(np.diff(phase) >= 0) and set(phase) == set(range(len(TransferCubeExpert.PHASES)))
+        reward = data["reward"][data["episode_index"] == e]
+        assert reward.max() == 4

@@ -5,6 +5,7 @@ Dataset layout (one folder, documented in WORKSPACE.md):
                   obs (or obs.<key> for dict observations) [N, ...], state [N, 5] (the env's
                   low-dimensional state, to re-render or replay), action [N, A], reward [N],
                   success [N] (after the step), strategy [N] (int, index into strategy_names),
+                  phase [N] (int, index into phase_names; experts with phases, e.g. ALOHA),
                   episode_index [N], step_index [N];
                 per-episode arrays: episode_ends [E] (exclusive end offsets), episode_seed [E]
                 (uint32: `jax.random.PRNGKey(seed)` replays that episode), initial_state [E, ...],
@@ -59,15 +60,21 @@ def make_rollout(env, expert, max_steps: int) -> Callable:
             out = {
                 "obs": state.obs, "state": base.state_vector(state.data), "action": action,
                 "reward": new.reward, "success": new.metrics["success"], "nan": new.metrics["nan"],
+                "done": new.done > 0,
             }
+            if hasattr(expert, "phase"):
+                out["phase"] = expert.phase(es)
             return (new, es, done | (new.done > 0)), out
 
         (_, es, _), traj = jax.lax.scan(body, (state, es, jnp.zeros((), bool)), None, length=max_steps)
-        hit = traj["success"] > 0
-        succeeded = jnp.any(hit)
-        length = jnp.where(succeeded, jnp.argmax(hit) + 1, max_steps)
+        # An episode lasts until the env says done (Push-T: on success; ALOHA runs its full
+        # length) and succeeded if the task was solved at some step without a physics failure.
+        done = traj.pop("done")
+        length = jnp.where(jnp.any(done), jnp.argmax(done) + 1, max_steps)
+        failed_nan = jnp.any(traj["nan"] > 0)
+        succeeded = jnp.any(traj["success"] > 0) & ~failed_nan
         traj.update(strategy=expert.strategy(es), initial_state=state.info["init_state"],
-                    length=length, succeeded=succeeded, failed_nan=jnp.any(traj["nan"] > 0))
+                    length=length, succeeded=succeeded, failed_nan=failed_nan)
         return traj
 
     return jax.jit(jax.vmap(one))
@@ -77,7 +84,8 @@ def collect(env, expert, seed: int, num_episodes: int, batch_size: int, max_step
             progress: Callable | None = None):
     """Runs `num_episodes` expert episodes in batches. Returns (arrays to store, summary counts).
 
-    Only successful episodes are kept, each cut at its first success step.
+    Only successful episodes are kept, each cut where the env ended it (Push-T: its first
+    success step; ALOHA: the full episode).
     """
     rollout = make_rollout(env, expert, max_steps)
     seeds = episode_seeds(seed, num_episodes)
@@ -113,8 +121,9 @@ def _episode(traj, b, length, episode_index):
             ep[f"obs.{key}"] = value[b, :length]
     else:
         ep["obs"] = obs[b, :length]
-    for key in ("state", "action", "reward", "success"):
-        ep[key] = traj[key][b, :length]
+    for key in ("state", "action", "reward", "success", "phase"):
+        if key in traj:
+            ep[key] = traj[key][b, :length]
     ep["strategy"] = np.full(length, traj["strategy"][b], np.int32)
     ep["episode_index"] = np.full(length, episode_index, np.int32)
     ep["step_index"] = np.arange(length, dtype=np.int32)

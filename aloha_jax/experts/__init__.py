@@ -1,14 +1,16 @@
 """Experts that generate demonstrations: jittable, batched with jax.vmap.
 
 Interface: `es = expert.init(rng)`, `action, es = expert.act(es, env_state)`;
-`expert.strategy(es)` is the per-episode strategy label, `expert.STRATEGIES` their names.
+`expert.strategy(es)` is the per-episode strategy label, `expert.STRATEGIES` their names;
+experts with phases also have `expert.phase(es)` (an index into `expert.PHASES`).
 """
 
 from __future__ import annotations
 
+from aloha_jax.experts.aloha_scripted import TransferCubeExpert
 from aloha_jax.experts.pusht_expert import PushTExpert
 
-_EXPERTS = {"pusht": PushTExpert}
+_EXPERTS = {"pusht": PushTExpert, "aloha_transfer_cube": TransferCubeExpert}
 
 
 def make(env_name: str, env):
@@ -18,4 +20,4 @@ def make(env_name: str, env):
     return _EXPERTS[env_name](env)
 
 
-__all__ = ["PushTExpert", "make"]
+__all__ = ["PushTExpert", "TransferCubeExpert", "make"]

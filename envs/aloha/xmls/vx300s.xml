@@ -43,18 +43,21 @@
                   <inertial pos="0.0395662 -2.56311e-07 0.00400649" quat="0.62033 0.619916 -0.339682 0.339869" mass="0.251652" diaginertia="0.000689546 0.000650316 0.000468142"/>
                   <joint name="wrist_rotate" axis="1 0 0" range="-3.14158 3.14158" frictionloss="30"/>
                   <site name="gripper" size="0.005" rgba="1 0 0 0"/>
+                  <site name="tool" pos="0.1317 0 0" size="0.005" rgba="0 1 0 0"/>
                   <geom name="gripper_body" type="box" size="0.03 0.065 0.02" pos="0.035 0 0"/>
                   <body name="left_finger_link" pos="0.0687 0 0">
                     <inertial pos="0.017344 -0.0060692 0" quat="0.449364 0.449364 -0.54596 -0.54596" mass="0.034796" diaginertia="2.48003e-05 1.417e-05 1.20797e-05"/>
                     <joint name="left_finger" type="slide" axis="0 1 0" range="0.021 0.057" frictionloss="30"/>
-                    <!-- ACT's finger spans x 0.0637..0.1537 and y (q - 0.0224)..(q + 0.002) of the
-                         gripper link: a box of the same extent. -->
-                    <geom name="left_pad" class="finger_pad" size="0.045 0.0122 0.0306" pos="0.04 -0.0102 0"/>
+                    <!-- ACT's finger ends at x = 0.1537 of the gripper link, its inner face at
+                         y = q - 0.0224 and its back at q + 0.002: the pad is the last 4.4 cm of it,
+                         2.4 cm tall. Between the two pads' centres lies the tool point, 0.1317 m
+                         along the gripper link's x axis (site "tool"). -->
+                    <geom name="left_pad" class="finger_pad" size="0.022 0.0122 0.012" pos="0.063 -0.0102 0"/>
                   </body>
                   <body name="right_finger_link" pos="0.0687 0 0">
                     <inertial pos="0.017344 0.0060692 0" quat="0.44937 -0.44937 0.545955 -0.545955" mass="0.034796" diaginertia="2.48002e-05 1.417e-05 1.20798e-05"/>
                     <joint name="right_finger" type="slide" axis="0 1 0" range="-0.057 -0.021" frictionloss="30"/>
-                    <geom name="right_pad" class="finger_pad" size="0.045 0.0122 0.0306" pos="0.04 0.0102 0"/>
+                    <geom name="right_pad" class="finger_pad" size="0.022 0.0122 0.012" pos="0.063 0.0102 0"/>
                   </body>
                 </body>
               </body>

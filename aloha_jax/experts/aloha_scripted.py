@@ -1,0 +1,150 @@
+"""Scripted ALOHA experts: end-effector waypoints -> joint targets by IK, executed in joint space.
+
+As ACT's scripted policies, each episode is a fixed plan of timed tool-point waypoints (position,
+orientation, gripper command) built from the initial object pose; between waypoints the pose is
+interpolated (linear position, geodesic rotation, linear gripper). Where ACT drives mocap
+bodies welded to the grippers and records the joints, we solve the arm's inverse kinematics
+(damped least squares on the model's own kinematic chain, warm-started from the previous step)
+and send those joint targets to the joint-space task directly, so the demonstration *is* the
+joint-space replay; it is kept only if that replay succeeds. Each step carries a phase label.
+
+    expert = TransferCubeExpert(env)
+    es = expert.init(rng)
+    action, es = expert.act(es, state)      # action [14]
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from aloha_jax.experts.aloha_kinematics import ArmKinematics
+from envs.aloha.base import START_ARM_POSE
+
+PHASES = ("approach", "grasp", "transport", "handover", "release", "retreat")
+
+
+def _log_rot(r):
+    """Rotation matrix [3, 3] -> axis * angle [3] (angle < pi)."""
+    cos = jnp.clip((jnp.trace(r) - 1.0) / 2.0, -1.0, 1.0)
+    angle = jnp.arccos(cos)
+    v = jnp.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    s = jnp.sin(angle)
+    return jnp.where(s > 1e-6, v * angle / (2.0 * jnp.where(s > 1e-6, s, 1.0)), 0.5 * v)
+
+
+def _exp_rot(w):
+    angle = jnp.linalg.norm(w)
+    k = w / jnp.maximum(angle, 1e-9)
+    kx = jnp.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return jnp.eye(3) + jnp.sin(angle) * kx + (1 - jnp.cos(angle)) * (kx @ kx)
+
+
+def _frame(x, y):
+    """Rotation whose columns are x, y and x cross y."""
+    x, y = jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32)
+    return jnp.stack([x, y, jnp.cross(x, y)], axis=1)
+
+
+@struct.dataclass
+class Plan:
+    times: jax.Array  # [W] control steps, increasing
+    pos: jax.Array  # [W, 3] tool-point positions
+    rot: jax.Array  # [W, 3, 3] gripper orientations
+    grip: jax.Array  # [W] gripper commands, 0 closed .. 1 open
+
+
+def interpolate(plan: Plan, t: jax.Array):
+    """Tool pose and gripper command at step t (held after the last waypoint)."""
+    i = jnp.clip(jnp.searchsorted(plan.times, t, side="right") - 1, 0, plan.times.shape[0] - 2)
+    t0, t1 = plan.times[i], plan.times[i + 1]
+    a = jnp.clip((t - t0) / jnp.maximum(t1 - t0, 1e-6), 0.0, 1.0)
+    pos = plan.pos[i] + a * (plan.pos[i + 1] - plan.pos[i])
+    rot = plan.rot[i] @ _exp_rot(a * _log_rot(plan.rot[i].T @ plan.rot[i + 1]))
+    grip = plan.grip[i] + a * (plan.grip[i + 1] - plan.grip[i])
+    return pos, rot, grip
+
+
+@struct.dataclass
+class ExpertState:
+    t: jax.Array  # int32 control step
+    q: jax.Array  # [2, 6] last joint targets (IK warm start)
+    plans: tuple  # (left Plan, right Plan)
+    phase_times: jax.Array  # [len(PHASES)] first step of each phase
+    strategy: jax.Array  # int32 (one strategy for transfer cube)
+    rng: jax.Array
+
+
+class TransferCubeExpert:
+    """ACT's pick-and-transfer script: the right arm picks the cube at a 60-degree pitch and
+    brings it to a meeting point; the left arm, fingers vertical, takes it over and pulls it
+    away. `variation` (0..1) scales random speed changes and waypoint jitter."""
+
+    STRATEGIES = ("right_to_left",)
+    PHASES = PHASES
+
+    def __init__(self, env, variation: float = 1.0, ik_iters: int = 5):
+        self.env = env.unwrapped
+        self.kin = (ArmKinematics(self.env.mj_model, "left"), ArmKinematics(self.env.mj_model, "right"))
+        self.variation = float(variation)
+        self.ik_iters = ik_iters
+        self.q_start = jnp.asarray(START_ARM_POSE.reshape(2, 8)[:, :6])
+        self.start_pose = [k.fk(self.q_start[i]) for i, k in enumerate(self.kin)]
+
+    @staticmethod
+    def strategy(es: ExpertState):
+        return es.strategy
+
+    def phase(self, es: ExpertState) -> jax.Array:
+        return jnp.sum(es.t >= es.phase_times) - 1
+
+    def _plans(self, cube_xyz, rng):
+        k1, k2, k3 = jax.random.split(rng, 3)
+        v = self.variation
+        speed = 1.0 + v * jax.random.uniform(k1, (), minval=-0.1, maxval=0.1)
+        meet = jnp.array([0.0, 0.5, 0.25]) + v * jax.random.uniform(k2, (3,), minval=-0.02, maxval=0.02)
+        jitter = v * jax.random.uniform(k3, (3,), minval=-0.005, maxval=0.005)
+        cube = cube_xyz.at[2].set(0.02) + jitter.at[2].set(0.0)  # it has settled on the table
+        c, s = np.cos(np.pi / 3), np.sin(np.pi / 3)
+        r_pick = _frame([-c, 0.0, -s], [0.0, -1.0, 0.0])  # pointing down at 60 deg towards -x
+        r_meet = _frame([1.0, 0.0, 0.0], [0.0, 0.0, 1.0])  # pointing +x, fingers close vertically
+        (pl, rl), (pr, rr) = self.start_pose
+        scale = lambda ts: jnp.minimum(jnp.asarray(ts, jnp.float32) * speed, 399.0).at[0].set(0.0)
+        right = Plan(
+            times=scale([0, 90, 130, 170, 200, 220, 310, 340, 370, 400]),
+            pos=jnp.stack([pr, cube + jnp.array([0, 0, 0.08]), cube + jnp.array([0, 0, 0.004]),
+                           cube + jnp.array([0, 0, 0.004]), meet + jnp.array([0.05, 0, 0]), meet,
+                           meet, meet, meet + jnp.array([0.1, 0, 0]), meet + jnp.array([0.1, 0, 0])]),
+            rot=jnp.stack([rr] + [r_pick] * 9),
+            grip=jnp.array([0, 1, 1, 0, 0, 0, 0, 1, 1, 1], jnp.float32),
+        )
+        left = Plan(
+            times=scale([0, 100, 260, 290, 310, 340, 370, 400]),
+            pos=jnp.stack([pl, meet + jnp.array([-0.1, 0, 0]), meet, meet, meet, meet,
+                           meet + jnp.array([-0.1, 0, 0]), meet + jnp.array([-0.1, 0, 0])]),
+            rot=jnp.stack([rl] + [r_meet] * 7),
+            grip=jnp.array([0, 1, 1, 0, 0, 0, 0, 0], jnp.float32),
+        )
+        phase_times = scale([0, 130, 170, 260, 310, 340])
+        return (left, right), phase_times
+
+    def init(self, rng: jax.Array, state=None) -> ExpertState:
+        """Plans from `state` (the episode's first State); without it, plans are made lazily."""
+        del state
+        return ExpertState(t=jnp.zeros((), jnp.int32), q=self.q_start, plans=None,
+                           phase_times=jnp.zeros(len(PHASES)), strategy=jnp.zeros((), jnp.int32), rng=rng)
+
+    def act(self, es: ExpertState, state) -> tuple[jax.Array, ExpertState]:
+        # The plan is a function of the episode's initial cube pose and the expert's key only.
+        plans, phase_times = self._plans(state.info["init_state"][:3], es.rng)
+        t = es.t.astype(jnp.float32) + 1.0  # the target for the end of this control step
+        actions, qs = [], []
+        for side in range(2):
+            pos, rot, grip = interpolate(plans[side], t)
+            q = self.kin[side].ik(es.q[side], pos, rot, iters=self.ik_iters)
+            qs.append(q)
+            actions.append(jnp.concatenate([q, grip[None]]))
+        new = es.replace(t=es.t + 1, q=jnp.stack(qs), phase_times=phase_times)
+        return jnp.concatenate(actions), new
