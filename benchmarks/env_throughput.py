@@ -42,6 +42,22 @@ def _parse_overrides(text: str) -> dict:
     return out
 
 
+def action_range(env):
+    """Random actions for timing: Push-T targets anywhere in the workspace; ALOHA joint targets
+    within 0.5 rad of the start pose (targets across the full joint ranges make the servos
+    slam the arms and the physics diverge) and any gripper command."""
+    import jax
+    import jax.numpy as jnp
+
+    if not hasattr(env, "action_low"):
+        return jnp.full((env.action_size,), 50.0), jnp.full((env.action_size,), 460.0)
+    start = jax.jit(env.reset)(jax.random.PRNGKey(0)).obs[: env.action_size]
+    is_grip = (jnp.arange(env.action_size) % 7) == 6
+    low = jnp.where(is_grip, 0.0, jnp.maximum(env.action_low, start - 0.5))
+    high = jnp.where(is_grip, 1.0, jnp.minimum(env.action_high, start + 0.5))
+    return low, high
+
+
 def time_mjx(obs_type: str, batch: int, steps: int, **overrides) -> float:
     import jax
     import jax.numpy as jnp
@@ -49,8 +65,7 @@ def time_mjx(obs_type: str, batch: int, steps: int, **overrides) -> float:
     import envs
 
     env = envs.load(FLAGS.env, obs_type=obs_type, **overrides)
-    low = getattr(env, "action_low", jnp.full((env.action_size,), 50.0))  # Push-T: px targets
-    high = getattr(env, "action_high", jnp.full((env.action_size,), 460.0))
+    low, high = action_range(env)
 
     def run(rng):
         state = jax.vmap(env.reset)(jax.random.split(rng, batch))
@@ -101,12 +116,14 @@ def time_mujoco_c(batch: int, control_steps: int) -> tuple[float, int]:
             d.qvel[3:5] = heading / (np.linalg.norm(heading) + 1e-9) * rng.uniform(100, 300)
         mujoco.mj_getState(model, d, state0[i], spec)
     nstep = env.n_substeps * control_steps
-    # Random targets within the actuators' ranges, held for a control step (ALOHA); none for Push-T.
+    # The MJX rows' random actions as actuator controls, held for a control step (ALOHA);
+    # Push-T has no actuators.
     control = None
     if model.nu:
-        lo, hi = model.actuator_ctrlrange.T
-        per_step = rng.uniform(lo, hi, (batch, control_steps, model.nu))
-        control = np.repeat(per_step, nstep // control_steps, axis=1)
+        low, high = action_range(env)
+        actions = rng.uniform(np.asarray(low), np.asarray(high), (batch * control_steps, env.action_size))
+        ctrl = np.asarray(jax.jit(jax.vmap(env.ctrl_from_action))(actions.astype(np.float32)))
+        control = np.repeat(ctrl.reshape(batch, control_steps, model.nu), env.n_substeps, axis=1)
     rollout.rollout(model, datas, state0[:64], None if control is None else control[:64], nstep=nstep)
     t0 = time.perf_counter()
     rollout.rollout(model, datas, state0, control, nstep=nstep, persistent_pool=True)
