@@ -8,7 +8,7 @@ bodies welded to the grippers and records the joints, we solve the arm's inverse
 and send those joint targets to the joint-space task directly, so the demonstration *is* the
 joint-space replay; it is kept only if that replay succeeds. Each step carries a phase label.
 
-    expert = TransferCubeExpert(env)
+    expert = TransferCubeExpert(env)            # or InsertionExpert
     es = expert.init(rng)
     action, es = expert.act(es, state)      # action [14]
 """
@@ -23,7 +23,6 @@ from flax import struct
 from aloha_jax.experts.aloha_kinematics import ArmKinematics
 from envs.aloha.base import START_ARM_POSE
 
-PHASES = ("approach", "grasp", "transport", "handover", "release", "retreat")
 
 
 def _log_rot(r):
@@ -77,13 +76,15 @@ class ExpertState:
     rng: jax.Array
 
 
-class TransferCubeExpert:
-    """ACT's pick-and-transfer script: the right arm picks the cube at a 60-degree pitch and
-    brings it to a meeting point; the left arm, fingers vertical, takes it over and pulls it
-    away. `variation` (0..1) scales random speed changes and waypoint jitter."""
+C60, S60 = float(np.cos(np.pi / 3)), float(np.sin(np.pi / 3))
 
-    STRATEGIES = ("right_to_left",)
-    PHASES = PHASES
+
+class ScriptedAlohaExpert:
+    """Base: subclasses define STRATEGIES, PHASES and `_plans(object_qpos, rng)` ->
+    ((left Plan, right Plan), first step of each phase [len(PHASES)])."""
+
+    STRATEGIES: tuple[str, ...] = ()
+    PHASES: tuple[str, ...] = ()
 
     def __init__(self, env, variation: float = 1.0, ik_iters: int = 5):
         self.env = env.unwrapped
@@ -100,18 +101,51 @@ class TransferCubeExpert:
     def phase(self, es: ExpertState) -> jax.Array:
         return jnp.sum(es.t >= es.phase_times) - 1
 
-    def _plans(self, cube_xyz, rng):
+    def _plans(self, object_qpos, rng):
+        raise NotImplementedError
+
+    def _scale(self, speed):
+        return lambda ts: jnp.minimum(jnp.asarray(ts, jnp.float32) * speed, 399.0).at[0].set(0.0)
+
+    def init(self, rng: jax.Array, state=None) -> ExpertState:
+        del state
+        return ExpertState(t=jnp.zeros((), jnp.int32), q=self.q_start, plans=None,
+                           phase_times=jnp.zeros(len(self.PHASES)), strategy=jnp.zeros((), jnp.int32), rng=rng)
+
+    def act(self, es: ExpertState, state) -> tuple[jax.Array, ExpertState]:
+        # The plan is a function of the episode's initial object poses and the expert's key only.
+        plans, phase_times = self._plans(state.info["init_state"], es.rng)
+        t = es.t.astype(jnp.float32) + 1.0  # the target for the end of this control step
+        actions, qs = [], []
+        for side in range(2):
+            pos, rot, grip = interpolate(plans[side], t)
+            q = self.kin[side].ik(es.q[side], pos, rot, iters=self.ik_iters)
+            qs.append(q)
+            actions.append(jnp.concatenate([q, grip[None]]))
+        new = es.replace(t=es.t + 1, q=jnp.stack(qs), phase_times=phase_times)
+        return jnp.concatenate(actions), new
+
+
+class TransferCubeExpert(ScriptedAlohaExpert):
+    """ACT's pick-and-transfer script: the right arm picks the cube at a 60-degree pitch and
+    brings it to a meeting point; the left arm, fingers vertical, takes it over and pulls it
+    away. `variation` (0..1) scales random speed changes and waypoint jitter."""
+
+    STRATEGIES = ("right_to_left",)
+    PHASES = ("approach", "grasp", "transport", "handover", "release", "retreat")
+
+    def _plans(self, object_qpos, rng):
+        cube_xyz = object_qpos[:3]
         k1, k2, k3 = jax.random.split(rng, 3)
         v = self.variation
         speed = 1.0 + v * jax.random.uniform(k1, (), minval=-0.1, maxval=0.1)
         meet = jnp.array([0.0, 0.5, 0.25]) + v * jax.random.uniform(k2, (3,), minval=-0.02, maxval=0.02)
         jitter = v * jax.random.uniform(k3, (3,), minval=-0.005, maxval=0.005)
         cube = cube_xyz.at[2].set(0.02) + jitter.at[2].set(0.0)  # it has settled on the table
-        c, s = np.cos(np.pi / 3), np.sin(np.pi / 3)
-        r_pick = _frame([-c, 0.0, -s], [0.0, -1.0, 0.0])  # pointing down at 60 deg towards -x
+        r_pick = _frame([-C60, 0.0, -S60], [0.0, -1.0, 0.0])  # pointing down at 60 deg towards -x
         r_meet = _frame([1.0, 0.0, 0.0], [0.0, 0.0, 1.0])  # pointing +x, fingers close vertically
         (pl, rl), (pr, rr) = self.start_pose
-        scale = lambda ts: jnp.minimum(jnp.asarray(ts, jnp.float32) * speed, 399.0).at[0].set(0.0)
+        scale = self._scale(speed)
         right = Plan(
             times=scale([0, 90, 130, 170, 200, 220, 310, 340, 370, 400]),
             pos=jnp.stack([pr, cube + jnp.array([0, 0, 0.08]), cube + jnp.array([0, 0, 0.004]),
@@ -130,21 +164,45 @@ class TransferCubeExpert:
         phase_times = scale([0, 130, 170, 260, 310, 340])
         return (left, right), phase_times
 
-    def init(self, rng: jax.Array, state=None) -> ExpertState:
-        """Plans from `state` (the episode's first State); without it, plans are made lazily."""
-        del state
-        return ExpertState(t=jnp.zeros((), jnp.int32), q=self.q_start, plans=None,
-                           phase_times=jnp.zeros(len(PHASES)), strategy=jnp.zeros((), jnp.int32), rng=rng)
 
-    def act(self, es: ExpertState, state) -> tuple[jax.Array, ExpertState]:
-        # The plan is a function of the episode's initial cube pose and the expert's key only.
-        plans, phase_times = self._plans(state.info["init_state"][:3], es.rng)
-        t = es.t.astype(jnp.float32) + 1.0  # the target for the end of this control step
-        actions, qs = [], []
-        for side in range(2):
-            pos, rot, grip = interpolate(plans[side], t)
-            q = self.kin[side].ik(es.q[side], pos, rot, iters=self.ik_iters)
-            qs.append(q)
-            actions.append(jnp.concatenate([q, grip[None]]))
-        new = es.replace(t=es.t + 1, q=jnp.stack(qs), phase_times=phase_times)
-        return jnp.concatenate(actions), new
+class InsertionExpert(ScriptedAlohaExpert):
+    """ACT's insertion script: each arm picks its object at a 60-degree pitch (left: the socket
+    by its side walls, right: the peg), both lift them to a meeting point and push the peg into
+    the socket until it touches the pin."""
+
+    STRATEGIES = ("bimanual",)
+    PHASES = ("approach", "grasp", "transport", "insert", "hold")
+
+    def _plans(self, object_qpos, rng):
+        k1, k2, k3 = jax.random.split(rng, 3)
+        v = self.variation
+        speed = 1.0 + v * jax.random.uniform(k1, (), minval=-0.1, maxval=0.1)
+        meet = jnp.array([0.0, 0.5, 0.15]) + v * jax.random.uniform(k2, (3,), minval=-0.02, maxval=0.02)
+        jitter = v * jax.random.uniform(k3, (2, 3), minval=-0.002, maxval=0.002) * jnp.array([1.0, 1.0, 0.0])
+        # Resting heights: the peg's centre 1 cm above the table, the socket's 2.2 cm. Both
+        # are taken 4 mm above their centre, so at the meeting point they line up.
+        peg = object_qpos[0:3].at[2].set(0.01) + jitter[0]
+        socket = object_qpos[7:10].at[2].set(0.022) + jitter[1]
+        grasp = jnp.array([0.0, 0.0, 0.004])
+        above = jnp.array([0.0, 0.0, 0.08])
+        r_right = _frame([-C60, 0.0, -S60], [0.0, -1.0, 0.0])
+        r_left = _frame([C60, 0.0, -S60], [0.0, 1.0, 0.0])
+        (pl, rl), (pr, rr) = self.start_pose
+        scale = self._scale(speed)
+        times = scale([0, 120, 170, 220, 285, 340, 400])
+        dx = lambda x: jnp.array([x, 0.0, 0.0])
+        right = Plan(
+            times=times,
+            pos=jnp.stack([pr, peg + above, peg + grasp, peg + grasp, meet + dx(0.1), meet + dx(0.045),
+                           meet + dx(0.045)]),
+            rot=jnp.stack([rr] + [r_right] * 6),
+            grip=jnp.array([0, 1, 1, 0, 0, 0, 0], jnp.float32),
+        )
+        left = Plan(
+            times=times,
+            pos=jnp.stack([pl, socket + above, socket + grasp, socket + grasp, meet + dx(-0.1),
+                           meet + dx(-0.045), meet + dx(-0.045)]),
+            rot=jnp.stack([rl] + [r_left] * 6),
+            grip=jnp.array([0, 1, 1, 0, 0, 0, 0], jnp.float32),
+        )
+        return (left, right), scale([0, 170, 220, 285, 340])

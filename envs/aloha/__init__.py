@@ -1,6 +1,7 @@
 """Bimanual ALOHA tasks (ACT's simulation benchmark) in MJX."""
 
 from envs.aloha.base import START_ARM_POSE, AlohaEnv
+from envs.aloha.insertion import Insertion
 from envs.aloha.transfer_cube import TransferCube
 
-__all__ = ["START_ARM_POSE", "AlohaEnv", "TransferCube"]
+__all__ = ["START_ARM_POSE", "AlohaEnv", "Insertion", "TransferCube"]
