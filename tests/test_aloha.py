@@ -197,3 +197,42 @@ def test_transfer_cube_expert_succeeds_and_labels_phases(cube, tmp_path):
         assert np.all(np.diff(phase) >= 0) and set(phase) == set(range(len(TransferCubeExpert.PHASES)))
         reward = data["reward"][data["episode_index"] == e]
         assert reward.max() == 4
+
+
+@pytest.fixture(scope="module")
+def insertion():
+    return jitted("aloha_insertion")
+
+
+def test_insertion_stages_on_hand_built_states(insertion):
+    env, reset, _ = insertion
+    m = env.mj_model
+    stage = jax.jit(lambda q: env.stage(mjx.forward(env.mjx_model, mjx.make_data(env.mjx_model).replace(qpos=q))))
+    state = reset(jax.random.PRNGKey(0))
+    q0 = np.asarray(state.data.qpos).copy()
+    peg, sock = m.joint("red_peg_joint").qposadr[0], m.joint("blue_socket_joint").qposadr[0]
+
+    def at(peg_xyz, socket_xyz):
+        q = q0.copy()
+        q[peg:peg + 7] = [*peg_xyz, 1, 0, 0, 0]
+        q[sock:sock + 7] = [*socket_xyz, 1, 0, 0, 0]
+        return int(stage(jnp.asarray(q, jnp.float32)))
+
+    assert at([0.15, 0.5, 0.0099], [-0.15, 0.5, 0.0219]) == 0  # both resting apart on the table
+    # Peg 1 cm into the socket's mouth and 9 mm off its axis, so it rubs the side wall.
+    assert at([0.0, 0.5, 0.2], [-0.1095, 0.5, 0.2]) == 0  # centred: it touches no wall yet
+    assert at([0.0, 0.509, 0.2], [-0.1095, 0.5, 0.2]) == 3  # in the air
+    assert at([0.0, 0.509, 0.0119], [-0.1095, 0.5, 0.0219]) == 0  # the same on the table
+    assert at([-0.07, 0.5, 0.2], [-0.12, 0.5, 0.2]) == 4  # peg reaches the pin
+
+
+def test_insertion_expert_solves_two_episodes(insertion):
+    from aloha_jax.data import demos
+    from aloha_jax.experts import InsertionExpert
+
+    env, _, _ = insertion
+    rollout = demos.make_rollout(env, InsertionExpert(env), max_steps=400)
+    traj = jax.device_get(rollout(jnp.asarray(demos.episode_seeds(0, 2))))
+    # Measured 985/1000 on the GPU (benchmarks/RESULTS.md); both of two is the floor here.
+    assert np.all(traj["succeeded"]) and np.all(traj["length"] == 400)
+    assert np.all(np.diff(traj["phase"], axis=1) >= 0)
