@@ -7,11 +7,11 @@ experts with phases also have `expert.phase(es)` (an index into `expert.PHASES`)
 
 from __future__ import annotations
 
-from aloha_jax.experts.aloha_scripted import InsertionExpert, TransferCubeExpert
+from aloha_jax.experts.aloha_scripted import InsertionExpert, TransferCubeExpert, TransportPlaceExpert
 from aloha_jax.experts.pusht_expert import PushTExpert
 
 _EXPERTS = {"pusht": PushTExpert, "aloha_transfer_cube": TransferCubeExpert,
-            "aloha_insertion": InsertionExpert}
+            "aloha_insertion": InsertionExpert, "aloha_transport_place": TransportPlaceExpert}
 
 
 def make(env_name: str, env):
@@ -21,4 +21,4 @@ def make(env_name: str, env):
     return _EXPERTS[env_name](env)
 
 
-__all__ = ["InsertionExpert", "PushTExpert", "TransferCubeExpert", "make"]
+__all__ = ["InsertionExpert", "PushTExpert", "TransferCubeExpert", "TransportPlaceExpert", "make"]

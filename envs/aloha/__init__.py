@@ -3,5 +3,6 @@
 from envs.aloha.base import START_ARM_POSE, AlohaEnv
 from envs.aloha.insertion import Insertion
 from envs.aloha.transfer_cube import TransferCube
+from envs.aloha.transport_place import TransportPlace
 
-__all__ = ["START_ARM_POSE", "AlohaEnv", "Insertion", "TransferCube"]
+__all__ = ["START_ARM_POSE", "AlohaEnv", "Insertion", "TransferCube", "TransportPlace"]

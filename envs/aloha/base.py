@@ -159,19 +159,28 @@ class AlohaEnv(Env):
         rng, k = jax.random.split(rng)
         return self.reset_to(rng, self.sample_object_qpos(k))
 
-    def reset_to(self, rng: jax.Array, object_qpos: jax.Array) -> State:
-        """Starts with both arms at START_ARM_POSE and the objects at `object_qpos`
-        (per object [x, y, z, qw, qx, qy, qz])."""
-        object_qpos = jnp.asarray(object_qpos, jnp.float32)
-        if object_qpos.shape != self._object_qpos.shape:
+    @property
+    def init_state_size(self) -> int:
+        """Length of what `reset_to` takes: the objects' qpos (+ task extras, e.g. a goal)."""
+        return len(self._object_qpos)
+
+    def _place(self, data: mjx.Data, init_state: jax.Array) -> mjx.Data:
+        """Puts the objects (and task extras) where `init_state` says."""
+        return data.replace(qpos=data.qpos.at[self._object_qpos].set(init_state[: len(self._object_qpos)]))
+
+    def reset_to(self, rng: jax.Array, init_state: jax.Array) -> State:
+        """Starts with both arms at START_ARM_POSE and the objects at `init_state` (per object
+        [x, y, z, qw, qx, qy, qz], then any task extras)."""
+        init_state = jnp.asarray(init_state, jnp.float32)
+        if init_state.shape != (self.init_state_size,):
             raise ValueError(f"{type(self).__name__}.reset_to expects object qpos of shape "
-                             f"{self._object_qpos.shape}, got {object_qpos.shape}")
+                             f"({self.init_state_size},), got {init_state.shape}")
         data = mjx.make_data(self.mjx_model)
-        qpos = data.qpos.at[self._robot_qpos].set(jnp.asarray(START_ARM_POSE))
-        qpos = qpos.at[self._object_qpos].set(object_qpos)
+        data = data.replace(qpos=data.qpos.at[self._robot_qpos].set(jnp.asarray(START_ARM_POSE)))
+        data = self._place(data, init_state)
         ctrl = jnp.zeros(self.mj_model.nu).at[self._act_order].set(jnp.asarray(START_ARM_POSE))
-        data = mjx.forward(self.mjx_model, data.replace(qpos=qpos, ctrl=ctrl))
-        info = {"rng": rng, "init_state": object_qpos, "max_stage": jnp.zeros((), jnp.float32)}
+        data = mjx.forward(self.mjx_model, data.replace(ctrl=ctrl))
+        info = {"rng": rng, "init_state": init_state, "max_stage": jnp.zeros((), jnp.float32)}
         return self._finish(data, info, jnp.zeros((), bool))
 
     def _finish(self, data, info, is_nan) -> State:

@@ -1,0 +1,86 @@
+"""Transport-and-place: both arms carry a bar across the table and set it inside a goal region."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from mujoco import mjx
+
+from envs.aloha.base import AlohaEnv
+
+BAR_HALF = np.array([0.1, 0.015, 0.015], np.float32)
+GOAL_HALF = np.array([0.15, 0.04], np.float32)
+
+
+class TransportPlace(AlohaEnv):
+    """`envs.load("aloha_transport_place")`.
+
+    The bar (20 x 3 x 3 cm, 0.1 kg) starts at x ~ U[-0.05, 0.05], y ~ U[0.62, 0.70]; the goal
+    region (30 x 8 cm) is centred at x ~ U[-0.05, 0.05], y ~ U[0.33, 0.36], so the bar travels
+    at least 26 cm. init_state = bar qpos [7] + goal centre [2]; the observation ends with the
+    goal centre. Stages: 1 both grippers touch the bar, 2 both hold it off the table, 3 it is
+    above the goal region (its whole footprint inside, off the table), 4 placed: resting on the
+    table wholly inside the region with both grippers released (success).
+    """
+
+    xml = "transport_place.xml"
+    object_joints = ("bar_joint",)
+    rest_speed = 0.02  # m/s: below this the bar counts as at rest
+
+    @property
+    def init_state_size(self) -> int:
+        return 9
+
+    def sample_object_qpos(self, rng: jax.Array) -> jax.Array:
+        k1, k2 = jax.random.split(rng)
+        bar = jax.random.uniform(k1, (2,), minval=jnp.array([-0.05, 0.62]), maxval=jnp.array([0.05, 0.70]))
+        goal = jax.random.uniform(k2, (2,), minval=jnp.array([-0.05, 0.33]), maxval=jnp.array([0.05, 0.36]))
+        return jnp.concatenate([bar, jnp.array([0.05, 1.0, 0.0, 0.0, 0.0]), goal])
+
+    def _place(self, data: mjx.Data, init_state: jax.Array) -> mjx.Data:
+        data = super()._place(data, init_state)
+        goal = jnp.concatenate([init_state[7:9], jnp.zeros(1)])
+        return data.replace(mocap_pos=data.mocap_pos.at[0].set(goal))
+
+    def goal_xy(self, data: mjx.Data) -> jax.Array:
+        return data.mocap_pos[0, :2]
+
+    def _obs(self, data: mjx.Data) -> jax.Array:
+        return jnp.concatenate([super()._obs(data), self.goal_xy(data)])
+
+    def footprint_inside(self, data: mjx.Data) -> jax.Array:
+        """Whether all of the bar's corners, projected on the table, lie in the goal region."""
+        i = self._object_qpos
+        pos, quat = data.qpos[i[:3]], data.qpos[i[3:7]]
+        corners = jnp.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * BAR_HALF
+        rot = _quat_to_mat(quat)
+        world = pos + corners @ rot.T
+        rel = jnp.abs(world[:, :2] - self.goal_xy(data))
+        return jnp.all(rel <= jnp.asarray(GOAL_HALF))
+
+    def stage(self, data: mjx.Data) -> jax.Array:
+        t = lambda a, b: self.touching(data, "bar", a) | self.touching(data, "bar", b)
+        left = t("left/left_pad", "left/right_pad")
+        right = t("right/left_pad", "right/right_pad")
+        table = self.touching(data, "bar", "table")
+        inside = self.footprint_inside(data)
+        speed = jnp.linalg.norm(data.qvel[self._object_dofs()])
+        stage = jnp.where(left & right, 1, 0)
+        stage = jnp.where(left & right & ~table, 2, stage)
+        stage = jnp.where(inside & ~table & (left | right), 3, stage)
+        placed = inside & table & ~left & ~right & (speed < self.rest_speed)
+        return jnp.where(placed, 4, stage)
+
+    def _object_dofs(self):
+        j = self.mj_model.joint("bar_joint")
+        return np.arange(j.dofadr[0], j.dofadr[0] + 3)
+
+
+def _quat_to_mat(q):
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return jnp.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
