@@ -4,6 +4,10 @@
 <mujoco model="aloha_bimanual">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" integrator="implicitfast" iterations="4" ls_iterations="8" cone="pyramidal"/>
+  <visual>
+    <headlight ambient="0.4 0.4 0.4" diffuse="0.5 0.5 0.5"/>
+    <global offwidth="640" offheight="480"/>
+  </visual>
   <asset>
     <model name="vx300s" file="vx300s.xml"/>
   </asset>
@@ -11,8 +15,12 @@
     <light pos="0 0.6 1.5" dir="0 0 -1" directional="true"/>
     <!-- The table top is the plane z = 0 for collisions (plane-box contacts are MJX's cheapest);
          the box only shows its extent. -->
-    <geom name="table" type="plane" size="0.6 0.4 0.01" pos="0 0.6 0" rgba="0.2 0.2 0.2 1"
+    <geom name="table" type="plane" size="0.6 0.4 0.01" pos="0 0.6 0" rgba="0.3 0.3 0.3 1"
           contype="0" conaffinity="0"/>
+    <!-- ACT's camera positions, aimed at the middle of the table. -->
+    <body name="table_centre" pos="0 0.6 0"/>
+    <camera name="top" pos="0 0.6 0.8" fovy="78" mode="targetbody" target="table_centre"/>
+    <camera name="angle" pos="0 0 0.6" fovy="78" mode="targetbody" target="table_centre"/>
     <body name="left_mount" pos="-0.469 0.5 0">
       <attach model="vx300s" body="base" prefix="left/"/>
     </body>

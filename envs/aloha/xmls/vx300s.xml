@@ -9,7 +9,7 @@
   <compiler angle="radian" autolimits="true"/>
   <default>
     <default class="vx300s">
-      <geom contype="0" conaffinity="0" group="2" rgba="0.15 0.15 0.15 1"/>
+      <geom contype="0" conaffinity="0" group="2" rgba="0.45 0.45 0.5 1"/>
       <default class="finger_pad">
         <geom type="box" group="3" rgba="0.6 0.6 0.6 1" condim="4" friction="1 0.005 0.0001"
               solimp="0.95 0.99 0.001" solref="0.01 1"/>
