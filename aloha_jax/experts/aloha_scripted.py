@@ -85,6 +85,7 @@ class ScriptedAlohaExpert:
 
     STRATEGIES: tuple[str, ...] = ()
     PHASES: tuple[str, ...] = ()
+    ik_rot_weight = 0.3  # orientation vs position in the IK residual (metres per radian)
 
     def __init__(self, env, variation: float = 1.0, ik_iters: int = 5):
         self.env = env.unwrapped
@@ -119,7 +120,7 @@ class ScriptedAlohaExpert:
         actions, qs = [], []
         for side in range(2):
             pos, rot, grip = interpolate(plans[side], t)
-            q = self.kin[side].ik(es.q[side], pos, rot, iters=self.ik_iters)
+            q = self.kin[side].ik(es.q[side], pos, rot, iters=self.ik_iters, rot_weight=self.ik_rot_weight)
             qs.append(q)
             actions.append(jnp.concatenate([q, grip[None]]))
         new = es.replace(t=es.t + 1, q=jnp.stack(qs), phase_times=phase_times)
@@ -215,6 +216,9 @@ class TransportPlaceExpert(ScriptedAlohaExpert):
 
     STRATEGIES = ("bimanual",)
     PHASES = ("approach", "grasp", "lift", "transport", "place", "release", "retreat")
+    # Near the goal (y ~ 0.33, 17 cm in front of the bases) a 0.3 weight lets the IK settle on a
+    # compromise 2-3 cm short of the target; weighting position more reaches it exactly.
+    ik_rot_weight = 0.1
 
     def _plans(self, object_qpos, rng):
         k1, k2 = jax.random.split(rng)
