@@ -59,9 +59,20 @@ def apply_overrides(config: ml_collections.ConfigDict, overrides: Mapping[str, A
 
 
 class Env(abc.ABC):
-    """Base class of every task. Subclasses define `default_config`, `reset`, `step`."""
+    """Base class of every task. Subclasses define `default_config`, `reset`, `step`, and the
+    observation types they offer in `obs_types`."""
+
+    obs_types: tuple[str, ...] = ("state",)
 
     def __init__(self, config: ml_collections.ConfigDict, mj_model: mujoco.MjModel):
+        """Checks the shared config keys and applies the solver settings before MJX sees the model."""
+        name = type(self).__name__
+        if config.obs_type not in self.obs_types:
+            raise ValueError(f"unknown obs_type {config.obs_type!r} for {name}; valid: {list(self.obs_types)}")
+        if config.n_substeps < 1:
+            raise ValueError(f"n_substeps must be >= 1, got {config.n_substeps}")
+        mj_model.opt.iterations = config.solver_iterations
+        mj_model.opt.ls_iterations = config.ls_iterations
         self._config = config
         self._mj_model = mj_model
         self._mjx_model = mjx.put_model(mj_model)

@@ -54,19 +54,12 @@ class AlohaEnv(Env):
     xml: str = ""
     object_joints: tuple[str, ...] = ()
     max_reward: int = 4
-    obs_types = ("state",)
 
     def __init__(self, **overrides):
         config = apply_overrides(self.default_config(), overrides, type(self).__name__)
-        if config.obs_type not in self.obs_types:
-            raise ValueError(f"unknown obs_type {config.obs_type!r} for {type(self).__name__}; "
-                             f"valid: {list(self.obs_types)}")
-        mj_model = mujoco.MjModel.from_xml_path(os.path.join(XML_DIR, self.xml))
-        mj_model.opt.iterations = config.solver_iterations
-        mj_model.opt.ls_iterations = config.ls_iterations
-        super().__init__(config, mj_model)
-        m = mj_model
-        jnt = lambda name: m.joint(name)
+        super().__init__(config, mujoco.MjModel.from_xml_path(os.path.join(XML_DIR, self.xml)))
+        m = self.mj_model
+        jnt = m.joint
         self._arm_qpos = np.array([jnt(f"{s}/{j}").qposadr[0] for s in SIDES for j in ARM_JOINTS]).reshape(2, 6)
         self._arm_qvel = np.array([jnt(f"{s}/{j}").dofadr[0] for s in SIDES for j in ARM_JOINTS]).reshape(2, 6)
         self._finger_qpos = np.array([jnt(f"{s}/left_finger").qposadr[0] for s in SIDES])

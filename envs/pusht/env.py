@@ -54,16 +54,11 @@ def default_config() -> ml_collections.ConfigDict:
 class PushT(Env):
     """`envs.load("pusht", obs_type=...)`. Action: target agent position [2] in [0, 512]^2 px."""
 
+    obs_types = OBS_TYPES
+
     def __init__(self, **overrides):
         config = apply_overrides(default_config(), overrides, "pusht")
-        if config.obs_type not in OBS_TYPES:
-            raise ValueError(f"unknown obs_type {config.obs_type!r} for pusht; valid: {list(OBS_TYPES)}")
-        if config.n_substeps < 1:
-            raise ValueError(f"n_substeps must be >= 1, got {config.n_substeps}")
-        mj_model = mujoco.MjModel.from_xml_path(_XML)
-        mj_model.opt.iterations = config.solver_iterations
-        mj_model.opt.ls_iterations = config.ls_iterations
-        super().__init__(config, mj_model)
+        super().__init__(config, mujoco.MjModel.from_xml_path(_XML))
         self._dt_physics = float(self.mj_model.opt.timestep)
 
     @classmethod
