@@ -30,16 +30,10 @@ flags.DEFINE_integer("c_steps", 20, "control steps for the MuJoCo C reference")
 flags.DEFINE_integer("gym_steps", 200, "vector steps for gym-pusht")
 flags.DEFINE_integer("pixel_batch_limit", 16384, "largest batch timed for pixel observations")
 flags.DEFINE_bool("gym", True, "also time gym-pusht where it is importable")
+flags.DEFINE_string("env_config", "", "env overrides for every row, MuJoCo C included: "
+                    "'key=value;key=value', e.g. 'solver_iterations=2;ls_iterations=4'")
 flags.DEFINE_list("variants", [], "extra MJX rows at the largest batch, state obs: env overrides "
                   "as key=value;key=value (e.g. substep_unroll=10)")
-
-
-def _parse_overrides(text: str) -> dict:
-    out = {}
-    for item in filter(None, text.split(";")):
-        key, value = item.split("=")
-        out[key] = int(value) if value.lstrip("-").isdigit() else value
-    return out
 
 
 def action_range(env):
@@ -64,7 +58,7 @@ def time_mjx(obs_type: str, batch: int, steps: int, **overrides) -> float:
 
     import envs
 
-    env = envs.load(FLAGS.env, obs_type=obs_type, **overrides)
+    env = envs.load(FLAGS.env, obs_type=obs_type, **{**envs.parse_overrides(FLAGS.env, FLAGS.env_config), **overrides})
     low, high = action_range(env)
 
     def run(rng):
@@ -98,7 +92,7 @@ def time_mujoco_c(batch: int, control_steps: int) -> tuple[float, int]:
 
     import jax
 
-    env = envs.load(FLAGS.env)
+    env = envs.load(FLAGS.env, **envs.parse_overrides(FLAGS.env, FLAGS.env_config))
     model = env.mj_model
     nthread = os.cpu_count() or 1
     datas = [mujoco.MjData(model) for _ in range(nthread)]
@@ -156,9 +150,15 @@ def main(argv):
     del argv
     import jax
 
+    import envs
+
+    try:
+        envs.parse_overrides(FLAGS.env, FLAGS.env_config)
+    except ValueError as e:
+        raise app.UsageError(str(e))
     device = jax.devices()[0]
     print(f"# {FLAGS.env} env throughput on {device.platform}: {getattr(device, 'device_kind', '')}, "
-          f"{os.cpu_count()} CPU threads, jax {jax.__version__}")
+          f"{os.cpu_count()} CPU threads, jax {jax.__version__}, env_config {FLAGS.env_config or 'default'}")
     c_rate, nthread = time_mujoco_c(FLAGS.c_batch, FLAGS.c_steps)
     rows = [("mujoco_c", "state(bare)", FLAGS.c_batch, f"{nthread} threads", c_rate)]
     for obs_type in FLAGS.obs_types:
@@ -175,7 +175,7 @@ def main(argv):
     for variant in FLAGS.variants:
         b = max(map(int, FLAGS.batches))
         rows.append(("mjx", f"state {variant}", b, device.platform,
-                     time_mjx("state", b, FLAGS.steps, **_parse_overrides(variant))))
+                     time_mjx("state", b, FLAGS.steps, **envs.parse_overrides(FLAGS.env, variant))))
         print(f"  ... mjx {variant} batch {b}: {rows[-1][-1]:,.0f} control steps/s", flush=True)
     if FLAGS.gym and FLAGS.env == "pusht":
         g = time_gym_pusht(FLAGS.gym_steps)

@@ -71,6 +71,10 @@ class Env(abc.ABC):
             raise ValueError(f"unknown obs_type {config.obs_type!r} for {name}; valid: {list(self.obs_types)}")
         if config.n_substeps < 1:
             raise ValueError(f"n_substeps must be >= 1, got {config.n_substeps}")
+        if "timestep" in config:  # a coarser physics step, with fewer substeps per control step
+            if config.timestep <= 0:
+                raise ValueError(f"timestep must be > 0, got {config.timestep}")
+            mj_model.opt.timestep = config.timestep
         mj_model.opt.iterations = config.solver_iterations
         mj_model.opt.ls_iterations = config.ls_iterations
         self._config = config

@@ -19,6 +19,7 @@ flags.DEFINE_string("workdir", None, "output folder", required=True)
 flags.DEFINE_integer("seed", 0, "run seed; episode seeds derive from it")
 flags.DEFINE_integer("batch_size", 64, "episodes simulated at once")
 flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_length)")
+flags.DEFINE_string("env_config", "", "env config overrides 'key=value;key=value' (e.g. 'n_substeps=5;timestep=0.004')")
 flags.DEFINE_string("obs_type", "state", "observation stored with each step (Push-T: state, keypoints, pixels, pixels_agent_pos; ALOHA: state)")
 
 
@@ -32,7 +33,7 @@ def main(argv):
     if FLAGS.num_episodes < 1 or FLAGS.batch_size < 1:
         raise app.UsageError("--num_episodes and --batch_size must be >= 1")
     try:
-        env = envs.load(FLAGS.env, obs_type=FLAGS.obs_type)
+        env = envs.load(FLAGS.env, obs_type=FLAGS.obs_type, **envs.parse_overrides(FLAGS.env, FLAGS.env_config))
         expert = experts.make(FLAGS.env, env)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)

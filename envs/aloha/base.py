@@ -39,6 +39,7 @@ def unnormalize_gripper(command):
 def default_config() -> ml_collections.ConfigDict:
     config = ml_collections.ConfigDict()
     config.obs_type = "state"
+    config.timestep = 0.002  # physics step, s (ACT's)
     config.n_substeps = 10  # 2 ms physics steps per 20 ms control step
     config.episode_length = 400  # applied by envs.wrappers.EpisodeWrapper
     config.solver_iterations = 4
