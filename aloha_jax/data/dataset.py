@@ -1,0 +1,183 @@
+"""Training windows over stored demonstrations, and a seeded, jittable batch sampler on device.
+
+One training sample per stored step t of an episode [s, e) (the reference implementations'
+`SequenceSampler` with pad_before = obs_horizon - 1, pad_after = horizon - obs_horizon):
+    obs      steps t - obs_horizon + 1 .. t            (edge-padded with step s before the start)
+    action   steps t - obs_horizon + 1 .. + horizon - 1 (edge-padded with step e - 1 after the end)
+    action_is_pad  True where the action step lies beyond the episode's end (ACT masks its
+                   loss there; Diffusion Policy trains on the edge padding)
+ACT is obs_horizon 1 (actions t .. t + chunk - 1); Diffusion Policy obs_horizon 2, horizon 16.
+
+The sampler draws batch `step` from a permutation keyed by (seed, epoch), so batch k is a pure
+function of (seed, k): a resumed run sees exactly the data an uninterrupted one would.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from aloha_jax.data import demos, normalize
+
+STATS_FILE = "norm_stats.npz"
+
+
+def window_indices(episode_ends: np.ndarray, obs_horizon: int, horizon: int):
+    """Index arrays of every training window.
+
+    Returns obs_idx [N, obs_horizon] int32, act_idx [N, horizon] int32, act_pad [N, horizon] bool
+    (N = total steps), indices into the step arrays.
+    """
+    if obs_horizon < 1 or horizon < obs_horizon:
+        raise ValueError(f"need 1 <= obs_horizon <= horizon, got obs_horizon={obs_horizon}, horizon={horizon}")
+    ends = np.asarray(episode_ends, np.int64)
+    starts = np.concatenate([[0], ends[:-1]])
+    lengths = ends - starts
+    t = np.arange(ends[-1])
+    s = np.repeat(starts, lengths)[:, None]
+    e = np.repeat(ends, lengths)[:, None]
+    first = t[:, None] - obs_horizon + 1
+    obs_raw = first + np.arange(obs_horizon)[None]
+    act_raw = first + np.arange(horizon)[None]
+    obs_idx = np.clip(obs_raw, s, e - 1)
+    act_idx = np.clip(act_raw, s, e - 1)
+    return obs_idx.astype(np.int32), act_idx.astype(np.int32), act_raw > e - 1
+
+
+def obs_arrays(arrays: dict[str, np.ndarray]):
+    """The observation of a loaded dataset: the array `obs`, or a dict {key: obs.<key>}."""
+    if "obs" in arrays:
+        return arrays["obs"]
+    return {k[4:]: v for k, v in arrays.items() if k.startswith("obs.")}
+
+
+def load_normalizer(workdir: str, arrays: dict[str, np.ndarray], mode: str) -> normalize.Normalizer:
+    """The statistics stored beside demos.npz (`norm_stats_<mode>.npz`); fitted (and stored,
+    atomically) on first use, so every run on a dataset normalises it the same way."""
+    from aloha_jax import io
+
+    path = os.path.join(workdir, f"norm_stats_{mode}.npz")
+    if os.path.exists(path):
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                return normalize.Normalizer.from_arrays({k: f[k] for k in f.files})
+        except Exception as e:
+            raise ValueError(f"cannot read normalisation statistics {path}: {type(e).__name__}: {e}") from None
+    norm = normalize.fit(obs_arrays(arrays), arrays["action"], mode)
+    try:
+        io.write_npz(path, norm.to_arrays())
+    except OSError:  # a read-only dataset folder: use the fitted statistics without storing them
+        pass
+    return norm
+
+
+@struct.dataclass
+class Dataset:
+    """Stored steps on device plus their window indices: a pytree, passed to jitted functions as
+    an argument (closing over it would bake the whole dataset into the program as constants).
+
+    obs: array [N, ...] or dict of arrays; action [N, A]; phase [N] (zeros when not recorded);
+    obs_idx [M, obs_horizon], act_idx / act_pad [M, horizon] (M = N windows).
+    """
+
+    obs: Any
+    action: jax.Array
+    phase: jax.Array
+    obs_idx: jax.Array
+    act_idx: jax.Array
+    act_pad: jax.Array
+
+    @property
+    def num_windows(self) -> int:
+        return int(self.obs_idx.shape[0])
+
+    @property
+    def action_size(self) -> int:
+        return int(self.action.shape[-1])
+
+    def example(self) -> dict:
+        """One window, with a leading batch axis of 1 (for shape-driven `init`)."""
+        return self.gather(jnp.zeros((1,), jnp.int32))
+
+    def gather(self, idx: jax.Array) -> dict:
+        """Windows `idx` [B] -> batch {"obs": [B, obs_horizon, ...], "action": [B, horizon, A],
+        "action_is_pad": [B, horizon], "phase": [B, horizon]} (raw units; policies normalise)."""
+        oi, ai = self.obs_idx[idx], self.act_idx[idx]
+        return {
+            "obs": jax.tree.map(lambda a: a[oi], self.obs),
+            "action": self.action[ai],
+            "action_is_pad": self.act_pad[idx],
+            "phase": self.phase[ai],
+        }
+
+
+def load_meta(workdir: str) -> dict:
+    """DIR/meta.json of a generate_demos run ({} when absent)."""
+    path = os.path.join(workdir, "meta.json")
+    if not os.path.exists(path):
+        return {}
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except ValueError as e:
+        raise ValueError(f"cannot read {path}: {e}") from None
+
+
+def load(workdir: str, obs_horizon: int, horizon: int, norm_mode: str = "minmax",
+         max_episodes: int = 0) -> tuple[Dataset, normalize.Normalizer]:
+    """Loads DIR/demos.npz as training windows (first `max_episodes` episodes if > 0) and its
+    normalisation statistics; bad files raise ValueError naming the problem."""
+    arrays = demos.load(workdir)
+    ends = arrays["episode_ends"]
+    if max_episodes and max_episodes < len(ends):  # a prefix of the episodes (data-size studies)
+        n = int(ends[max_episodes - 1])
+        per_step = {k for k, v in arrays.items() if k not in ("episode_ends",) and len(v) == ends[-1]}
+        arrays = {k: (v[:n] if k in per_step else v) for k, v in arrays.items()}
+        arrays["episode_ends"] = ends = ends[:max_episodes]
+    if arrays["action"].ndim != 2:
+        raise ValueError(f"dataset {workdir}: 'action' must be [steps, action_size], got shape {arrays['action'].shape}")
+    norm = load_normalizer(workdir, arrays, norm_mode)
+    obs_idx, act_idx, act_pad = window_indices(ends, obs_horizon, horizon)
+    phase = arrays.get("phase", np.zeros(len(arrays["action"]), np.int32))
+    return Dataset(
+        obs=jax.tree.map(jnp.asarray, obs_arrays(arrays)),
+        action=jnp.asarray(arrays["action"], jnp.float32),
+        phase=jnp.asarray(phase, jnp.int32),
+        obs_idx=jnp.asarray(obs_idx), act_idx=jnp.asarray(act_idx), act_pad=jnp.asarray(act_pad),
+    ), norm
+
+
+def check_compatible(dataset: Dataset, env) -> None:
+    """Raises ValueError (one line) when the dataset's observations or actions do not fit `env`."""
+    want = env.observation_size
+    have = jax.tree.map(lambda a: tuple(a.shape[1:]), dataset.obs)
+    if isinstance(want, dict) != isinstance(have, dict) or (
+            not isinstance(want, dict) and (tuple(np.atleast_1d(want)) != have)) or (
+            isinstance(want, dict) and {k: tuple(np.atleast_1d(v)) for k, v in want.items()} != have):
+        raise ValueError(f"dataset observations have shape {have}, the env's are {want}")
+    if dataset.action_size != env.action_size:
+        raise ValueError(f"dataset actions have size {dataset.action_size}, the env's {env.action_size}")
+
+
+def make_sampler(dataset: Dataset, batch_size: int, seed: int) -> Callable[[Dataset, jax.Array], dict]:
+    """A jittable `batch(dataset, step) -> dict`: epoch = step // steps_per_epoch picks a permutation keyed
+    by (seed, epoch); the last partial batch of each epoch is dropped."""
+    m = dataset.num_windows
+    if batch_size > m:
+        raise ValueError(f"batch_size {batch_size} exceeds the dataset's {m} training windows")
+    per_epoch = m // batch_size
+    key = jax.random.PRNGKey(seed)
+
+    def batch(dataset, step):
+        epoch, i = step // per_epoch, step % per_epoch
+        perm = jax.random.permutation(jax.random.fold_in(key, epoch), m)
+        idx = jax.lax.dynamic_slice_in_dim(perm, i * batch_size, batch_size)
+        return dataset.gather(idx)
+
+    return batch

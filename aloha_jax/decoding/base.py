@@ -1,0 +1,72 @@
+"""The decoder interface and the open-loop / closed-loop decoders (see the package docstring)."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+
+SampleFn = Callable[[jax.Array, int], jax.Array]
+
+
+class Decoder:
+    """Base: subclasses set `replan_every` and implement init / plan / act."""
+
+    replan_every: int = 1
+
+    def init(self, action_size: int, chunk_size: int) -> Any:
+        raise NotImplementedError
+
+    def plan(self, dec_state, sample_fn: SampleFn, rng: jax.Array):
+        raise NotImplementedError
+
+    def act(self, dec_state) -> tuple[jax.Array, Any]:
+        raise NotImplementedError
+
+    def step(self, dec_state, sample_fn: SampleFn, rng: jax.Array, t: jax.Array):
+        """DESIGN.md's one-call form for a single episode at step t: plan if due, then act."""
+        dec_state = jax.lax.cond(t % self.replan_every == 0,
+                                 lambda s: self.plan(s, sample_fn, rng), lambda s: s, dec_state)
+        return self.act(dec_state)
+
+
+@dataclasses.dataclass(frozen=True)
+class OpenLoop(Decoder):
+    """Executes the first `action_horizon` actions of a chunk, then samples a new one
+    (`action_horizon` 1 is vanilla closed loop: a fresh sample every step)."""
+
+    action_horizon: int
+
+    def __post_init__(self):
+        if self.action_horizon < 1:
+            raise ValueError(f"action_horizon must be >= 1, got {self.action_horizon}")
+
+    @property
+    def replan_every(self) -> int:
+        return self.action_horizon
+
+    def init(self, action_size, chunk_size):
+        if self.action_horizon > chunk_size:
+            raise ValueError(f"action_horizon {self.action_horizon} exceeds the policy's chunk of {chunk_size}")
+        return {"chunk": jnp.zeros((chunk_size, action_size)), "i": jnp.zeros((), jnp.int32)}
+
+    def plan(self, dec_state, sample_fn, rng):
+        return {"chunk": sample_fn(rng, 1)[0], "i": jnp.zeros((), jnp.int32)}
+
+    def act(self, dec_state):
+        action = dec_state["chunk"][dec_state["i"]]
+        return action, {"chunk": dec_state["chunk"], "i": dec_state["i"] + 1}
+
+
+NAMES = ("open_loop", "closed_loop")
+
+
+def make(name: str, policy, **kwargs) -> Decoder:
+    """A decoder by name for `policy` (defaults from the policy's config)."""
+    if name == "open_loop":
+        return OpenLoop(int(kwargs.get("action_horizon", policy.action_horizon)))
+    if name == "closed_loop":
+        return OpenLoop(1)
+    raise ValueError(f"unknown decoder {name!r}; valid: {list(NAMES)}")

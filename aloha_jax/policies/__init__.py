@@ -1,0 +1,33 @@
+"""Policies behind one interface (see `aloha_jax.policies.base`); `make(config, ...)` builds the
+one `config.name` names."""
+
+from __future__ import annotations
+
+import ml_collections
+
+from aloha_jax.policies import act, diffusion
+from aloha_jax.policies.base import Policy
+
+_POLICIES = {"act": (act.ACTPolicy, act.default_config), "diffusion": (diffusion.DiffusionPolicy, diffusion.default_config)}
+NAMES = tuple(sorted(_POLICIES))
+
+
+def default_config(name: str) -> ml_collections.ConfigDict:
+    if name not in _POLICIES:
+        raise ValueError(f"unknown policy {name!r}; valid: {list(NAMES)}")
+    return _POLICIES[name][1]()
+
+
+def make(config: ml_collections.ConfigDict, normalizer, action_size: int) -> Policy:
+    """config: a policy config (`default_config(name)` with overrides); unknown keys raise."""
+    name = config.get("name")
+    defaults = default_config(name)
+    unknown = sorted(set(config.keys()) - set(defaults.keys()))
+    if unknown:
+        raise ValueError(f"unknown {name} policy config key(s) {unknown}; valid: {sorted(defaults.keys())}")
+    merged = ml_collections.ConfigDict(defaults.to_dict())
+    merged.update(config.to_dict())
+    return _POLICIES[name][0](merged, normalizer, action_size)
+
+
+__all__ = ["NAMES", "Policy", "default_config", "make"]

@@ -1,0 +1,92 @@
+"""What every policy shares: the interface the trainer and the decoders use, and the mapping of an
+observation pytree to network inputs.
+
+    policy.init(rng, batch) -> params
+    policy.loss(params, batch, rng, train=True) -> (scalar, metrics)
+    policy.sample_chunk(params, obs_history, rng, num_samples) -> [num_samples, chunk_size, A]
+
+`batch` is what `aloha_jax.data.dataset` yields, in raw units: obs leaves [B, obs_horizon, ...],
+action [B, horizon, A], action_is_pad [B, horizon]. `obs_history` is one episode's last
+`obs_horizon` observations (leaves [obs_horizon, ...]); the returned chunk starts at the current
+step and is in the env's action units. Normalisation happens inside the policy, so nothing
+outside it needs the statistics.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+
+from aloha_jax.data.normalize import Normalizer
+
+DTYPES = {"float32": jnp.float32, "bfloat16": jnp.bfloat16}
+
+
+def dtype_of(name: str):
+    if name not in DTYPES:
+        raise ValueError(f"unknown dtype {name!r}; valid: {sorted(DTYPES)}")
+    return DTYPES[name]
+
+
+def is_image(x) -> bool:
+    """uint8 leaves with a trailing [H, W, 3] are camera images."""
+    return x.dtype == jnp.uint8 and x.ndim >= 3 and x.shape[-1] == 3
+
+
+def split_obs(normalizer: Normalizer, obs: Any) -> tuple[dict, jax.Array | None]:
+    """Normalised observation -> ({camera key: images [..., H, W, 3] in [-1, 1]}, state [..., D] or None).
+
+    Non-image leaves are concatenated (sorted by key) into one state vector.
+    """
+    norm = normalizer.normalize_obs(obs)
+    if not isinstance(obs, Mapping):
+        return {}, norm
+    images = {k: norm[k] for k in sorted(obs) if is_image(obs[k])}
+    rest = [norm[k] for k in sorted(obs) if not is_image(obs[k])]
+    return images, (jnp.concatenate(rest, axis=-1) if rest else None)
+
+
+class Policy:
+    """Base of ACT, Diffusion and Adaptive policies (see module docstring)."""
+
+    def __init__(self, config: ml_collections.ConfigDict, normalizer: Normalizer, action_size: int):
+        self.config = config
+        self.normalizer = normalizer
+        self.action_size = int(action_size)
+
+    @property
+    def obs_horizon(self) -> int:
+        return int(self.config.obs_horizon)
+
+    @property
+    def horizon(self) -> int:
+        """Actions per training window (the network's prediction length)."""
+        return int(self.config.horizon)
+
+    @property
+    def chunk_size(self) -> int:
+        """Actions `sample_chunk` returns: the prediction from the current step on."""
+        return self.horizon - self.obs_horizon + 1
+
+    @property
+    def action_horizon(self) -> int:
+        """Actions an open-loop decoder executes before replanning."""
+        return int(self.config.get("action_horizon", self.chunk_size))
+
+    def check_batch(self, batch: Mapping) -> None:
+        """Shape check at trace time; raises ValueError naming the mismatch."""
+        a = batch["action"]
+        if a.ndim != 3 or a.shape[1:] != (self.horizon, self.action_size):
+            raise ValueError(f"batch['action'] must be [B, {self.horizon}, {self.action_size}], got {a.shape}")
+        for leaf in jax.tree.leaves(batch["obs"]):
+            if leaf.ndim < 3 or leaf.shape[1] != self.obs_horizon:
+                raise ValueError(f"batch['obs'] leaves must be [B, {self.obs_horizon}, ...], got {leaf.shape}")
+
+    def _add_batch(self, obs_history):
+        for leaf in jax.tree.leaves(obs_history):
+            if leaf.shape[0] != self.obs_horizon:
+                raise ValueError(f"obs_history leaves must be [{self.obs_horizon}, ...], got {leaf.shape}")
+        return jax.tree.map(lambda x: x[None], obs_history)

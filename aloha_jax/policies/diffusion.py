@@ -1,0 +1,145 @@
+"""Diffusion Policy (Chi et al. 2023), CNN variant: a conditional 1-D U-Net denoises a
+`horizon`-step action sequence, FiLM-conditioned on the last `obs_horizon` observations
+(state vectors, keypoints, or camera images through ResNet-18 + spatial softmax).
+
+Training: DDPM with `num_train_steps` (100) steps and the squared-cosine schedule, epsilon
+prediction, MSE. Sampling runs the reverse process in `lax.scan`, by DDPM (all steps) or DDIM
+(`num_inference_steps` of them); its initial noise and noise scale are arguments, so decoders can
+warm-start it or lower its variance.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import ml_collections
+
+from aloha_jax.policies import schedule
+from aloha_jax.policies.base import Policy, dtype_of, split_obs
+from aloha_jax.policies.nets.resnet import ResNet18, SpatialSoftmax
+from aloha_jax.policies.nets.unet1d import ConditionalUnet1D
+
+SAMPLERS = ("ddpm", "ddim")
+
+
+def default_config() -> ml_collections.ConfigDict:
+    c = ml_collections.ConfigDict()
+    c.name = "diffusion"
+    c.obs_horizon = 2
+    c.horizon = 16
+    c.action_horizon = 8
+    c.down_dims = (256, 512, 1024)
+    c.step_embed_dim = 256
+    c.kernel = 5
+    c.groups = 8
+    c.keypoints = 32  # spatial-softmax keypoints per camera (image observations)
+    c.num_train_steps = 100
+    c.sampler = "ddpm"
+    c.num_inference_steps = 100
+    c.clip_sample = True
+    c.dtype = "float32"
+    c.norm_mode = "minmax"
+    return c
+
+
+class _Net(nn.Module):
+    action_size: int
+    down_dims: Sequence[int]
+    step_embed_dim: int
+    kernel: int
+    groups: int
+    keypoints: int
+    dtype: jnp.dtype
+
+    def setup(self):
+        self.unet = ConditionalUnet1D(self.action_size, tuple(self.down_dims), self.step_embed_dim,
+                                      self.kernel, self.groups, self.dtype)
+        self.backbone = ResNet18(self.dtype)  # one per policy, shared by cameras and time steps
+        self.softmax = SpatialSoftmax(self.keypoints)
+
+    def encode(self, images: dict, state):
+        """images {key: [B, To, H, W, 3]}, state [B, To, D] or None -> cond [B, C]."""
+        parts = []
+        for key in sorted(images):
+            x = images[key]
+            b, to = x.shape[:2]
+            feat = self.softmax(self.backbone(x.reshape((b * to,) + x.shape[2:])))
+            parts.append(feat.reshape(b, to * feat.shape[-1]))
+        if state is not None:
+            parts.append(state.reshape(state.shape[0], -1))
+        return jnp.concatenate(parts, axis=-1)
+
+    def denoise(self, x, t, cond):
+        return self.unet(x, t, cond)
+
+    def __call__(self, x, t, images, state):
+        return self.denoise(x, t, self.encode(images, state))
+
+
+class DiffusionPolicy(Policy):
+    def __init__(self, config, normalizer, action_size):
+        super().__init__(config, normalizer, action_size)
+        if config.sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {config.sampler!r}; valid: {list(SAMPLERS)}")
+        if config.horizon % (2 ** (len(config.down_dims) - 1)):
+            raise ValueError(f"horizon {config.horizon} must be divisible by 2**(len(down_dims)-1)")
+        self.net = _Net(self.action_size, tuple(config.down_dims), config.step_embed_dim, config.kernel,
+                        config.groups, config.keypoints, dtype_of(config.dtype))
+        self.ac = schedule.alphas_cumprod(config.num_train_steps)
+
+    def init(self, rng, batch):
+        self.check_batch(batch)
+        images, state = split_obs(self.normalizer, batch["obs"])
+        x = jnp.zeros(batch["action"].shape, jnp.float32)
+        return self.net.init(rng, x, jnp.zeros(x.shape[0], jnp.int32), images, state)
+
+    def loss(self, params, batch, rng, train: bool = True):
+        self.check_batch(batch)
+        images, state = split_obs(self.normalizer, batch["obs"])
+        x0 = self.normalizer.normalize("action", batch["action"])
+        k_noise, k_t = jax.random.split(rng)
+        noise = jax.random.normal(k_noise, x0.shape)
+        t = jax.random.randint(k_t, (x0.shape[0],), 0, self.config.num_train_steps)
+        pred = self.net.apply(params, schedule.add_noise(self.ac, x0, noise, t), t, images, state)
+        mse = jnp.mean(jnp.square(pred.astype(jnp.float32) - noise))
+        return mse, {"loss": mse, "mse": mse}
+
+    def timesteps(self):
+        """The reverse-process steps, descending (DDIM: evenly spaced as diffusers' "leading")."""
+        n, k = self.config.num_train_steps, self.config.num_inference_steps
+        if self.config.sampler == "ddpm":
+            return jnp.arange(n - 1, -1, -1)
+        return jnp.arange(k - 1, -1, -1) * (n // k)
+
+    def sample_chunk(self, params, obs_history, rng, num_samples: int, init_noise=None, noise_scale=1.0):
+        """obs_history leaves [obs_horizon, ...] -> actions [num_samples, chunk_size, A].
+
+        init_noise: [num_samples, horizon, A] starting sample x_T in normalised action units
+        (default: noise_scale * N(0, I)); noise_scale also scales the DDPM step noise.
+        """
+        images, state = split_obs(self.normalizer, self._add_batch(obs_history))
+        cond = self.net.apply(params, images, state, method=_Net.encode)
+        cond = jnp.broadcast_to(cond, (num_samples,) + cond.shape[1:])
+        shape = (num_samples, self.horizon, self.action_size)
+        k0, k_steps = jax.random.split(rng)
+        x = noise_scale * jax.random.normal(k0, shape) if init_noise is None else init_noise
+        ts = self.timesteps()
+        stride = self.config.num_train_steps // self.config.num_inference_steps
+        clip = bool(self.config.clip_sample)
+
+        def body(x, inp):
+            t, key = inp
+            eps = self.net.apply(params, x, jnp.full((num_samples,), t), cond, method=_Net.denoise)
+            eps = eps.astype(jnp.float32)
+            if self.config.sampler == "ddpm":
+                x = schedule.ddpm_step(self.ac, x, eps, t, noise_scale * jax.random.normal(key, shape), clip)
+            else:
+                x = schedule.ddim_step(self.ac, x, eps, t, t - stride, clip)
+            return x, None
+
+        x, _ = jax.lax.scan(body, x, (ts, jax.random.split(k_steps, len(ts))))
+        actions = self.normalizer.unnormalize("action", x)
+        return actions[:, self.obs_horizon - 1:]

@@ -1,0 +1,115 @@
+"""DETR-style transformer layers (post-norm, as ACT's `detr` code: normalize_before=False) and
+sinusoidal position embeddings.
+
+Shapes: tokens [B, L, d]; positional embeddings [L, d] (or [B, L, d]) are added to queries and
+keys at every layer, as DETR does, never to the values.
+"""
+
+from __future__ import annotations
+
+import flax.linen as nn
+import jax.numpy as jnp
+import numpy as np
+
+
+def sinusoidal(length: int, dim: int) -> np.ndarray:
+    """[length, dim] float32 sine/cosine position table (Vaswani et al.)."""
+    pos = np.arange(length)[:, None]
+    i = np.arange(dim // 2)[None]
+    angle = pos / (10000 ** (2 * i / dim))
+    out = np.zeros((length, dim), np.float32)
+    out[:, 0::2], out[:, 1::2] = np.sin(angle), np.cos(angle)
+    return out
+
+
+def sinusoidal_2d(h: int, w: int, dim: int) -> np.ndarray:
+    """[h * w, dim] table for a feature map: half the channels encode y, half x (DETR's sine)."""
+    half = dim // 2
+    y = np.repeat(sinusoidal(h, half), w, axis=0)
+    x = np.tile(sinusoidal(w, half), (h, 1))
+    return np.concatenate([y, x], axis=-1)
+
+
+class _FF(nn.Module):
+    dim: int
+    ff_dim: int
+    dropout: float
+    dtype: jnp.dtype
+
+    @nn.compact
+    def __call__(self, x, train):
+        y = nn.Dense(self.ff_dim, dtype=self.dtype)(x)
+        y = nn.Dropout(self.dropout, deterministic=not train)(nn.relu(y))
+        return nn.Dense(self.dim, dtype=self.dtype)(y)
+
+
+class EncoderLayer(nn.Module):
+    dim: int
+    heads: int
+    ff_dim: int
+    dropout: float = 0.1
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x, pos, train: bool = False, mask=None):
+        drop = nn.Dropout(self.dropout, deterministic=not train)
+        q = x + pos
+        y = nn.MultiHeadDotProductAttention(self.heads, dtype=self.dtype, dropout_rate=self.dropout,
+                                            deterministic=not train)(q, q, x, mask=mask)
+        x = nn.LayerNorm(dtype=self.dtype)(x + drop(y))
+        y = _FF(self.dim, self.ff_dim, self.dropout, self.dtype)(x, train)
+        return nn.LayerNorm(dtype=self.dtype)(x + drop(y))
+
+
+class DecoderLayer(nn.Module):
+    dim: int
+    heads: int
+    ff_dim: int
+    dropout: float = 0.1
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x, memory, query_pos, memory_pos, train: bool = False):
+        drop = nn.Dropout(self.dropout, deterministic=not train)
+        attn = lambda: nn.MultiHeadDotProductAttention(self.heads, dtype=self.dtype, dropout_rate=self.dropout,
+                                                       deterministic=not train)
+        q = x + query_pos
+        x = nn.LayerNorm(dtype=self.dtype)(x + drop(attn()(q, q, x)))
+        x = nn.LayerNorm(dtype=self.dtype)(x + drop(attn()(x + query_pos, memory + memory_pos, memory)))
+        y = _FF(self.dim, self.ff_dim, self.dropout, self.dtype)(x, train)
+        return nn.LayerNorm(dtype=self.dtype)(x + drop(y))
+
+
+class Encoder(nn.Module):
+    layers: int
+    dim: int
+    heads: int
+    ff_dim: int
+    dropout: float = 0.1
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x, pos, train: bool = False, key_valid=None):
+        """key_valid: optional [B, L] bool, False for padding tokens no query may attend to."""
+        mask = None if key_valid is None else key_valid[:, None, None, :]
+        for _ in range(self.layers):
+            x = EncoderLayer(self.dim, self.heads, self.ff_dim, self.dropout, self.dtype)(x, pos, train, mask)
+        return x
+
+
+class Decoder(nn.Module):
+    """DETR's decoder, which applies a final LayerNorm to its output."""
+
+    layers: int
+    dim: int
+    heads: int
+    ff_dim: int
+    dropout: float = 0.1
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x, memory, query_pos, memory_pos, train: bool = False):
+        for _ in range(self.layers):
+            x = DecoderLayer(self.dim, self.heads, self.ff_dim, self.dropout, self.dtype)(
+                x, memory, query_pos, memory_pos, train)
+        return nn.LayerNorm(dtype=self.dtype)(x)

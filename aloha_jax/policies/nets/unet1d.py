@@ -1,0 +1,92 @@
+"""Chi et al.'s conditional 1-D temporal U-Net (Diffusion Policy, `ConditionalUnet1D`), in Flax.
+
+x [B, T, A] noisy action sequence, t [B] diffusion step, cond [B, C] global conditioning (the
+flattened observation features) -> [B, T, A]. Every residual block is FiLM-conditioned on
+[step embedding, cond]: a linear map gives a per-channel scale and bias.
+T must be divisible by 2 ** (len(down_dims) - 1).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import flax.linen as nn
+import jax.numpy as jnp
+
+from aloha_jax.policies.nets.transformer import sinusoidal  # noqa: F401  (same table family)
+
+
+def mish(x):
+    return x * jnp.tanh(nn.softplus(x))
+
+
+def step_embedding(t, dim: int):
+    """Diffusion Policy's SinusoidalPosEmb: [B] -> [B, dim] (sin half, then cos half)."""
+    half = dim // 2
+    freqs = jnp.exp(-jnp.log(10000.0) * jnp.arange(half) / (half - 1))
+    angle = t.astype(jnp.float32)[:, None] * freqs[None]
+    return jnp.concatenate([jnp.sin(angle), jnp.cos(angle)], axis=-1)
+
+
+class Conv1dBlock(nn.Module):
+    channels: int
+    kernel: int
+    groups: int
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x):
+        x = nn.Conv(self.channels, (self.kernel,), padding=self.kernel // 2, dtype=self.dtype)(x)
+        return mish(nn.GroupNorm(self.groups, dtype=self.dtype)(x))
+
+
+class CondResBlock(nn.Module):
+    channels: int
+    kernel: int
+    groups: int
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x, cond):
+        y = Conv1dBlock(self.channels, self.kernel, self.groups, self.dtype)(x)
+        film = nn.Dense(2 * self.channels, dtype=self.dtype)(mish(cond))[:, None, :]
+        scale, bias = jnp.split(film, 2, axis=-1)
+        y = scale * y + bias
+        y = Conv1dBlock(self.channels, self.kernel, self.groups, self.dtype)(y)
+        if x.shape[-1] != self.channels:
+            x = nn.Conv(self.channels, (1,), dtype=self.dtype)(x)
+        return x + y
+
+
+class ConditionalUnet1D(nn.Module):
+    action_size: int
+    down_dims: Sequence[int] = (256, 512, 1024)
+    step_embed_dim: int = 256
+    kernel: int = 5
+    groups: int = 8
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x, t, cond):
+        emb = step_embedding(t, self.step_embed_dim)
+        emb = nn.Dense(4 * self.step_embed_dim, dtype=self.dtype)(emb)
+        emb = nn.Dense(self.step_embed_dim, dtype=self.dtype)(mish(emb))
+        cond = jnp.concatenate([emb, cond.astype(emb.dtype)], axis=-1)
+        block = lambda c: CondResBlock(c, self.kernel, self.groups, self.dtype)
+        x = x.astype(self.dtype)
+        skips = []
+        for i, c in enumerate(self.down_dims):
+            x = block(c)(x, cond)
+            x = block(c)(x, cond)
+            skips.append(x)
+            if i < len(self.down_dims) - 1:
+                x = nn.Conv(c, (3,), strides=(2,), padding=1, dtype=self.dtype)(x)
+        for _ in range(2):
+            x = block(self.down_dims[-1])(x, cond)
+        for i, c in enumerate(reversed(self.down_dims[:-1])):
+            x = jnp.concatenate([x, skips[-1 - i]], axis=-1)
+            x = block(c)(x, cond)
+            x = block(c)(x, cond)
+            x = nn.ConvTranspose(c, (4,), strides=(2,), padding="SAME", dtype=self.dtype)(x)
+        x = Conv1dBlock(self.down_dims[0], self.kernel, self.groups, self.dtype)(x)
+        return nn.Conv(self.action_size, (1,), dtype=jnp.float32)(x)

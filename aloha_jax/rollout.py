@@ -1,0 +1,117 @@
+"""The fused episode loop: decoder -> (noise model) -> env.step for E episodes in one jit.
+
+`lax.scan` runs over the T control steps; inside, every per-episode function is vmapped over the
+episode axis, which callers shard over devices by placing the episode keys with a
+`NamedSharding(mesh, P("batch"))`. Sampling is a `lax.cond` on the shared step counter
+(`t % decoder.replan_every == 0`), so an open-loop decoder runs the policy once per chunk.
+
+Episodes whose env says `done` (Push-T: solved; any task: physics NaN) stop changing: their
+state is frozen by a select, so their outcome is the one they reached.
+
+Outputs per episode: success (ever solved), max_reward, max of every env metric (e.g. coverage,
+stage), steps_to_success (T when never), nan (physics blew up: a failure, counted), and with
+`record=True` the executed actions [T, A] and the env's `state_vector` [T, S].
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+
+
+def _where(mask, new, old):
+    """Per-episode select over pytrees whose leaves have a leading episode axis."""
+    def sel(n, o):
+        m = mask.reshape(mask.shape + (1,) * (n.ndim - 1))
+        return jnp.where(m, n, o)
+    return jax.tree.map(sel, new, old)
+
+
+def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool = False) -> Callable:
+    """Returns `run(params, keys [E, 2], noise_level) -> dict of [E] (and [E, T, ...]) arrays`.
+
+    env: an `envs` task (unbatched contract); policy: `aloha_jax.policies` Policy; decoder: an
+    `aloha_jax.decoding` Decoder; noise: optional `envs.noise.ActionNoise` (its level is the
+    traced `noise_level` argument, so one compiled rollout serves a whole noise sweep).
+    """
+    to = policy.obs_horizon
+    a_size = env.action_size
+
+    def run(params, keys, noise_level=0.0):
+        e = keys.shape[0]
+        k_reset, k_dec, k_noise, k_loop = (jax.vmap(lambda k, i=i: jax.random.fold_in(k, i))(keys)
+                                           for i in range(4))
+        state = jax.vmap(env.reset)(k_reset)
+        hist = jax.tree.map(lambda o: jnp.repeat(o[:, None], to, axis=1), state.obs)
+        dec = jax.vmap(lambda _: decoder.init(a_size, policy.chunk_size))(jnp.arange(e))
+        ns = jax.vmap(lambda k: noise.init(k, a_size))(k_noise) if noise is not None else None
+        zero = jnp.zeros((e,), jnp.float32)
+        acc = {
+            "success": zero, "max_reward": jnp.full((e,), -jnp.inf), "nan": zero,
+            "steps_to_success": jnp.full((e,), num_steps, jnp.int32),
+            "metrics": jax.tree.map(lambda m: jnp.full((e,), -jnp.inf), state.metrics),
+        }
+
+        def body(carry, t):
+            state, hist, dec, ns, acc = carry
+            step_keys = jax.vmap(lambda k: jax.random.fold_in(k, t))(k_loop)
+
+            def plan(dec):
+                def one(d, h, k):
+                    return decoder.plan(d, lambda rng, n: policy.sample_chunk(params, h, rng, n), k)
+                return jax.vmap(one)(dec, hist, step_keys)
+
+            dec = jax.lax.cond(t % decoder.replan_every == 0, plan, lambda d: d, dec)
+            action, dec = jax.vmap(decoder.act)(dec)
+            executed = action
+            if noise is not None:
+                executed, ns = jax.vmap(lambda s, a: noise.apply(s, a, noise_level))(ns, action)
+            new = jax.vmap(env.step)(state, executed)
+            live = state.done < 0.5  # finished episodes keep their final state
+            state = _where(live, new, state)
+            hist = jax.tree.map(lambda h, o: jnp.concatenate([h[:, 1:], o[:, None]], axis=1), hist, state.obs)
+            solved = state.metrics["success"] > 0.5
+            acc = {
+                "success": jnp.maximum(acc["success"], solved.astype(jnp.float32)),
+                "max_reward": jnp.maximum(acc["max_reward"], state.reward),
+                "nan": jnp.maximum(acc["nan"], state.metrics.get("nan", zero)),
+                "steps_to_success": jnp.where(solved & (acc["success"] < 0.5), t + 1, acc["steps_to_success"]),
+                "metrics": jax.tree.map(jnp.maximum, acc["metrics"], state.metrics),
+            }
+            out = None
+            if record:
+                out = {"action": executed, "state": jax.vmap(env.state_vector)(state.data)}
+            return (state, hist, dec, ns, acc), out
+
+        (state, _, _, _, acc), traj = jax.lax.scan(body, (state, hist, dec, ns, acc), jnp.arange(num_steps))
+        result = {k: v for k, v in acc.items() if k != "metrics"}
+        result.update({f"max_{k}": v for k, v in acc["metrics"].items() if k not in ("success", "nan")})
+        # A NaN episode is a failure whatever its metrics said before.
+        result["success"] = jnp.where(result["nan"] > 0, 0.0, result["success"])
+        if record:
+            result.update({k: jnp.swapaxes(v, 0, 1) for k, v in traj.items()})
+        return result
+
+    return run
+
+
+def summarize(result: dict[str, Any]) -> dict:
+    """Per-episode arrays -> success rate with its Wilson 95% interval, means of the max metrics."""
+    import numpy as np
+
+    from aloha_jax import stats
+
+    r = jax.device_get(result)
+    n = int(len(r["success"]))
+    k = int(np.sum(r["success"] > 0.5))
+    lo, hi = stats.wilson_interval(k, n)
+    out = {"episodes": n, "successes": k, "success_rate": k / n, "success_ci95": [lo, hi],
+           "nan_episodes": int(np.sum(r["nan"] > 0))}
+    for key, v in r.items():
+        if key.startswith("max_") and np.ndim(v) == 1:
+            out[f"mean_{key}"] = float(np.mean(v))
+    solved = r["success"] > 0.5
+    out["mean_steps_to_success"] = float(np.mean(r["steps_to_success"][solved])) if k else None
+    return out

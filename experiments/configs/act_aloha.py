@@ -1,0 +1,44 @@
+"""ACT on the ALOHA tasks (state observations: qpos, qvel, object pose).
+
+    --config=experiments/configs/act_aloha.py:transfer_cube     (or insertion, transport_place)
+    --config=experiments/configs/act_aloha.py:transfer_cube,runlocal
+Paper defaults (d 512, 8 heads, FF 3200, 4 + 7 layers, latent 32, kl 10, chunk 100, lr 1e-5,
+batch 8) except where noted.
+"""
+
+from experiments.configs import common
+
+TASKS = {"transfer_cube", "insertion", "transport_place"}
+
+
+def get_config(arg: str = "transfer_cube"):
+    opts = common.parse(arg, TASKS | {"runlocal"})
+    tasks = opts & TASKS
+    if len(tasks) != 1:
+        raise ValueError(f"name exactly one task of {sorted(TASKS)}, got {sorted(tasks)}")
+    task = tasks.pop()
+    c = common.base(f"aloha_{task}", "state", f"workdir/demos/aloha_{task}", "act")
+    t = c.train
+    t.batch_size = 64  # the paper's 8 under-uses a GPU; lr scaled with it (1e-5 x 8)
+    t.lr = 8e-5
+    t.weight_decay = 1e-4
+    t.warmup_steps = 500
+    t.grad_clip = 10.0
+    t.ema_decay = 0.0  # ACT evaluates the raw weights
+    t.num_steps = 20_000
+    t.ckpt_every = 2000
+    t.log_every = 200
+    t.steps_per_call = 20
+    c.eval.weights = "params"
+    c.eval.episodes = 100
+    if "runlocal" in opts:
+        c.dataset = f"workdir/demos/aloha_{task}_small"
+        p = c.policy
+        p.d_model, p.ff_dim, p.heads = 64, 128, 4
+        p.enc_layers, p.dec_layers, p.cvae_layers = 1, 1, 1
+        p.horizon = p.action_horizon = 20
+        t.batch_size, t.num_steps, t.warmup_steps = 16, 100, 10
+        t.ckpt_every, t.log_every, t.steps_per_call = 50, 10, 10
+        c.eval.episodes = c.eval.batch_size = 4
+        c.eval.max_steps = 100
+    return c
