@@ -87,7 +87,8 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
 
         (state, _, _, _, acc), traj = jax.lax.scan(body, (state, hist, dec, ns, acc), jnp.arange(num_steps))
         result = {k: v for k, v in acc.items() if k != "metrics"}
-        result.update({f"max_{k}": v for k, v in acc["metrics"].items() if k not in ("success", "nan")})
+        result.update({f"max_{k}": v for k, v in acc["metrics"].items()
+                       if k not in ("success", "nan") and f"max_{k}" not in result and not k.startswith("max_")})
         # A NaN episode is a failure whatever its metrics said before.
         result["success"] = jnp.where(result["nan"] > 0, 0.0, result["success"])
         if record:

@@ -73,7 +73,9 @@ def load(workdir: str, weights: str = "ema", step: int | None = None):
     ckpt_dir = os.path.join(os.path.abspath(workdir), "checkpoints")
     if not os.path.isdir(ckpt_dir):
         raise ValueError(f"no checkpoints in {workdir} ({ckpt_dir} is missing)")
-    mgr = ocp.CheckpointManager(ckpt_dir, options=ocp.CheckpointManagerOptions(read_only=True, create=False))
+    from aloha_jax.train import open_manager
+
+    mgr = open_manager(ckpt_dir, ocp.CheckpointManagerOptions(read_only=True, create=False))
     try:
         steps = mgr.all_steps()
         if not steps:

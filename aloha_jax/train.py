@@ -49,6 +49,7 @@ def default_config() -> ml_collections.ConfigDict:
     c.keep = 3  # most recent checkpoints kept, besides the best by `best_metric`
     c.best_metric = "loss"  # minimised; a metric the policy's loss returns
     c.async_checkpoints = True
+    c.max_seconds = 0.0  # > 0: stop (with a checkpoint) after this much training wall time, e.g. a lease
     return c
 
 
@@ -128,7 +129,7 @@ class Trainer:
             ema = jax.tree.map(lambda e, p: d * e + (1 - d) * p, state.ema_params, params)
         else:
             ema = params
-        metrics = dict(metrics, grad_norm=optax.global_norm(grads), lr=self.schedule(state.step))
+        metrics = dict(metrics, grad_norm=optax.tree.norm(grads), lr=self.schedule(state.step))
         return TrainState(state.step + 1, params, ema, opt_state), metrics
 
     def _updates(self, state: TrainState, data) -> tuple[TrainState, dict]:
@@ -151,7 +152,7 @@ class Trainer:
         options = ocp.CheckpointManagerOptions(
             preservation_policy=policy, best_fn=lambda m: m[c.best_metric], best_mode="min",
             enable_async_checkpointing=bool(c.async_checkpoints), read_only=read_only, create=not read_only)
-        return ocp.CheckpointManager(os.path.join(os.path.abspath(workdir), "checkpoints"), options=options)
+        return open_manager(os.path.join(os.path.abspath(workdir), "checkpoints"), options)
 
     def run(self, workdir: str, meta: dict, progress: bool = True, stop_after: int | None = None) -> TrainState:
         """Trains to config.num_steps, resuming from the latest checkpoint in workdir if any.
@@ -173,6 +174,7 @@ class Trainer:
 
             bar = tqdm(total=c.num_steps, initial=start, unit="step", desc="train")
         t0, last = time.perf_counter(), start
+        t_start = t0
         try:
             while int(state.step) < c.num_steps:
                 state, metrics = self.update(state)
@@ -188,7 +190,8 @@ class Trainer:
                         bar.update(step - bar.n)
                         bar.set_postfix(loss=f"{metrics['loss']:.4f}", steps_s=f"{metrics['steps_per_s']:.1f}")
                     last_metric = metrics[c.best_metric]
-                stopping = stop_after is not None and step - start >= stop_after
+                stopping = (stop_after is not None and step - start >= stop_after) or (
+                    c.max_seconds > 0 and time.perf_counter() - t_start > c.max_seconds)
                 if step % c.ckpt_every == 0 or step == c.num_steps or stopping:
                     if step % c.log_every and step != c.num_steps:  # metric of this very call
                         last_metric = float(metrics[c.best_metric])
@@ -232,6 +235,17 @@ class _Writer:
 
 def _metrics_writer(workdir):
     return _Writer(workdir)
+
+
+def open_manager(directory: str, options: ocp.CheckpointManagerOptions) -> ocp.CheckpointManager:
+    """An orbax CheckpointManager; unreadable checkpoint metadata raises a one-line ValueError."""
+    try:
+        mgr = ocp.CheckpointManager(directory, options=options)
+        mgr.all_steps()
+        return mgr
+    except Exception as e:
+        raise ValueError(f"cannot open checkpoints in {directory}: {type(e).__name__}: "
+                         f"{str(e).splitlines()[0][:200] if str(e) else ''}") from None
 
 
 def restore(mgr: ocp.CheckpointManager, target: TrainState, step: int) -> TrainState:

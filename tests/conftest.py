@@ -39,3 +39,18 @@ def gym_pusht():
     import gymnasium as gym
 
     return gym.make("gym_pusht/PushT-v0", obs_type="state")
+
+
+@pytest.fixture(scope="session")
+def pusht_demo_dir(tmp_path_factory):
+    """A small real Push-T dataset (6 expert episodes, state observations) written by the library."""
+    from aloha_jax import experts
+    from aloha_jax.data import demos
+
+    env = envs.load("pusht")
+    arrays, counts = demos.collect(env, experts.make("pusht", env), seed=3, num_episodes=6,
+                                   batch_size=6, max_steps=300)
+    assert counts["successes"] >= 3, counts
+    out = tmp_path_factory.mktemp("pusht_demos")
+    demos.write(str(out), arrays, {"env": "pusht"}, demos.summary("pusht", counts))
+    return str(out)

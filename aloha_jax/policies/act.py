@@ -64,7 +64,10 @@ class _Net(nn.Module):
         self.cvae_state = nn.Dense(d, dtype=dt)
         self.cvae_action = nn.Dense(d, dtype=dt)
         self.cvae_encoder = tf.Encoder(self.cvae_layers, d, self.heads, self.ff, self.dropout, dt)
-        self.latent_head = nn.Dense(2 * self.latent)
+        # PyTorch's default Linear init (uniform, variance 1/(3 fan_in)), as ACT's reference has:
+        # with lecun-normal the initial posterior sits ~16 nats from the prior and the
+        # kl_weight-10 term swamps the L1 term for the first thousands of steps.
+        self.latent_head = nn.Dense(2 * self.latent, kernel_init=nn.initializers.variance_scaling(1 / 3, "fan_in", "uniform"))
         self.latent_in = nn.Dense(d, dtype=dt)
         self.state_in = nn.Dense(d, dtype=dt)
         self.extra_pos = self.param("extra_pos", nn.initializers.normal(0.02), (2, d))

@@ -1,0 +1,98 @@
+"""Training windows, normalisation and the seeded batch sampler."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from aloha_jax.data import dataset, normalize
+
+
+def test_window_indices_pad_at_episode_edges():
+    ends = np.array([4, 7])
+    oi, ai, pad = dataset.window_indices(ends, obs_horizon=2, horizon=4)
+    assert oi.shape == (7, 2) and ai.shape == (7, 4) and pad.shape == (7, 4)
+    # Step 0: the observation before the start repeats step 0; actions start one step back.
+    np.testing.assert_array_equal(oi[0], [0, 0])
+    np.testing.assert_array_equal(ai[0], [0, 0, 1, 2])
+    # Step 3, the first episode's last: actions past its end repeat step 3 and are flagged.
+    np.testing.assert_array_equal(ai[3], [2, 3, 3, 3])
+    np.testing.assert_array_equal(pad[3], [False, False, True, True])
+    # The second episode never reaches into the first.
+    np.testing.assert_array_equal(oi[4], [4, 4])
+    np.testing.assert_array_equal(ai[4], [4, 4, 5, 6])
+    assert not pad[4].any()
+    with pytest.raises(ValueError, match="obs_horizon"):
+        dataset.window_indices(ends, obs_horizon=3, horizon=2)
+
+
+def test_normalizer_ranges_and_round_trip():
+    rng = np.random.default_rng(0)
+    obs = {"agent_pos": rng.uniform(0, 512, (100, 2)).astype(np.float32),
+           "pixels": rng.integers(0, 256, (100, 4, 4, 3)).astype(np.uint8)}
+    action = np.concatenate([rng.normal(3, 2, (100, 1)), np.full((100, 1), 7.0)], 1).astype(np.float32)
+    for mode in normalize.MODES:
+        norm = normalize.fit(obs, action, mode)
+        y = np.asarray(norm.normalize("action", action))
+        assert np.all(np.isfinite(y))
+        if mode == "minmax":
+            assert y[:, 0].min() == pytest.approx(-1, abs=1e-5) and y[:, 0].max() == pytest.approx(1, abs=1e-5)
+        else:
+            assert y[:, 0].mean() == pytest.approx(0, abs=1e-4) and y[:, 0].std() == pytest.approx(1, abs=1e-3)
+        np.testing.assert_allclose(y[:, 1], 0.0, atol=1e-6)  # a constant dim is only shifted
+        np.testing.assert_allclose(np.asarray(norm.unnormalize("action", y)), action, rtol=1e-5, atol=1e-4)
+        pix = np.asarray(norm.normalize_obs(obs)["pixels"])
+        assert pix.min() >= -1 and pix.max() <= 1
+        again = normalize.Normalizer.from_arrays(norm.to_arrays())
+        np.testing.assert_array_equal(np.asarray(again.normalize("obs/agent_pos", obs["agent_pos"])),
+                                      np.asarray(norm.normalize("obs/agent_pos", obs["agent_pos"])))
+    with pytest.raises(ValueError, match="mode"):
+        normalize.fit(obs, action, "bogus")
+    with pytest.raises(KeyError, match="no normalisation statistics"):
+        norm.normalize("nope", action)
+
+
+def test_dataset_loads_real_demos_and_sampler_is_seeded(pusht_demo_dir):
+    data, norm = dataset.load(pusht_demo_dir, obs_horizon=2, horizon=16)
+    dataset.check_compatible(data, envs.load("pusht"))
+    n = data.num_windows
+    sampler = jax.jit(dataset.make_sampler(data, 32, seed=5), static_argnums=())
+    b0, b0_again, b1 = sampler(data, 0), sampler(data, 0), sampler(data, 1)
+    assert b0["obs"].shape == (32, 2, 5) and b0["action"].shape == (32, 16, 2) and b0["action_is_pad"].shape == (32, 16)
+    np.testing.assert_array_equal(np.asarray(b0["action"]), np.asarray(b0_again["action"]))
+    assert not np.array_equal(np.asarray(b0["action"]), np.asarray(b1["action"]))
+    # The statistics are stored beside the dataset on first use and reused after.
+    import os
+
+    assert os.path.exists(os.path.join(pusht_demo_dir, "norm_stats_minmax.npz"))
+    _, norm2 = dataset.load(pusht_demo_dir, obs_horizon=2, horizon=16)
+    assert norm2.to_arrays().keys() == norm.to_arrays().keys()
+    with pytest.raises(ValueError, match="exceeds"):
+        dataset.make_sampler(data, n + 1, 0)
+
+
+def test_dataset_that_does_not_fit_the_env_is_rejected(pusht_demo_dir):
+    data, _ = dataset.load(pusht_demo_dir, obs_horizon=1, horizon=4)
+    with pytest.raises(ValueError, match="observations have shape"):
+        dataset.check_compatible(data, envs.load("pusht", obs_type="keypoints"))
+    with pytest.raises(ValueError, match="actions have size"):
+        dataset.check_compatible(data.replace(action=jnp.zeros((data.action.shape[0], 3))), envs.load("pusht"))
+
+
+def test_wrong_action_rank_is_rejected(tmp_path, pusht_demo_dir):
+    import shutil
+
+    from aloha_jax.data import demos
+
+    arrays = demos.load(pusht_demo_dir)
+    arrays["action"] = arrays["action"][:, 0]
+    d = tmp_path / "bad"
+    shutil.copytree(pusht_demo_dir, d)
+    from aloha_jax import io
+
+    io.write_npz(str(d / "demos.npz"), arrays)
+    with pytest.raises(ValueError, match=r"'action' must be \[steps, action_size\]"):
+        dataset.load(str(d), 1, 4)

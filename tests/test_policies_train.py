@@ -1,0 +1,225 @@
+"""ACT and Diffusion Policy shapes and learning; the trainer's resume, checkpoints and sharding."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+import numpy as np
+import pytest
+
+from aloha_jax import policies, runs, train
+from aloha_jax.data import dataset, normalize
+
+TINY = {
+    "diffusion": dict(down_dims=(16, 32), step_embed_dim=16, groups=4, horizon=8, action_horizon=4,
+                      sampler="ddim", num_inference_steps=4),
+    "act": dict(d_model=32, heads=2, ff_dim=64, enc_layers=1, dec_layers=1, cvae_layers=1, latent_dim=4,
+                horizon=6, action_horizon=6, dropout=0.0),
+}
+
+
+def synthetic(obs_dim=3, action_size=2, ends=(12, 20), images=False, seed=0):
+    """A tiny dataset whose actions are a fixed function of the observation (learnable)."""
+    rng = np.random.default_rng(seed)
+    n = ends[-1]
+    state = rng.uniform(-1, 1, (n, obs_dim)).astype(np.float32)
+    action = np.stack([np.sin(3 * state[:, 0]), state[:, 1] * state[:, 2]][:action_size], -1).astype(np.float32)
+    obs = state
+    if images:
+        obs = {"agent_pos": state, "pixels": rng.integers(0, 256, (n, 32, 32, 3)).astype(np.uint8)}
+    return obs, action, np.asarray(ends)
+
+
+def make(name, obs, action, ends, **over):
+    cfg = policies.default_config(name)
+    cfg.update({**TINY[name], **over})
+    norm = normalize.fit(obs, action, cfg.norm_mode)
+    policy = policies.make(cfg, norm, action.shape[-1])
+    oi, ai, pad = dataset.window_indices(ends, policy.obs_horizon, policy.horizon)
+    data = dataset.Dataset(obs=jax.tree.map(jnp.asarray, obs), action=jnp.asarray(action),
+                           phase=jnp.zeros(len(action), jnp.int32), obs_idx=jnp.asarray(oi),
+                           act_idx=jnp.asarray(ai), act_pad=jnp.asarray(pad))
+    return policy, data
+
+
+def tconfig(**over):
+    c = train.default_config()
+    c.update({**dict(batch_size=8, num_steps=20, warmup_steps=2, lr=1e-3, steps_per_call=2, log_every=2,
+                     ckpt_every=4, async_checkpoints=False), **over})
+    return c
+
+
+@pytest.mark.parametrize("name", ["diffusion", "act"])
+def test_chunk_shapes_and_sampling(name):
+    obs, action, ends = synthetic()
+    policy, data = make(name, obs, action, ends)
+    batch = data.gather(jnp.arange(4))
+    params = policy.init(jax.random.PRNGKey(0), batch)
+    loss, metrics = policy.loss(params, batch, jax.random.PRNGKey(1))
+    assert loss.shape == () and np.isfinite(float(loss)) and "loss" in metrics
+    hist = jax.tree.map(lambda x: x[0], batch["obs"])
+    sample = jax.jit(policy.sample_chunk, static_argnums=3)
+    chunks = sample(params, hist, jax.random.PRNGKey(2), 5)
+    assert chunks.shape == (5, policy.chunk_size, 2)
+    assert policy.chunk_size == policy.horizon - policy.obs_horizon + 1
+    # Several samples differ (prior latents / fresh noise); the same key repeats them exactly.
+    assert float(jnp.std(chunks, axis=0).mean()) > 1e-4
+    np.testing.assert_array_equal(np.asarray(chunks), np.asarray(sample(params, hist, jax.random.PRNGKey(2), 5)))
+    with pytest.raises(ValueError, match="must be"):
+        policy.loss(params, dict(batch, action=batch["action"][:, :-1]), jax.random.PRNGKey(1))
+    with pytest.raises(ValueError, match="obs_history"):
+        policy.sample_chunk(params, jax.tree.map(lambda x: jnp.concatenate([x, x, x]), hist), jax.random.PRNGKey(0), 1)
+
+
+def test_act_single_sample_uses_the_prior_mean():
+    obs, action, ends = synthetic()
+    policy, data = make("act", obs, action, ends)
+    batch = data.gather(jnp.arange(2))
+    params = policy.init(jax.random.PRNGKey(0), batch)
+    hist = jax.tree.map(lambda x: x[0], batch["obs"])
+    a = policy.sample_chunk(params, hist, jax.random.PRNGKey(1), 1)
+    b = policy.sample_chunk(params, hist, jax.random.PRNGKey(7), 1)
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # z = 0 whatever the key
+
+
+@pytest.mark.parametrize("name", ["diffusion", "act"])
+def test_image_observations(name):
+    obs, action, ends = synthetic(images=True)
+    policy, data = make(name, obs, action, ends)
+    batch = data.gather(jnp.arange(2))
+    params = policy.init(jax.random.PRNGKey(0), batch)
+    assert any("backbone" in "/".join(map(str, p)) for p, _ in jax.tree_util.tree_leaves_with_path(params))
+    hist = jax.tree.map(lambda x: x[0], batch["obs"])
+    assert policy.sample_chunk(params, hist, jax.random.PRNGKey(1), 2).shape == (2, policy.chunk_size, 2)
+
+
+@pytest.mark.parametrize("name", ["diffusion", "act"])
+def test_overfitting_a_tiny_dataset_cuts_the_loss_tenfold(name):
+    obs, action, ends = synthetic(ends=(16,))
+    over = {"down_dims": (32, 64), "step_embed_dim": 32} if name == "diffusion" else {}
+    policy, data = make(name, obs, action, ends, **over)
+    trainer = train.Trainer(tconfig(num_steps=1000, steps_per_call=100, log_every=100, ckpt_every=100,
+                                    batch_size=16, lr=3e-3, warmup_steps=20, ema_decay=0.0), policy, data)
+    everything = data.gather(jnp.arange(data.num_windows))
+    # The loss on every window with one fixed key (noise levels, latents), before and after.
+    probe = jax.jit(lambda p: jnp.mean(jax.vmap(lambda k: policy.loss(p, everything, k, train=False)[0])(
+        jax.random.split(jax.random.PRNGKey(9), 8))))
+    state = trainer.init_state()
+    first = float(probe(state.params))
+    for _ in range(10):
+        state, _ = trainer.update(state)
+    last = float(probe(state.params))
+    assert last < first / 10, (first, last)
+
+
+def _tiny_trainer(**over):
+    obs, action, ends = synthetic()
+    policy, data = make("diffusion", obs, action, ends)
+    return train.Trainer(tconfig(**over), policy, data), policy
+
+
+def test_resume_matches_an_uninterrupted_run(tmp_path):
+    t1, _ = _tiny_trainer(num_steps=12)
+    straight = t1.run(str(tmp_path / "a"), {"x": 1}, progress=False)
+    t2, _ = _tiny_trainer(num_steps=12)
+    t2.run(str(tmp_path / "b"), {"x": 1}, progress=False, stop_after=6)  # "killed" after step 6
+    t3, _ = _tiny_trainer(num_steps=12)
+    resumed = t3.run(str(tmp_path / "b"), {"x": 1}, progress=False)
+    assert int(resumed.step) == int(straight.step) == 12
+    for a, b in zip(jax.tree.leaves(straight.params), jax.tree.leaves(resumed.params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    for a, b in zip(jax.tree.leaves(straight.ema_params), jax.tree.leaves(resumed.ema_params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    lines = (tmp_path / "b" / "metrics.jsonl").read_text().splitlines()
+    assert len(lines) == 6 and '"loss"' in lines[0]
+
+
+def test_checkpoints_round_trip_and_bad_ones_fail_clearly(tmp_path):
+    trainer, policy = _tiny_trainer(num_steps=12, keep=2)
+    cfg = ml_collections.ConfigDict({"env": "pusht", "obs_type": "state", "policy": policy.config.to_dict(),
+                                     "eval": {"weights": "ema"}})
+    # A run folder as experiments.train writes it, with a policy sized for Push-T (5-D obs, 2-D actions).
+    obs, action, ends = synthetic(obs_dim=5)
+    policy, data = make("diffusion", obs, action, ends)
+    trainer = train.Trainer(tconfig(num_steps=12, keep=2), policy, data)
+    run = str(tmp_path / "run")
+    os.makedirs(run)
+    train.write_run_files(run, cfg, policy.normalizer)
+    state = trainer.run(run, {"x": 1}, progress=False)
+    kept = sorted(int(d) for d in os.listdir(os.path.join(run, "checkpoints")) if d.isdigit())
+    assert kept[-2:] == [8, 12] and len(kept) <= 3  # the last two plus the best by loss
+    _, _, loaded_policy, params, step = runs.load(run, "ema")
+    assert step == 12
+    for a, b in zip(jax.tree.leaves(state.ema_params), jax.tree.leaves(params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    _, _, _, raw, _ = runs.load(run, "params", step=8)
+    assert not all(np.array_equal(np.asarray(a), np.asarray(b))
+                   for a, b in zip(jax.tree.leaves(raw), jax.tree.leaves(params)))
+    with pytest.raises(ValueError, match="no checkpoint at step 5"):
+        runs.load(run, "ema", step=5)
+    with pytest.raises(ValueError, match="unknown weights"):
+        runs.load(run, "best")
+    with pytest.raises(ValueError, match="no trained run"):
+        runs.load(str(tmp_path / "nothing"))
+    # Corrupt the latest checkpoint's array data: a clear error, no crash dump.
+    for root, _, files in os.walk(os.path.join(run, "checkpoints", "12")):
+        for f in files:
+            p = os.path.join(root, f)
+            with open(p, "wb") as fh:
+                fh.write(b"\x00garbage")
+    with pytest.raises(ValueError, match="cannot (open|restore) checkpoint"):
+        runs.load(run, "ema")
+    with pytest.raises(ValueError, match="cannot (open|restore) checkpoint"):
+        trainer.run(run, {"x": 1}, progress=False)
+
+
+def test_bad_train_config_is_rejected():
+    obs, action, ends = synthetic()
+    policy, data = make("diffusion", obs, action, ends)
+    with pytest.raises(ValueError, match="multiple of steps_per_call"):
+        train.Trainer(tconfig(log_every=3), policy, data)
+    bad = tconfig()
+    with bad.unlocked():
+        bad.lr_typo = 1.0
+    with pytest.raises(ValueError, match="unknown train config key"):
+        train.Trainer(bad, policy, data)
+    cfg = policies.default_config("act")
+    with cfg.unlocked():
+        cfg.chunk = 5
+    with pytest.raises(ValueError, match="unknown act policy config key"):
+        policies.make(cfg, policy.normalizer, 2)
+    with pytest.raises(ValueError, match="unknown policy"):
+        policies.default_config("vqbet9")
+
+
+SHARDED = r"""
+import jax, numpy as np
+assert len(jax.devices()) == 8, jax.devices()
+from tests.test_policies_train import _tiny_trainer
+out = []
+for devices in (jax.devices()[:1], jax.devices()):
+    trainer, _ = _tiny_trainer(batch_size=16)
+    trainer = type(trainer)(trainer.config, trainer.policy, trainer.dataset, devices=devices)
+    state = trainer.init_state()
+    for _ in range(3):
+        state, m = trainer.update(state)
+    out.append((jax.device_get(state.params), float(m["loss"]), len(state.params["params"]["unet"]["Conv_0"]["kernel"].sharding.device_set)))
+(p1, l1, n1), (p8, l8, n8) = out
+assert n1 == 1 and n8 == 8, (n1, n8)
+for a, b in zip(jax.tree.leaves(p1), jax.tree.leaves(p8)):
+    np.testing.assert_allclose(a, b, rtol=2e-4, atol=2e-5)
+assert abs(l1 - l8) < 1e-4 * max(1, abs(l1)), (l1, l8)
+print("OK", l1, l8)
+"""
+
+
+def test_sharded_step_equals_single_device_step():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=8", JAX_PLATFORMS="cpu")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    res = subprocess.run([sys.executable, "-c", SHARDED], cwd=root, env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0 and "OK" in res.stdout, res.stderr[-3000:]

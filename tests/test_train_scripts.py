@@ -1,0 +1,108 @@
+"""experiments.train and experiments.evaluate end to end on a small real Push-T dataset, the
+fused rollout's contract, and clear errors on bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TINY = ["--config.policy.down_dims=(16,32)", "--config.policy.step_embed_dim=16", "--config.policy.groups=4",
+        "--config.policy.num_inference_steps=2", "--config.train.num_steps=20", "--config.train.batch_size=16",
+        "--config.train.log_every=10", "--config.train.ckpt_every=10", "--config.eval.episodes=4",
+        "--config.eval.batch_size=4", "--config.eval.max_steps=30", "--progress=false"]
+
+
+def _run(module, *args):
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    return subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=900)
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory, pusht_demo_dir):
+    run = str(tmp_path_factory.mktemp("run") / "dp")
+    res = _run("experiments.train", "--config=experiments/configs/pusht_diffusion.py:runlocal",
+               f"--config.dataset={pusht_demo_dir}", f"--workdir={run}", *TINY)
+    assert res.returncode == 0, res.stderr[-3000:]
+    return run, res
+
+
+def test_train_script_writes_a_run_and_evaluates_it(trained_run):
+    run, res = trained_run
+    assert "trained 20 steps" in res.stdout and "success" in res.stdout
+    for f in ("config.json", "norm_stats.npz", "metrics.jsonl", "eval.json"):
+        assert os.path.exists(os.path.join(run, f)), f
+    assert os.listdir(os.path.join(run, "tensorboard"))
+    meta = json.load(open(os.path.join(run, "config.json")))
+    assert meta["config"]["train"]["num_steps"] == 20 and meta["git_commit"]
+    ev = json.load(open(os.path.join(run, "eval.json")))["summary"]
+    assert ev["episodes"] == 4 and 0 <= ev["success_rate"] <= 1 and 0 <= ev["mean_max_coverage"] <= 1
+    lo, hi = ev["success_ci95"]
+    assert lo <= ev["success_rate"] <= hi
+    steps = [json.loads(l)["step"] for l in open(os.path.join(run, "metrics.jsonl"))]
+    assert steps == [10, 20]
+
+
+def test_evaluate_script_is_a_function_of_the_seed(trained_run, tmp_path):
+    run, _ = trained_run
+    outs = []
+    for _ in range(2):
+        res = _run("experiments.evaluate", f"--workdir={run}", "--episodes=4", "--seed=3")
+        assert res.returncode == 0, res.stderr[-3000:]
+        outs.append(json.load(open(os.path.join(run, "eval.json")))["summary"])
+    for key in ("successes", "mean_max_coverage", "mean_max_reward"):
+        assert outs[0][key] == outs[1][key]
+    assert "pusht [open_loop, step 20]" in res.stdout
+
+
+def test_train_script_errors_are_one_line(tmp_path, pusht_demo_dir):
+    res = _run("experiments.train", "--config=experiments/configs/pusht_diffusion.py:runlocal",
+               f"--config.dataset={tmp_path}/none", f"--workdir={tmp_path}/r", "--progress=false")
+    assert res.returncode != 0 and "no dataset at" in res.stderr
+    assert not os.path.exists(tmp_path / "r" / "config.json")
+    res = _run("experiments.train", "--config=experiments/configs/pusht_diffusion.py:bogus", f"--workdir={tmp_path}/r")
+    assert res.returncode != 0 and "unknown config option" in res.stderr
+    res = _run("experiments.train", "--config=experiments/configs/pusht_diffusion.py:runlocal",
+               "--config.train.lr_typo=1", f"--workdir={tmp_path}/r")
+    assert res.returncode != 0 and "lr_typo" in res.stderr
+    # A dataset of the wrong env: ALOHA-sized obs for Push-T.
+    res = _run("experiments.train", "--config=experiments/configs/pusht_diffusion.py:runlocal,keypoints",
+               f"--config.dataset={pusht_demo_dir}", f"--workdir={tmp_path}/r", "--progress=false")
+    assert res.returncode == 2 and "observations have shape" in res.stderr
+    res = _run("experiments.evaluate", f"--workdir={tmp_path}/none")
+    assert res.returncode == 2 and "no trained run" in res.stderr
+
+
+def test_rollout_freezes_finished_episodes_and_repeats_itself(trained_run, pusht):
+    from aloha_jax import decoding, rollout, runs
+    from aloha_jax.evaluate import episode_keys
+
+    run, _ = trained_run
+    _, env, policy, params, _ = runs.load(run)
+    dec = decoding.make("open_loop", policy)
+    fn = jax.jit(rollout.make_rollout(env, policy, dec, 12, record=True))
+    keys = episode_keys(0, 3)
+    a, b = jax.device_get(fn(params, keys)), jax.device_get(fn(params, keys))
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    assert a["action"].shape == (3, 12, 2) and a["state"].shape == (3, 12, 5)
+    assert a["success"].shape == (3,) and a["max_coverage"].shape == (3,)
+    # The open-loop decoder executes chunk actions in order: after a replan, 4 steps of one chunk.
+    assert dec.replan_every == policy.action_horizon
+    # An episode that is done stops changing: pre-set one episode to done and check its state holds.
+    state = jax.vmap(env.reset)(keys)
+    hist = jax.tree.map(lambda o: o[:, None].repeat(policy.obs_horizon, 1), state.obs)
+    done = state.replace(done=state.done.at[0].set(1.0))
+    stepped = jax.vmap(env.step)(done, jnp.full((3, 2), 400.0))
+    frozen = rollout._where(done.done < 0.5, stepped, done)
+    np.testing.assert_array_equal(np.asarray(frozen.data.qpos[0]), np.asarray(done.data.qpos[0]))
+    assert not np.array_equal(np.asarray(frozen.data.qpos[1]), np.asarray(done.data.qpos[1]))
+    del hist
