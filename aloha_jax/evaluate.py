@@ -79,7 +79,8 @@ def evaluate_run(workdir, episodes=0, batch_size=0, seed=-1, decoder="", weights
 
 def format_summary(env_name: str, s: dict) -> str:
     lo, hi = s["success_ci95"]
-    extra = "".join(f", {k} {v:.3f}" for k, v in s.items() if k.startswith("mean_max_"))
+    extra = "".join(f", {k} {v:.3f} (95% CI {s[k + '_ci95'][0]:.3f}-{s[k + '_ci95'][1]:.3f})"
+                    for k, v in s.items() if k.startswith("mean_max_") and not k.endswith("_ci95"))
     return (f"{env_name} [{s['decoder']}, step {s['checkpoint_step']}]: success {s['successes']}/{s['episodes']}"
             f" = {s['success_rate']:.3f} (95% CI {lo:.3f}-{hi:.3f}){extra}; NaN episodes {s['nan_episodes']};"
             f" {s['episodes_per_s']:.1f} episodes/s")

@@ -112,7 +112,10 @@ def summarize(result: dict[str, Any]) -> dict:
            "nan_episodes": int(np.sum(r["nan"] > 0))}
     for key, v in r.items():
         if key.startswith("max_") and np.ndim(v) == 1:
-            out[f"mean_{key}"] = float(np.mean(v))
+            # Mean with a normal-approximation 95% interval (n is in the hundreds or thousands).
+            m, half = float(np.mean(v)), float(1.96 * np.std(v, ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
+            out[f"mean_{key}"] = m
+            out[f"mean_{key}_ci95"] = [m - half, m + half]
     solved = r["success"] > 0.5
     out["mean_steps_to_success"] = float(np.mean(r["steps_to_success"][solved])) if k else None
     return out
