@@ -124,12 +124,11 @@ def _tiny_trainer(**over):
 
 
 def test_resume_matches_an_uninterrupted_run(tmp_path):
-    t1, _ = _tiny_trainer(num_steps=12)
-    straight = t1.run(str(tmp_path / "a"), {"x": 1}, progress=False)
-    t2, _ = _tiny_trainer(num_steps=12)
-    t2.run(str(tmp_path / "b"), {"x": 1}, progress=False, stop_after=6)  # "killed" after step 6
-    t3, _ = _tiny_trainer(num_steps=12)
-    resumed = t3.run(str(tmp_path / "b"), {"x": 1}, progress=False)
+    # One Trainer (one compile); each run starts from what is on disk, as a fresh process would.
+    t, _ = _tiny_trainer(num_steps=12)
+    straight = t.run(str(tmp_path / "a"), {"x": 1}, progress=False)
+    t.run(str(tmp_path / "b"), {"x": 1}, progress=False, stop_after=6)  # "killed" after step 6
+    resumed = t.run(str(tmp_path / "b"), {"x": 1}, progress=False)
     assert int(resumed.step) == int(straight.step) == 12
     for a, b in zip(jax.tree.leaves(straight.params), jax.tree.leaves(resumed.params)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

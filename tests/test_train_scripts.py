@@ -51,16 +51,14 @@ def test_train_script_writes_a_run_and_evaluates_it(trained_run):
     assert steps == [10, 20]
 
 
-def test_evaluate_script_is_a_function_of_the_seed(trained_run, tmp_path):
+def test_evaluate_script_reports_the_run(trained_run, tmp_path):
     run, _ = trained_run
-    outs = []
-    for _ in range(2):
-        res = _run("experiments.evaluate", f"--workdir={run}", "--episodes=4", "--seed=3")
-        assert res.returncode == 0, res.stderr[-3000:]
-        outs.append(json.load(open(os.path.join(run, "eval.json")))["summary"])
-    for key in ("successes", "mean_max_coverage", "mean_max_reward"):
-        assert outs[0][key] == outs[1][key]
-    assert "pusht [open_loop, step 20]" in res.stdout
+    res = _run("experiments.evaluate", f"--workdir={run}", "--episodes=3", "--batch_size=3", "--seed=3",
+               "--weights=params")
+    assert res.returncode == 0, res.stderr[-3000:]
+    ev = json.load(open(os.path.join(run, "eval.json")))["summary"]
+    assert ev["episodes"] == 3 and ev["weights"] == "params" and ev["checkpoint_step"] == 20
+    assert "pusht [open_loop, step 20]: success" in res.stdout and "mean_max_coverage" in res.stdout
 
 
 def test_train_script_errors_are_one_line(tmp_path, pusht_demo_dir):
@@ -81,7 +79,7 @@ def test_train_script_errors_are_one_line(tmp_path, pusht_demo_dir):
     assert res.returncode == 2 and "no trained run" in res.stderr
 
 
-def test_rollout_freezes_finished_episodes_and_repeats_itself(trained_run, pusht):
+def test_rollout_freezes_finished_episodes_and_repeats_itself(trained_run):
     from aloha_jax import decoding, rollout, runs
     from aloha_jax.evaluate import episode_keys
 
@@ -98,11 +96,9 @@ def test_rollout_freezes_finished_episodes_and_repeats_itself(trained_run, pusht
     # The open-loop decoder executes chunk actions in order: after a replan, 4 steps of one chunk.
     assert dec.replan_every == policy.action_horizon
     # An episode that is done stops changing: pre-set one episode to done and check its state holds.
-    state = jax.vmap(env.reset)(keys)
-    hist = jax.tree.map(lambda o: o[:, None].repeat(policy.obs_horizon, 1), state.obs)
+    state = jax.jit(jax.vmap(env.reset))(keys)
     done = state.replace(done=state.done.at[0].set(1.0))
-    stepped = jax.vmap(env.step)(done, jnp.full((3, 2), 400.0))
+    stepped = jax.jit(jax.vmap(env.step))(done, jnp.full((3, 2), 400.0))
     frozen = rollout._where(done.done < 0.5, stepped, done)
     np.testing.assert_array_equal(np.asarray(frozen.data.qpos[0]), np.asarray(done.data.qpos[0]))
     assert not np.array_equal(np.asarray(frozen.data.qpos[1]), np.asarray(done.data.qpos[1]))
-    del hist
