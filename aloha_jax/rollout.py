@@ -29,8 +29,10 @@ def _where(mask, new, old):
     return jax.tree.map(sel, new, old)
 
 
-def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool = False) -> Callable:
-    """Returns `run(params, keys [E, 2], noise_level) -> dict of [E] (and [E, T, ...]) arrays`.
+def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool = False,
+                 weak_policy=None) -> Callable:
+    """Returns `run(params, keys [E, 2], noise_level, weak_params) -> dict of [E] (and [E, T, ...])
+    arrays`.
 
     env: an `envs` task (unbatched contract); policy: `aloha_jax.policies` Policy; decoder: an
     `aloha_jax.decoding` Decoder; noise: optional `envs.noise.ActionNoise` (its level is the
@@ -39,7 +41,7 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
     to = policy.obs_horizon
     a_size = env.action_size
 
-    def run(params, keys, noise_level=0.0):
+    def run(params, keys, noise_level=0.0, weak_params=None):
         e = keys.shape[0]
         k_reset, k_dec, k_noise, k_loop = (jax.vmap(lambda k, i=i: jax.random.fold_in(k, i))(keys)
                                            for i in range(4))
@@ -60,7 +62,11 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
 
             def plan(dec):
                 def one(d, h, k):
-                    return decoder.plan(d, lambda rng, n: policy.sample_chunk(params, h, rng, n), k)
+                    strong = lambda rng, n, **kw: policy.sample_chunk(params, h, rng, n, **kw)
+                    weak = None
+                    if weak_policy is not None:
+                        weak = lambda rng, n, **kw: weak_policy.sample_chunk(weak_params, h, rng, n, **kw)
+                    return decoder.plan(d, strong, k, weak)
                 return jax.vmap(one)(dec, hist, step_keys)
 
             dec = jax.lax.cond(t % decoder.replan_every == 0, plan, lambda d: d, dec)

@@ -3,18 +3,53 @@
 Every decoder is a pure, vmappable state machine (one episode; the rollout vmaps it):
 
     dec_state = decoder.init(action_size, chunk_size)
-    dec_state = decoder.plan(dec_state, sample_fn, rng)   # every `replan_every` steps
-    action, dec_state = decoder.act(dec_state)            # every step
+    dec_state = decoder.plan(dec_state, sample_fn, rng, weak_fn)   # every `replan_every` steps
+    action, dec_state = decoder.act(dec_state)                     # every step
 
-`sample_fn(rng, n) -> [n, chunk_size, A]` draws n chunks from the policy for the episode's
-current observation history. Splitting planning from acting lets the rollout call the (costly)
-sampler only on the steps where some decoder needs it: `replan_every` is static, so the choice
-is a `lax.cond` on the shared time step rather than a per-episode select that would run the
-sampler every step anyway.
+`sample_fn(rng, n, **kw) -> [n, chunk_size, A]` draws n chunks from the policy for the episode's
+current observation history (`kw`: the diffusion sampler's `init_noise`, `noise_scale`);
+`weak_fn` the same for BID's weak policy. Splitting planning from acting lets the rollout call
+the (costly) sampler only on the steps where the decoder needs it: `replan_every` is static, so
+the choice is a `lax.cond` on the shared time step rather than a per-episode select that would
+run the sampler every step anyway.
 """
 
 from __future__ import annotations
 
-from aloha_jax.decoding.base import Decoder, OpenLoop, make
+from aloha_jax.decoding.base import Decoder, OpenLoop
+from aloha_jax.decoding.strategies import BID, EMA, Sampled, TemporalEnsemble, shift
 
-__all__ = ["Decoder", "OpenLoop", "make"]
+NAMES = ("open_loop", "closed_loop", "temporal_ensemble", "ema", "warmstart", "lowvar", "bid")
+DIFFUSION_ONLY = ("warmstart", "lowvar")
+
+
+def make(name: str, policy, **kw) -> Decoder:
+    """A decoder by name, with the reference defaults (closed loop for the resampling decoders;
+    BID: N 15, num_mode 3, rho 0.5; EMA beta 0.5; low-variance noise scale 0.5; temporal
+    ensembling m 0.01); keyword arguments override them. Unknown names or arguments raise."""
+    def take(**defaults):
+        unknown = sorted(set(kw) - set(defaults))
+        if unknown:
+            raise ValueError(f"unknown argument(s) {unknown} for decoder {name!r}; valid: {sorted(defaults)}")
+        return {**defaults, **kw}
+
+    if name in DIFFUSION_ONLY and not hasattr(policy, "init_noise_from"):
+        raise ValueError(f"decoder {name!r} needs a diffusion policy; got {type(policy).__name__}")
+    if name == "open_loop":
+        return OpenLoop(**take(action_horizon=policy.action_horizon))
+    if name == "closed_loop":
+        return OpenLoop(**take(action_horizon=1))
+    if name == "temporal_ensemble":
+        return TemporalEnsemble(**take(m=0.01))
+    if name == "ema":
+        return EMA(**take(beta=0.5, action_horizon=1))
+    if name == "warmstart":
+        return Sampled(**take(action_horizon=1, noise_scale=1.0), warmstart=True, to_init=policy.init_noise_from)
+    if name == "lowvar":
+        return Sampled(**take(action_horizon=1, noise_scale=0.5))
+    if name == "bid":
+        return BID(**take(num_samples=15, num_mode=3, rho=0.5, action_horizon=1))
+    raise ValueError(f"unknown decoder {name!r}; valid: {list(NAMES)}")
+
+
+__all__ = ["BID", "Decoder", "EMA", "NAMES", "OpenLoop", "Sampled", "TemporalEnsemble", "make", "shift"]

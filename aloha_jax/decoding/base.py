@@ -19,16 +19,16 @@ class Decoder:
     def init(self, action_size: int, chunk_size: int) -> Any:
         raise NotImplementedError
 
-    def plan(self, dec_state, sample_fn: SampleFn, rng: jax.Array):
+    def plan(self, dec_state, sample_fn: SampleFn, rng: jax.Array, weak_fn: SampleFn | None = None):
         raise NotImplementedError
 
     def act(self, dec_state) -> tuple[jax.Array, Any]:
         raise NotImplementedError
 
-    def step(self, dec_state, sample_fn: SampleFn, rng: jax.Array, t: jax.Array):
+    def step(self, dec_state, sample_fn: SampleFn, rng: jax.Array, t: jax.Array, weak_fn=None):
         """DESIGN.md's one-call form for a single episode at step t: plan if due, then act."""
         dec_state = jax.lax.cond(t % self.replan_every == 0,
-                                 lambda s: self.plan(s, sample_fn, rng), lambda s: s, dec_state)
+                                 lambda s: self.plan(s, sample_fn, rng, weak_fn), lambda s: s, dec_state)
         return self.act(dec_state)
 
 
@@ -52,21 +52,9 @@ class OpenLoop(Decoder):
             raise ValueError(f"action_horizon {self.action_horizon} exceeds the policy's chunk of {chunk_size}")
         return {"chunk": jnp.zeros((chunk_size, action_size)), "i": jnp.zeros((), jnp.int32)}
 
-    def plan(self, dec_state, sample_fn, rng):
+    def plan(self, dec_state, sample_fn, rng, weak_fn=None):
         return {"chunk": sample_fn(rng, 1)[0], "i": jnp.zeros((), jnp.int32)}
 
     def act(self, dec_state):
         action = dec_state["chunk"][dec_state["i"]]
         return action, {"chunk": dec_state["chunk"], "i": dec_state["i"] + 1}
-
-
-NAMES = ("open_loop", "closed_loop")
-
-
-def make(name: str, policy, **kwargs) -> Decoder:
-    """A decoder by name for `policy` (defaults from the policy's config)."""
-    if name == "open_loop":
-        return OpenLoop(int(kwargs.get("action_horizon", policy.action_horizon)))
-    if name == "closed_loop":
-        return OpenLoop(1)
-    raise ValueError(f"unknown decoder {name!r}; valid: {list(NAMES)}")

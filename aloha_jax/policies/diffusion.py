@@ -114,6 +114,12 @@ class DiffusionPolicy(Policy):
             return jnp.arange(n - 1, -1, -1)
         return jnp.arange(k - 1, -1, -1) * (n // k)
 
+    def init_noise_from(self, chunk: jax.Array) -> jax.Array:
+        """A chunk [chunk_size, A] in env units -> a starting sample [horizon, A] for `init_noise`
+        (normalised; the obs_horizon - 1 past steps repeat the chunk's first action)."""
+        x = self.normalizer.normalize("action", chunk)
+        return jnp.concatenate([jnp.repeat(x[:1], self.obs_horizon - 1, axis=0), x], axis=0)
+
     def sample_chunk(self, params, obs_history, rng, num_samples: int, init_noise=None, noise_scale=1.0):
         """obs_history leaves [obs_horizon, ...] -> actions [num_samples, chunk_size, A].
 
