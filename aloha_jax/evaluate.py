@@ -20,33 +20,48 @@ def episode_keys(seed: int, episodes: int) -> jax.Array:
     return jax.vmap(jax.random.PRNGKey)(jnp.asarray(episode_seeds(seed, episodes)))
 
 
+class Evaluator:
+    """One compiled rollout (env, policy, decoder, noise model, step count), reused for every
+    batch, noise level and seed; episodes sharded over `devices` (default: all local ones)."""
+
+    def __init__(self, env, policy, decoder, max_steps: int = 0, noise=None, weak_policy=None,
+                 devices=None, batch_size: int = 1000):
+        self.mesh = Mesh(np.asarray(devices if devices is not None else jax.devices()), ("batch",))
+        self.batch_size = batch_size - batch_size % self.mesh.size
+        if self.batch_size < 1:
+            raise ValueError(f"need at least {self.mesh.size} episodes per batch (one per device)")
+        self.steps = max_steps or int(env.config.episode_length)
+        self.run = jax.jit(rollout.make_rollout(env, policy, decoder, self.steps, noise, weak_policy=weak_policy))
+        self.sharding = NamedSharding(self.mesh, P("batch"))
+        self.replicated = NamedSharding(self.mesh, P())
+
+    def episodes(self, params, keys: jax.Array, noise_level: float = 0.0, weak_params=None,
+                 progress=None) -> tuple[dict, float]:
+        """keys [E, 2] -> (per-episode result arrays [E] (numpy), wall seconds)."""
+        params = jax.device_put(params, self.replicated)
+        if weak_params is not None:
+            weak_params = jax.device_put(weak_params, self.replicated)
+        level = jnp.asarray(noise_level, jnp.float32)
+        e, b = keys.shape[0], min(self.batch_size, keys.shape[0] + (-keys.shape[0]) % self.mesh.size)
+        parts, t0 = [], time.perf_counter()
+        for start in range(0, e, b):
+            k = keys[start:start + b]
+            n = k.shape[0]
+            if n < b:  # the last batch: pad with repeats (same compiled shape), drop after
+                k = jnp.concatenate([k, jnp.repeat(k[-1:], b - n, axis=0)])
+            out = jax.device_get(self.run(params, jax.device_put(k, self.sharding), level, weak_params))
+            parts.append({key: v[:n] for key, v in out.items()})
+            if progress is not None:
+                progress(start + n)
+        return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}, time.perf_counter() - t0
+
+
 def run_episodes(env, policy, params, decoder, episodes: int, batch_size: int, seed: int,
                  max_steps: int = 0, noise=None, noise_level: float = 0.0, devices=None,
                  progress=None) -> tuple[dict, float]:
     """-> (per-episode result arrays [episodes] (numpy), wall seconds)."""
-    devices = devices if devices is not None else jax.devices()
-    mesh = Mesh(np.asarray(devices), ("batch",))
-    batch_size = min(batch_size, episodes)
-    batch_size -= batch_size % mesh.size
-    if batch_size < 1:
-        raise ValueError(f"need at least {mesh.size} episodes per batch (one per device)")
-    steps = max_steps or int(env.config.episode_length)
-    run = jax.jit(rollout.make_rollout(env, policy, decoder, steps, noise))
-    keys = episode_keys(seed, episodes)
-    sharding = NamedSharding(mesh, P("batch"))
-    params = jax.device_put(params, NamedSharding(mesh, P()))
-    parts, t0 = [], time.perf_counter()
-    for start in range(0, episodes, batch_size):
-        k = keys[start:start + batch_size]
-        n = k.shape[0]
-        if n < batch_size:  # the last batch: pad with repeats (same compiled shape), drop after
-            k = jnp.concatenate([k, jnp.repeat(k[-1:], batch_size - n, axis=0)])
-        out = jax.device_get(run(params, jax.device_put(k, sharding), noise_level))
-        parts.append({key: v[:n] for key, v in out.items()})
-        if progress is not None:
-            progress(start + n)
-    result = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
-    return result, time.perf_counter() - t0
+    ev = Evaluator(env, policy, decoder, max_steps, noise, devices=devices, batch_size=min(batch_size, episodes))
+    return ev.episodes(params, episode_keys(seed, episodes), noise_level, progress=progress)
 
 
 def evaluate(env, policy, params, decoder, episodes: int, batch_size: int, seed: int,
@@ -56,6 +71,45 @@ def evaluate(env, policy, params, decoder, episodes: int, batch_size: int, seed:
     summary["wall_s"] = round(wall, 2)
     summary["episodes_per_s"] = round(episodes / wall, 2)
     return summary
+
+
+def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seeds: int, seed: int = 0,
+          batch_size: int = 1000, max_steps: int = 0, weak_policy=None, weak_params=None, devices=None,
+          log=print) -> list[dict]:
+    """Every decoder x noise level, `episodes` per seed for `seeds` seeds (episode seeds of seed
+    `seed + s`, so the same episodes meet every decoder). decoders: {name: Decoder}. Action noise:
+    `envs.noise.ActionNoise` with the level traced, one compile per decoder.
+    -> cells [{"decoder", "noise", "episodes", "success_rate", "success_ci95", "mean_max_reward",
+    "seed_success_rates", ..., "wall_s"}]."""
+    from envs.noise import ActionNoise
+
+    cells = []
+    keys = [episode_keys(seed + s, episodes) for s in range(seeds)]
+    for name, dec in decoders.items():
+        ev = Evaluator(env, policy, dec, max_steps, ActionNoise(), weak_policy if name == "bid" else None,
+                       devices, min(batch_size, episodes))
+        for level in noise_levels:
+            results, wall = [], 0.0
+            for k in keys:
+                r, w = ev.episodes(params, k, level, weak_params if name == "bid" else None)
+                results.append(r)
+                wall += w
+            merged = {key: np.concatenate([r[key] for r in results]) for key in results[0]}
+            summ = rollout.summarize(merged)
+            cell = {"decoder": name, "noise": float(level), "episodes": summ["episodes"],
+                    "success_rate": summ["success_rate"], "success_ci95": summ["success_ci95"],
+                    "mean_max_reward": summ.get("mean_max_reward"),
+                    "mean_max_reward_ci95": summ.get("mean_max_reward_ci95"),
+                    "seed_success_rates": [float(np.mean(r["success"] > 0.5)) for r in results],
+                    "nan_episodes": summ["nan_episodes"], "wall_s": round(wall, 2)}
+            for key, v in summ.items():
+                if key.startswith("mean_max_") and key not in cell:
+                    cell[key] = v
+            cells.append(cell)
+            lo, hi = cell["success_ci95"]
+            log(f"  {name:>17} noise {level:.2f}: success {cell['success_rate']:.3f} [{lo:.3f}, {hi:.3f}] "
+                f"max reward {cell['mean_max_reward']:.3f}  ({wall:.1f} s)")
+    return cells
 
 
 def evaluate_run(workdir, episodes=0, batch_size=0, seed=-1, decoder="", weights="", step=-1) -> dict:

@@ -102,3 +102,55 @@ def test_rollout_freezes_finished_episodes_and_repeats_itself(trained_run):
     frozen = rollout._where(done.done < 0.5, stepped, done)
     np.testing.assert_array_equal(np.asarray(frozen.data.qpos[0]), np.asarray(done.data.qpos[0]))
     assert not np.array_equal(np.asarray(frozen.data.qpos[1]), np.asarray(done.data.qpos[1]))
+
+
+def test_fused_rollout_equals_a_step_by_step_python_loop(trained_run):
+    """The one-jit rollout against a host loop: jitted policy call per replan, env.step per step."""
+    from aloha_jax import decoding, rollout, runs
+    from aloha_jax.evaluate import episode_keys
+
+    run, _ = trained_run
+    _, env, policy, params, _ = runs.load(run)
+    dec = decoding.make("open_loop", policy)
+    steps, keys = 10, episode_keys(1, 2)
+    fused = jax.device_get(jax.jit(rollout.make_rollout(env, policy, dec, steps, record=True))(params, keys))
+    sample = jax.jit(policy.sample_chunk, static_argnums=3)
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    for e in range(2):
+        k_reset, _, _, k_loop = (jax.random.fold_in(keys[e], i) for i in range(4))
+        state = reset(k_reset)
+        hist = jax.tree.map(lambda o: jnp.repeat(o[None], policy.obs_horizon, 0), state.obs)
+        chunk, i = None, 0
+        for t in range(steps):
+            if t % dec.replan_every == 0:
+                chunk, i = sample(params, hist, jax.random.fold_in(k_loop, t), 1)[0], 0
+            action = chunk[i]
+            i += 1
+            if state.done < 0.5:
+                state = step(state, action)
+            hist = jax.tree.map(lambda h, o: jnp.concatenate([h[1:], o[None]]), hist, state.obs)
+            np.testing.assert_allclose(np.asarray(action), fused["action"][e, t], rtol=1e-4, atol=1e-3)
+            np.testing.assert_allclose(np.asarray(env.state_vector(state.data)), fused["state"][e, t],
+                                       rtol=1e-4, atol=1e-3)
+
+
+SHARDED_ROLLOUT = r"""
+import sys, jax, numpy as np
+from aloha_jax import decoding, evaluate, runs
+_, env, policy, params, _ = runs.load(sys.argv[1])
+dec = decoding.make("open_loop", policy)
+keys = evaluate.episode_keys(0, 8)
+out = [evaluate.Evaluator(env, policy, dec, 8, devices=d, batch_size=8).episodes(params, keys)[0]
+       for d in (jax.devices()[:1], jax.devices())]
+for k in out[0]:
+    np.testing.assert_allclose(out[0][k], out[1][k], rtol=1e-4, atol=1e-4)
+print("OK", len(jax.devices()))
+"""
+
+
+def test_sharded_rollout_equals_unsharded(trained_run):
+    run, _ = trained_run
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+    res = subprocess.run([sys.executable, "-c", SHARDED_ROLLOUT, run], cwd=ROOT, env=env, capture_output=True,
+                         text=True, timeout=600)
+    assert res.returncode == 0 and "OK 4" in res.stdout, res.stderr[-3000:]

@@ -1,0 +1,135 @@
+"""Decoder x noise-level sweep of a trained policy, every cell one fused jit over its episodes.
+
+    python -m experiments.sweep --env=pusht --policy=DIR --weak_policy=DIR \\
+        --decoders=open_loop,closed_loop,ema,warmstart,lowvar,temporal_ensemble,bid \\
+        --noise=0,1.0,1.5 --episodes=1000 --seeds=3 --workdir=OUT
+
+Writes OUT/results.csv, OUT/results.json ({"config", "git_commit", "cells": [...]}, Wilson 95%
+intervals) and OUT/success_vs_noise.png, and prints the table. `--weak_step` picks an early
+checkpoint of a run as the weak policy (default: the weak run's latest).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+from absl import app, flags
+
+FLAGS = flags.FLAGS
+flags.DEFINE_string("env", "", "environment the policy was trained on (checked against the run; empty: the run's)")
+flags.DEFINE_string("policy", None, "strong policy: a run folder written by experiments.train", required=True)
+flags.DEFINE_string("weak_policy", "", "BID's weak policy: a run folder (default: the strong run itself)")
+flags.DEFINE_integer("weak_step", -1, "checkpoint step of the weak run (-1: its latest; BID's 'early checkpoint')")
+flags.DEFINE_list("decoders", ["open_loop", "closed_loop", "ema", "temporal_ensemble", "bid"], "decoders to compare")
+flags.DEFINE_list("noise", ["0", "1.0", "1.5"], "action-noise levels (envs.noise.ActionNoise)")
+flags.DEFINE_integer("episodes", 100, "episodes per cell and seed")
+flags.DEFINE_integer("seeds", 1, "episode-seed sets per cell")
+flags.DEFINE_integer("seed", 0, "first episode seed")
+flags.DEFINE_integer("batch_size", 1000, "episodes per jitted rollout")
+flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_length)")
+flags.DEFINE_integer("bid_samples", 15, "BID: candidates from each policy")
+flags.DEFINE_string("workdir", None, "output folder", required=True)
+
+
+def main(argv):
+    del argv
+    from absl import logging
+
+    logging.set_verbosity(logging.WARNING)
+    import csv
+    import io as stdio
+
+    from aloha_jax import decoding, evaluate, io, runs
+
+    try:
+        noise = [float(x) for x in FLAGS.noise]
+    except ValueError:
+        print(f"error: --noise must be numbers, got {FLAGS.noise}", file=sys.stderr)
+        return 2
+    try:
+        config, env, policy, params, step = runs.load(FLAGS.policy, runs.read_config(FLAGS.policy).eval.weights)
+        if FLAGS.env and FLAGS.env != config.env:
+            raise ValueError(f"--env={FLAGS.env} but the policy in {FLAGS.policy} was trained on {config.env}")
+        weak_dir = FLAGS.weak_policy or FLAGS.policy
+        wcfg, _, weak, weak_params, weak_step = runs.load(weak_dir, runs.read_config(weak_dir).eval.weights,
+                                                          None if FLAGS.weak_step < 0 else FLAGS.weak_step)
+        if wcfg.env != config.env:
+            raise ValueError(f"weak policy env {wcfg.env} differs from the strong policy's {config.env}")
+        decoders = {}
+        for name in FLAGS.decoders:
+            kw = {"num_samples": FLAGS.bid_samples} if name == "bid" else {}
+            decoders[name] = decoding.make(name, policy, **kw)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"# sweep {config.env}: policy {FLAGS.policy} (step {step}), weak {weak_dir} (step {weak_step}), "
+          f"{FLAGS.episodes} episodes x {FLAGS.seeds} seeds per cell")
+    cells = evaluate.sweep(env, policy, params, decoders, noise, FLAGS.episodes, FLAGS.seeds, FLAGS.seed,
+                           FLAGS.batch_size, FLAGS.max_steps, weak_policy=weak, weak_params=weak_params)
+    os.makedirs(FLAGS.workdir, exist_ok=True)
+    flag_values = {f: getattr(FLAGS, f) for f in ("env", "policy", "weak_policy", "weak_step", "decoders", "noise",
+                                                   "episodes", "seeds", "seed", "batch_size", "max_steps", "bid_samples")}
+    sweep_config = dict(flag_values, env=config.env, policy_step=int(step), weak_step=int(weak_step),
+                        policy_config=config.to_dict(), command=" ".join(sys.argv))
+    cols = ["decoder", "noise", "episodes", "success_rate", "success_lo", "success_hi", "mean_max_reward", "wall_s"]
+    buf = stdio.StringIO()
+    w = csv.writer(buf)
+    w.writerow(cols)
+    for c in cells:
+        w.writerow([c["decoder"], c["noise"], c["episodes"], f"{c['success_rate']:.4f}", f"{c['success_ci95'][0]:.4f}",
+                    f"{c['success_ci95'][1]:.4f}", f"{c['mean_max_reward']:.4f}", c["wall_s"]])
+    with io.atomic_path(os.path.join(FLAGS.workdir, "results.csv")) as tmp:
+        with open(tmp, "w") as f:
+            f.write(buf.getvalue())
+    io.write_json(os.path.join(FLAGS.workdir, "results.json"),
+                  {"config": sweep_config, "git_commit": io.git_commit(), "cells": cells})
+    plot(cells, os.path.join(FLAGS.workdir, "success_vs_noise.png"), config.env)
+    print()
+    print(table(cells, noise))
+    return 0
+
+
+def table(cells, noise) -> str:
+    """Markdown: one row per decoder, one column per noise level, 'rate [lo, hi]'."""
+    names = list(dict.fromkeys(c["decoder"] for c in cells))
+    head = "| decoder | " + " | ".join(f"noise {n:g}" for n in noise) + " |"
+    lines = [head, "|---|" + "---:|" * len(noise)]
+    for name in names:
+        row = []
+        for n in noise:
+            c = next(c for c in cells if c["decoder"] == name and c["noise"] == n)
+            row.append(f"{c['success_rate']:.3f} [{c['success_ci95'][0]:.3f}, {c['success_ci95'][1]:.3f}]")
+        lines.append(f"| {name} | " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def plot(cells, path, title):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from aloha_jax import io
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name in dict.fromkeys(c["decoder"] for c in cells):
+        cs = sorted((c for c in cells if c["decoder"] == name), key=lambda c: c["noise"])
+        x = [c["noise"] for c in cs]
+        y = [c["success_rate"] for c in cs]
+        lo = [c["success_rate"] - c["success_ci95"][0] for c in cs]
+        hi = [c["success_ci95"][1] - c["success_rate"] for c in cs]
+        ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, label=name)
+    ax.set_xlabel("action noise level")
+    ax.set_ylabel("success rate (95% CI)")
+    ax.set_title(title)
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    with io.atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    app.run(main)
