@@ -33,7 +33,7 @@ def expert_rollouts(pusht):
         (state, _, _), obs = jax.lax.scan(body, (state, es, jnp.array(False)), None, length=300)
         return state.metrics["success"], obs
 
-    inits = jax.vmap(lambda k: env.reset(k).info["init_state"])(jax.random.split(jax.random.PRNGKey(5), 4))
+    inits = jax.jit(jax.vmap(lambda k: env.reset(k).info["init_state"]))(jax.random.split(jax.random.PRNGKey(5), 4))
     inits = jnp.concatenate([inits, inits])
     strategies = jnp.asarray([0] * 4 + [1] * 4)
     success, obs = jax.jit(jax.vmap(run))(inits, strategies)

@@ -70,21 +70,13 @@ def test_chunk_shapes_and_sampling(name):
     # Several samples differ (prior latents / fresh noise); the same key repeats them exactly.
     assert float(jnp.std(chunks, axis=0).mean()) > 1e-4
     np.testing.assert_array_equal(np.asarray(chunks), np.asarray(sample(params, hist, jax.random.PRNGKey(2), 5)))
+    if name == "act":  # one chunk: z = 0 (the prior mean) whatever the key
+        np.testing.assert_array_equal(np.asarray(sample(params, hist, jax.random.PRNGKey(1), 1)),
+                                      np.asarray(sample(params, hist, jax.random.PRNGKey(7), 1)))
     with pytest.raises(ValueError, match="must be"):
         policy.loss(params, dict(batch, action=batch["action"][:, :-1]), jax.random.PRNGKey(1))
     with pytest.raises(ValueError, match="obs_history"):
         policy.sample_chunk(params, jax.tree.map(lambda x: jnp.concatenate([x, x, x]), hist), jax.random.PRNGKey(0), 1)
-
-
-def test_act_single_sample_uses_the_prior_mean():
-    obs, action, ends = synthetic()
-    policy, data = make("act", obs, action, ends)
-    batch = data.gather(jnp.arange(2))
-    params = policy.init(jax.random.PRNGKey(0), batch)
-    hist = jax.tree.map(lambda x: x[0], batch["obs"])
-    a = policy.sample_chunk(params, hist, jax.random.PRNGKey(1), 1)
-    b = policy.sample_chunk(params, hist, jax.random.PRNGKey(7), 1)
-    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # z = 0 whatever the key
 
 
 @pytest.mark.parametrize("name", ["diffusion", "act"])
@@ -103,7 +95,7 @@ def test_overfitting_a_tiny_dataset_cuts_the_loss_tenfold(name):
     obs, action, ends = synthetic(ends=(16,))
     over = {"down_dims": (32, 64), "step_embed_dim": 32} if name == "diffusion" else {}
     policy, data = make(name, obs, action, ends, **over)
-    trainer = train.Trainer(tconfig(num_steps=1000, steps_per_call=100, log_every=100, ckpt_every=100,
+    trainer = train.Trainer(tconfig(num_steps=600, steps_per_call=100, log_every=100, ckpt_every=100,
                                     batch_size=16, lr=3e-3, warmup_steps=20, ema_decay=0.0), policy, data)
     everything = data.gather(jnp.arange(data.num_windows))
     # The loss on every window with one fixed key (noise levels, latents), before and after.
@@ -111,7 +103,7 @@ def test_overfitting_a_tiny_dataset_cuts_the_loss_tenfold(name):
         jax.random.split(jax.random.PRNGKey(9), 8))))
     state = trainer.init_state()
     first = float(probe(state.params))
-    for _ in range(10):
+    for _ in range(6):
         state, _ = trainer.update(state)
     last = float(probe(state.params))
     assert last < first / 10, (first, last)

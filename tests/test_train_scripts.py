@@ -79,31 +79,6 @@ def test_train_script_errors_are_one_line(tmp_path, pusht_demo_dir):
     assert res.returncode == 2 and "no trained run" in res.stderr
 
 
-def test_rollout_freezes_finished_episodes_and_repeats_itself(trained_run):
-    from aloha_jax import decoding, rollout, runs
-    from aloha_jax.evaluate import episode_keys
-
-    run, _ = trained_run
-    _, env, policy, params, _ = runs.load(run)
-    dec = decoding.make("open_loop", policy)
-    fn = jax.jit(rollout.make_rollout(env, policy, dec, 12, record=True))
-    keys = episode_keys(0, 3)
-    a, b = jax.device_get(fn(params, keys)), jax.device_get(fn(params, keys))
-    for k in a:
-        np.testing.assert_array_equal(a[k], b[k])
-    assert a["action"].shape == (3, 12, 2) and a["state"].shape == (3, 12, 5)
-    assert a["success"].shape == (3,) and a["max_coverage"].shape == (3,)
-    # The open-loop decoder executes chunk actions in order: after a replan, 4 steps of one chunk.
-    assert dec.replan_every == policy.action_horizon
-    # An episode that is done stops changing: pre-set one episode to done and check its state holds.
-    state = jax.jit(jax.vmap(env.reset))(keys)
-    done = state.replace(done=state.done.at[0].set(1.0))
-    stepped = jax.jit(jax.vmap(env.step))(done, jnp.full((3, 2), 400.0))
-    frozen = rollout._where(done.done < 0.5, stepped, done)
-    np.testing.assert_array_equal(np.asarray(frozen.data.qpos[0]), np.asarray(done.data.qpos[0]))
-    assert not np.array_equal(np.asarray(frozen.data.qpos[1]), np.asarray(done.data.qpos[1]))
-
-
 def test_fused_rollout_equals_a_step_by_step_python_loop(trained_run):
     """The one-jit rollout against a host loop: jitted policy call per replan, env.step per step."""
     from aloha_jax import decoding, rollout, runs
@@ -113,7 +88,12 @@ def test_fused_rollout_equals_a_step_by_step_python_loop(trained_run):
     _, env, policy, params, _ = runs.load(run)
     dec = decoding.make("open_loop", policy)
     steps, keys = 10, episode_keys(1, 2)
-    fused = jax.device_get(jax.jit(rollout.make_rollout(env, policy, dec, steps, record=True))(params, keys))
+    fn = jax.jit(rollout.make_rollout(env, policy, dec, steps, record=True))
+    fused, again = jax.device_get(fn(params, keys)), jax.device_get(fn(params, keys))
+    for k in fused:  # a function of the keys
+        np.testing.assert_array_equal(fused[k], again[k])
+    assert fused["action"].shape == (2, steps, 2) and fused["state"].shape == (2, steps, 5)
+    assert fused["success"].shape == (2,) and fused["max_coverage"].shape == (2,)
     sample = jax.jit(policy.sample_chunk, static_argnums=3)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
     for e in range(2):
@@ -132,6 +112,14 @@ def test_fused_rollout_equals_a_step_by_step_python_loop(trained_run):
             np.testing.assert_allclose(np.asarray(action), fused["action"][e, t], rtol=1e-4, atol=1e-3)
             np.testing.assert_allclose(np.asarray(env.state_vector(state.data)), fused["state"][e, t],
                                        rtol=1e-4, atol=1e-3)
+    # A finished episode stops changing: the rollout's per-episode select keeps a done state.
+    s0 = reset(keys[0])
+    pair = jax.tree.map(lambda x: jnp.stack([x, x]), s0)
+    pair = pair.replace(done=jnp.array([1.0, 0.0]))
+    new = jax.tree.map(lambda x: jnp.stack([x, x]), step(s0, jnp.array([400.0, 400.0])))
+    frozen = rollout._where(pair.done < 0.5, new, pair)
+    np.testing.assert_array_equal(np.asarray(frozen.data.qpos[0]), np.asarray(s0.data.qpos))
+    assert not np.array_equal(np.asarray(frozen.data.qpos[1]), np.asarray(s0.data.qpos))
 
 
 SHARDED_ROLLOUT = r"""
