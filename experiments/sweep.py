@@ -29,6 +29,7 @@ flags.DEFINE_integer("seed", 0, "first episode seed")
 flags.DEFINE_integer("batch_size", 1000, "episodes per jitted rollout")
 flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_length)")
 flags.DEFINE_integer("bid_samples", 15, "BID: candidates from each policy")
+flags.DEFINE_integer("inference_steps", 0, "diffusion sampler steps (0: the policy's own; fewer = faster, coarser)")
 flags.DEFINE_string("workdir", None, "output folder", required=True)
 
 
@@ -56,6 +57,15 @@ def main(argv):
                                                           None if FLAGS.weak_step < 0 else FLAGS.weak_step)
         if wcfg.env != config.env:
             raise ValueError(f"weak policy env {wcfg.env} differs from the strong policy's {config.env}")
+        if FLAGS.inference_steps > 0:
+            from aloha_jax import policies
+
+            def fewer(p):
+                cfg = p.config.copy_and_resolve_references()
+                with cfg.unlocked():
+                    cfg.num_inference_steps = FLAGS.inference_steps
+                return policies.make(cfg, p.normalizer, p.action_size)
+            policy, weak = fewer(policy), fewer(weak)
         decoders = {}
         for name in FLAGS.decoders:
             kw = {"num_samples": FLAGS.bid_samples} if name == "bid" else {}
@@ -69,7 +79,8 @@ def main(argv):
                            FLAGS.batch_size, FLAGS.max_steps, weak_policy=weak, weak_params=weak_params)
     os.makedirs(FLAGS.workdir, exist_ok=True)
     flag_values = {f: getattr(FLAGS, f) for f in ("env", "policy", "weak_policy", "weak_step", "decoders", "noise",
-                                                   "episodes", "seeds", "seed", "batch_size", "max_steps", "bid_samples")}
+                                                   "episodes", "seeds", "seed", "batch_size", "max_steps", "bid_samples",
+                                                   "inference_steps")}
     sweep_config = dict(flag_values, env=config.env, policy_step=int(step), weak_step=int(weak_step),
                         policy_config=config.to_dict(), command=" ".join(sys.argv))
     cols = ["decoder", "noise", "episodes", "success_rate", "success_lo", "success_hi", "mean_max_reward", "wall_s"]
@@ -91,7 +102,7 @@ def main(argv):
 
 
 def table(cells, noise) -> str:
-    """Markdown: one row per decoder, one column per noise level, 'rate [lo, hi]'."""
+    """Markdown: one row per decoder, one column per noise level: 'success [lo, hi] / mean max reward'."""
     names = list(dict.fromkeys(c["decoder"] for c in cells))
     head = "| decoder | " + " | ".join(f"noise {n:g}" for n in noise) + " |"
     lines = [head, "|---|" + "---:|" * len(noise)]
@@ -99,7 +110,8 @@ def table(cells, noise) -> str:
         row = []
         for n in noise:
             c = next(c for c in cells if c["decoder"] == name and c["noise"] == n)
-            row.append(f"{c['success_rate']:.3f} [{c['success_ci95'][0]:.3f}, {c['success_ci95'][1]:.3f}]")
+            row.append(f"{c['success_rate']:.3f} [{c['success_ci95'][0]:.3f}, {c['success_ci95'][1]:.3f}]"
+                       f" / {c['mean_max_reward']:.3f}")
         lines.append(f"| {name} | " + " | ".join(row) + " |")
     return "\n".join(lines)
 
@@ -117,8 +129,9 @@ def plot(cells, path, title):
         cs = sorted((c for c in cells if c["decoder"] == name), key=lambda c: c["noise"])
         x = [c["noise"] for c in cs]
         y = [c["success_rate"] for c in cs]
-        lo = [c["success_rate"] - c["success_ci95"][0] for c in cs]
-        hi = [c["success_ci95"][1] - c["success_rate"] for c in cs]
+        # max(0, .): a Wilson bound can sit a rounding error past the rate at 0 or 1.
+        lo = [max(0.0, c["success_rate"] - c["success_ci95"][0]) for c in cs]
+        hi = [max(0.0, c["success_ci95"][1] - c["success_rate"]) for c in cs]
         ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, label=name)
     ax.set_xlabel("action noise level")
     ax.set_ylabel("success rate (95% CI)")
