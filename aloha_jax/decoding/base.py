@@ -33,11 +33,11 @@ class Decoder:
 
 
 @dataclasses.dataclass(frozen=True)
-class OpenLoop(Decoder):
-    """Executes the first `action_horizon` actions of a chunk, then samples a new one
-    (`action_horizon` 1 is vanilla closed loop: a fresh sample every step)."""
+class ChunkDecoder(Decoder):
+    """A decoder that executes one stored chunk step by step and replaces it every
+    `action_horizon` steps; subclasses decide in `plan` which chunk to store (via `_hold`)."""
 
-    action_horizon: int
+    action_horizon: int = 1
 
     def __post_init__(self):
         if self.action_horizon < 1:
@@ -50,11 +50,22 @@ class OpenLoop(Decoder):
     def init(self, action_size, chunk_size):
         if self.action_horizon > chunk_size:
             raise ValueError(f"action_horizon {self.action_horizon} exceeds the policy's chunk of {chunk_size}")
-        return {"chunk": jnp.zeros((chunk_size, action_size)), "i": jnp.zeros((), jnp.int32)}
+        return {"chunk": jnp.zeros((chunk_size, action_size)), "i": jnp.zeros((), jnp.int32),
+                "started": jnp.zeros((), bool)}
 
-    def plan(self, dec_state, sample_fn, rng, weak_fn=None):
-        return {"chunk": sample_fn(rng, 1)[0], "i": jnp.zeros((), jnp.int32)}
+    @staticmethod
+    def _hold(chunk):
+        """The state after a plan: execute `chunk` [chunk_size, A] from its first action."""
+        return {"chunk": chunk, "i": jnp.zeros((), jnp.int32), "started": jnp.ones((), bool)}
 
     def act(self, dec_state):
-        action = dec_state["chunk"][dec_state["i"]]
-        return action, {"chunk": dec_state["chunk"], "i": dec_state["i"] + 1}
+        return dec_state["chunk"][dec_state["i"]], dict(dec_state, i=dec_state["i"] + 1)
+
+
+@dataclasses.dataclass(frozen=True)
+class OpenLoop(ChunkDecoder):
+    """Executes the first `action_horizon` actions of a chunk, then samples a new one
+    (`action_horizon` 1 is vanilla closed loop: a fresh sample every step)."""
+
+    def plan(self, dec_state, sample_fn, rng, weak_fn=None):
+        return self._hold(sample_fn(rng, 1)[0])

@@ -13,7 +13,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from aloha_jax.decoding.base import Decoder
+from aloha_jax.decoding.base import ChunkDecoder, Decoder
 
 
 def shift(chunk: jax.Array, k: int = 1) -> jax.Array:
@@ -49,49 +49,28 @@ class TemporalEnsemble(Decoder):
 
 
 @dataclasses.dataclass(frozen=True)
-class EMA(Decoder):
+class EMA(ChunkDecoder):
     """Exponential moving average of chunks: on each replan the overlap with the running chunk
     is blended beta * running + (1 - beta) * new (recursive: the running chunk is the blend)."""
 
     beta: float = 0.5
-    action_horizon: int = 1
-
-    @property
-    def replan_every(self):
-        return self.action_horizon
-
-    def init(self, action_size, chunk_size):
-        return {"chunk": jnp.zeros((chunk_size, action_size)), "i": jnp.zeros((), jnp.int32),
-                "started": jnp.zeros((), bool)}
 
     def plan(self, s, sample_fn, rng, weak_fn=None):
         new = sample_fn(rng, 1)[0]
         running = shift(s["chunk"], self.action_horizon)
         blended = jnp.where(s["started"], self.beta * running + (1 - self.beta) * new, new)
-        return {"chunk": blended, "i": jnp.zeros((), jnp.int32), "started": jnp.ones((), bool)}
-
-    def act(self, s):
-        return s["chunk"][s["i"]], dict(s, i=s["i"] + 1)
+        return self._hold(blended)
 
 
 @dataclasses.dataclass(frozen=True)
-class Sampled(Decoder):
+class Sampled(ChunkDecoder):
     """Closed/open-loop sampling with the diffusion sampler's knobs: `warmstart` starts the reverse
     process from the previous chunk advanced by `action_horizon` steps (padded by its last action)
     instead of noise; `noise_scale` < 1 is low-variance sampling."""
 
-    action_horizon: int = 1
     warmstart: bool = False
     noise_scale: float = 1.0
     to_init: object = None  # policy.init_noise_from: [chunk, A] raw -> [horizon, A] sampler units
-
-    @property
-    def replan_every(self):
-        return self.action_horizon
-
-    def init(self, action_size, chunk_size):
-        return {"chunk": jnp.zeros((chunk_size, action_size)), "i": jnp.zeros((), jnp.int32),
-                "started": jnp.zeros((), bool)}
 
     def plan(self, s, sample_fn, rng, weak_fn=None):
         kw = {"noise_scale": self.noise_scale}
@@ -100,10 +79,7 @@ class Sampled(Decoder):
             warm = self.to_init(shift(s["chunk"], self.action_horizon))
             noise = self.noise_scale * jax.random.normal(k_noise, warm.shape)
             kw["init_noise"] = jnp.where(s["started"], warm, noise)[None]
-        return {"chunk": sample_fn(rng, 1, **kw)[0], "i": jnp.zeros((), jnp.int32), "started": jnp.ones((), bool)}
-
-    def act(self, s):
-        return s["chunk"][s["i"]], dict(s, i=s["i"] + 1)
+        return self._hold(sample_fn(rng, 1, **kw)[0])
 
 
 def _pairwise(a: jax.Array, b: jax.Array) -> jax.Array:
@@ -112,7 +88,7 @@ def _pairwise(a: jax.Array, b: jax.Array) -> jax.Array:
 
 
 @dataclasses.dataclass(frozen=True)
-class BID(Decoder):
+class BID(ChunkDecoder):
     """Bidirectional decoding. Each replan draws `num_samples` chunks from the strong policy and as
     many from the weak one.
       backward coherence: weighted L2 to the previous chosen chunk (advanced by `action_horizon`)
@@ -126,19 +102,11 @@ class BID(Decoder):
     num_samples: int = 15
     num_mode: int = 3
     rho: float = 0.5
-    action_horizon: int = 1
 
     def __post_init__(self):
+        super().__post_init__()
         if self.num_samples // self.num_mode < 2:
             raise ValueError(f"BID needs num_samples // num_mode >= 2 survivors, got {self.num_samples}//{self.num_mode}")
-
-    @property
-    def replan_every(self):
-        return self.action_horizon
-
-    def init(self, action_size, chunk_size):
-        return {"chunk": jnp.zeros((chunk_size, action_size)), "i": jnp.zeros((), jnp.int32),
-                "started": jnp.zeros((), bool)}
 
     def select(self, strong, weak, prior, started):
         """strong, weak [N, H, A] (weak may be None), prior [H, A] -> index into strong, scores."""
@@ -166,7 +134,4 @@ class BID(Decoder):
         strong = sample_fn(k_s, self.num_samples)
         weak = weak_fn(k_w, self.num_samples) if weak_fn is not None else None
         idx, _ = self.select(strong, weak, shift(s["chunk"], self.action_horizon), s["started"])
-        return {"chunk": strong[idx], "i": jnp.zeros((), jnp.int32), "started": jnp.ones((), bool)}
-
-    def act(self, s):
-        return s["chunk"][s["i"]], dict(s, i=s["i"] + 1)
+        return self._hold(strong[idx])
