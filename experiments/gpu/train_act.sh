@@ -1,0 +1,16 @@
+# Issue "Policy learning": ACT (state observations) on transfer cube and insertion from 50
+# scripted demos each, trained within one device call, evaluated on 1000 episodes each; then
+# training throughput (fp32 vs bf16) of the ACT image, ACT state and Diffusion models.
+#   JOB=train_act bash experiments/gpu/train_act.sh
+JOB=${JOB:-train_act}; . experiments/gpu/common.sh
+W=${W:-workdir/gpu}; SECONDS_TRAIN=${SECONDS_TRAIN:-130}; PEAK=${PEAK:-790}
+for t in transfer_cube insertion; do
+  stage 80 demos_$t python -m experiments.generate_demos --env=aloha_$t --num_episodes=50 --batch_size=50 --seed=0 --workdir=$W/demos_$t
+  stage $((SECONDS_TRAIN + 120)) train_act_$t python -m experiments.train --config=experiments/configs/act_aloha.py:$t \
+    --config.dataset=$W/demos_$t --workdir=$W/act_$t --progress=false \
+    --config.train.num_steps=20000 --config.train.max_seconds=$SECONDS_TRAIN --config.train.steps_per_call=50 \
+    --config.train.log_every=500 --config.train.ckpt_every=1000 --config.eval.episodes=1000 --config.eval.batch_size=1000
+  cp $W/act_$t/metrics.jsonl $OUT/metrics_act_$t.jsonl; cp $W/act_$t/eval.json $OUT/eval_act_$t.json
+done
+stage 120 train_throughput python -m benchmarks.train_throughput --models=act_image,act_state,dp_state --peak_tflops=$PEAK
+echo "### done t=$(( $(date +%s) - T0 ))s" | tee -a "$LOG"
