@@ -2,8 +2,10 @@
 
 `lax.scan` runs over the T control steps; inside, every per-episode function is vmapped over the
 episode axis, which callers shard over devices by placing the episode keys with a
-`NamedSharding(mesh, P("batch"))`. Sampling is a `lax.cond` on the shared step counter
-(`t % decoder.replan_every == 0`), so an open-loop decoder runs the policy once per chunk.
+`NamedSharding(mesh, P("batch"))`. Sampling is a `lax.cond` on whether any episode needs a plan
+(`decoder.needs_plan`; for fixed-rate decoders `t % replan_every == 0`, the same for every
+episode), so an open-loop decoder runs the policy once per chunk; the planned state replaces the
+old one only in the episodes that asked for it (the adaptive gate's K_t differs per episode).
 
 Episodes whose env says `done` (Push-T: solved; any task: physics NaN) stop changing: their
 state is frozen by a select, so their outcome is the one they reached.
@@ -69,7 +71,10 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
                     return decoder.plan(d, strong, k, weak)
                 return jax.vmap(one)(dec, hist, step_keys)
 
-            dec = jax.lax.cond(t % decoder.replan_every == 0, plan, lambda d: d, dec)
+            # Episodes that need a plan get one; the sampler runs only on steps where any does
+            # (for fixed-rate decoders all episodes agree, so this is a plain branch on t).
+            need = jax.vmap(lambda d: decoder.needs_plan(d, t))(dec)
+            dec = jax.lax.cond(jnp.any(need), lambda d: _where(need, plan(d), d), lambda d: d, dec)
             action, dec = jax.vmap(decoder.act)(dec)
             executed = action
             if noise is not None:

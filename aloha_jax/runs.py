@@ -32,12 +32,27 @@ def build(config: ml_collections.ConfigDict, workdir: str | None = None):
     env = make_env(config)
     p = config.policy
     data, norm = dataset_lib.load(config.dataset, p.obs_horizon, p.horizon, p.get("norm_mode", "minmax"),
-                                  config.max_episodes)
+                                  config.max_episodes, chunk_label_config(config))
     dataset_lib.check_compatible(data, env)
     stored = os.path.join(workdir, "norm_stats.npz") if workdir else None
     if stored and os.path.exists(stored):
         norm = read_normalizer(stored)
     return env, data, norm, policies.make(p, norm, env.action_size)
+
+
+def chunk_label_config(config: ml_collections.ConfigDict):
+    """The chunk-label heuristic's config for a policy with a chunk-size head (else None): the
+    experiment's `chunk_labels` (default: `chunk_labels.default_config(env)`), whose sizes must be
+    the policy's `chunk_sizes`."""
+    from aloha_jax.data import chunk_labels
+
+    sizes = tuple(config.policy.get("chunk_sizes", ()) or ())
+    if not sizes:
+        return None
+    labels = config.get("chunk_labels") or chunk_labels.default_config(config.env)
+    if tuple(labels.sizes) != sizes:
+        raise ValueError(f"chunk_labels.sizes {tuple(labels.sizes)} differ from policy.chunk_sizes {sizes}")
+    return labels
 
 
 def read_normalizer(path: str) -> Normalizer:

@@ -35,8 +35,6 @@ MODELS = {
 
 
 def build(model: str, dtype: str):
-    import jax
-    import jax.numpy as jnp
     import numpy as np
 
     from aloha_jax import policies, train
@@ -68,10 +66,7 @@ def build(model: str, dtype: str):
     action = rng.normal(size=(n, action_size)).astype(np.float32)
     norm = normalize.fit(obs, action, cfg.norm_mode)
     policy = policies.make(cfg, norm, action_size)
-    oi, ai, pad = dataset.window_indices(np.array([n // 2, n]), policy.obs_horizon, policy.horizon)
-    data = dataset.Dataset(obs=jax.tree.map(jnp.asarray, obs), action=jnp.asarray(action),
-                           phase=jnp.zeros(n, jnp.int32), obs_idx=jnp.asarray(oi), act_idx=jnp.asarray(ai),
-                           act_pad=jnp.asarray(pad))
+    data = dataset.from_arrays(obs, action, np.array([n // 2, n]), policy.obs_horizon, policy.horizon)
     tc = train.default_config()
     tc.update(dict(batch_size=batch, steps_per_call=FLAGS.steps_per_call, log_every=FLAGS.steps_per_call,
                    ckpt_every=FLAGS.steps_per_call, num_steps=FLAGS.steps_per_call * 1000))

@@ -40,10 +40,7 @@ def make(name, obs, action, ends, **over):
     cfg.update({**TINY[name], **over})
     norm = normalize.fit(obs, action, cfg.norm_mode)
     policy = policies.make(cfg, norm, action.shape[-1])
-    oi, ai, pad = dataset.window_indices(ends, policy.obs_horizon, policy.horizon)
-    data = dataset.Dataset(obs=jax.tree.map(jnp.asarray, obs), action=jnp.asarray(action),
-                           phase=jnp.zeros(len(action), jnp.int32), obs_idx=jnp.asarray(oi),
-                           act_idx=jnp.asarray(ai), act_pad=jnp.asarray(pad))
+    data = dataset.from_arrays(obs, action, ends, policy.obs_horizon, policy.horizon)
     return policy, data
 
 

@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from aloha_jax.data import chunk_labels as labels_mod
 from aloha_jax.data import demos, normalize
 
 STATS_FILE = "norm_stats.npz"
@@ -83,7 +84,8 @@ class Dataset:
     an argument (closing over it would bake the whole dataset into the program as constants).
 
     obs: array [N, ...] or dict of arrays; action [N, A]; phase [N] (zeros when not recorded);
-    obs_idx [M, obs_horizon], act_idx / act_pad [M, horizon] (M = N windows).
+    chunk_label [N] (class index into the chunk sizes, `aloha_jax.data.chunk_labels`; zeros
+    unless asked for); obs_idx [M, obs_horizon], act_idx / act_pad [M, horizon] (M = N windows).
     """
 
     obs: Any
@@ -92,6 +94,7 @@ class Dataset:
     obs_idx: jax.Array
     act_idx: jax.Array
     act_pad: jax.Array
+    chunk_label: jax.Array
 
     @property
     def num_windows(self) -> int:
@@ -107,13 +110,15 @@ class Dataset:
 
     def gather(self, idx: jax.Array) -> dict:
         """Windows `idx` [B] -> batch {"obs": [B, obs_horizon, ...], "action": [B, horizon, A],
-        "action_is_pad": [B, horizon], "phase": [B, horizon]} (raw units; policies normalise)."""
+        "action_is_pad": [B, horizon], "phase": [B, horizon], "chunk_label": [B] (the current
+        step's)} (raw units; policies normalise)."""
         oi, ai = self.obs_idx[idx], self.act_idx[idx]
         return {
             "obs": jax.tree.map(lambda a: a[oi], self.obs),
             "action": self.action[ai],
             "action_is_pad": self.act_pad[idx],
             "phase": self.phase[ai],
+            "chunk_label": self.chunk_label[oi[:, -1]],
         }
 
 
@@ -130,11 +135,16 @@ def load_meta(workdir: str) -> dict:
 
 
 def load(workdir: str, obs_horizon: int, horizon: int, norm_mode: str = "minmax",
-         max_episodes: int = 0) -> tuple[Dataset, normalize.Normalizer]:
+         max_episodes: int = 0, chunk_labels=None) -> tuple[Dataset, normalize.Normalizer]:
     """Loads DIR/demos.npz as training windows (first `max_episodes` episodes if > 0) and its
-    normalisation statistics; bad files raise ValueError naming the problem."""
+    normalisation statistics; bad files raise ValueError naming the problem. `chunk_labels`: a
+    `chunk_labels.default_config()` to attach chunk-size labels (computed over the whole
+    dataset, then cut like the rest)."""
     arrays = demos.load(workdir)
     ends = arrays["episode_ends"]
+    if chunk_labels is not None:
+        arrays["chunk_label"] = labels_mod.load_or_compute(
+            workdir, arrays, chunk_labels, load_meta(workdir).get("phase_names", ()))
     if max_episodes and max_episodes < len(ends):  # a prefix of the episodes (data-size studies)
         n = int(ends[max_episodes - 1])
         per_step = {k for k, v in arrays.items() if k not in ("episode_ends",) and len(v) == ends[-1]}
@@ -143,14 +153,21 @@ def load(workdir: str, obs_horizon: int, horizon: int, norm_mode: str = "minmax"
     if arrays["action"].ndim != 2:
         raise ValueError(f"dataset {workdir}: 'action' must be [steps, action_size], got shape {arrays['action'].shape}")
     norm = load_normalizer(workdir, arrays, norm_mode)
-    obs_idx, act_idx, act_pad = window_indices(ends, obs_horizon, horizon)
-    phase = arrays.get("phase", np.zeros(len(arrays["action"]), np.int32))
+    return from_arrays(obs_arrays(arrays), arrays["action"], ends, obs_horizon, horizon,
+                       arrays.get("phase"), arrays.get("chunk_label")), norm
+
+
+def from_arrays(obs, action, episode_ends, obs_horizon: int, horizon: int, phase=None,
+                chunk_label=None) -> Dataset:
+    """A Dataset of per-step host arrays (obs [N, ...] or dict, action [N, A], optional phase /
+    chunk_label [N]) with episodes ending at `episode_ends` [E]."""
+    n = len(action)
+    obs_idx, act_idx, act_pad = window_indices(episode_ends, obs_horizon, horizon)
+    ints = lambda a: jnp.asarray(np.zeros(n, np.int32) if a is None else a, jnp.int32)
     return Dataset(
-        obs=jax.tree.map(jnp.asarray, obs_arrays(arrays)),
-        action=jnp.asarray(arrays["action"], jnp.float32),
-        phase=jnp.asarray(phase, jnp.int32),
-        obs_idx=jnp.asarray(obs_idx), act_idx=jnp.asarray(act_idx), act_pad=jnp.asarray(act_pad),
-    ), norm
+        obs=jax.tree.map(jnp.asarray, obs), action=jnp.asarray(action, jnp.float32),
+        phase=ints(phase), obs_idx=jnp.asarray(obs_idx), act_idx=jnp.asarray(act_idx),
+        act_pad=jnp.asarray(act_pad), chunk_label=ints(chunk_label))
 
 
 def check_compatible(dataset: Dataset, env) -> None:

@@ -3,7 +3,7 @@
 Every decoder is a pure, vmappable state machine (one episode; the rollout vmaps it):
 
     dec_state = decoder.init(action_size, chunk_size)
-    dec_state = decoder.plan(dec_state, sample_fn, rng, weak_fn)   # every `replan_every` steps
+    dec_state = decoder.plan(dec_state, sample_fn, rng, weak_fn)   # when decoder.needs_plan(dec_state, t)
     action, dec_state = decoder.act(dec_state)                     # every step
 
 `sample_fn(rng, n, **kw) -> [n, chunk_size, A]` draws n chunks from the policy for the episode's
@@ -16,17 +16,32 @@ run the sampler every step anyway.
 
 from __future__ import annotations
 
-from aloha_jax.decoding.base import Decoder, OpenLoop
+import re
+
+from aloha_jax.decoding.base import Decoder, Gate, OpenLoop
 from aloha_jax.decoding.strategies import BID, EMA, Sampled, TemporalEnsemble, shift
 
-NAMES = ("open_loop", "closed_loop", "temporal_ensemble", "ema", "warmstart", "lowvar", "bid")
+NAMES = ("open_loop", "closed_loop", "temporal_ensemble", "ema", "warmstart", "lowvar", "bid", "adaptive", "frozen")
 DIFFUSION_ONLY = ("warmstart", "lowvar")
 
 
 def make(name: str, policy, **kw) -> Decoder:
     """A decoder by name, with the reference defaults (closed loop for the resampling decoders;
     BID: N 15, num_mode 3, rho 0.5; EMA beta 0.5; low-variance noise scale 0.5; temporal
-    ensembling m 0.01); keyword arguments override them. Unknown names or arguments raise."""
+    ensembling m 0.01; adaptive: the policy's K_t; frozen: K = 25); keyword arguments override
+    them. `name@K` sets the action horizon (`open_loop@10`: execute 10 actions per chunk), and
+    `frozenK` the frozen gate's K (`frozen25`). Unknown names or arguments raise."""
+    m = re.fullmatch(r"([a-z_]+?)(?:@(\d+)|(?<=frozen)(\d+))?", name)
+    if m is None or m.group(1) not in NAMES:
+        raise ValueError(f"unknown decoder {name!r}; valid: {list(NAMES)} (open_loop@K, frozenK)")
+    name, horizon, frozen_k = m.groups()
+    if horizon is not None:
+        if "action_horizon" in kw:
+            raise ValueError(f"decoder {name}@{horizon}: the action horizon is given twice")
+        kw = {**kw, "action_horizon": int(horizon)}
+    if frozen_k is not None:
+        kw = {**kw, "fixed_k": int(frozen_k)}
+
     def take(**defaults):
         unknown = sorted(set(kw) - set(defaults))
         if unknown:
@@ -49,7 +64,12 @@ def make(name: str, policy, **kw) -> Decoder:
         return Sampled(**take(action_horizon=1, noise_scale=0.5))
     if name == "bid":
         return BID(**take(num_samples=15, num_mode=3, rho=0.5, action_horizon=1))
+    if name in ("adaptive", "frozen"):
+        if not getattr(policy, "sizes", ()) and name == "adaptive":
+            raise ValueError(f"decoder 'adaptive' needs a policy with a chunk-size head (adaptive, or ACT with "
+                             f"chunk_sizes); got {type(policy).__name__}")
+        return Gate(**take(fixed_k=25 if name == "frozen" else 0))
     raise ValueError(f"unknown decoder {name!r}; valid: {list(NAMES)}")
 
 
-__all__ = ["BID", "Decoder", "EMA", "NAMES", "OpenLoop", "Sampled", "TemporalEnsemble", "make", "shift"]
+__all__ = ["BID", "Decoder", "EMA", "Gate", "NAMES", "OpenLoop", "Sampled", "TemporalEnsemble", "make", "shift"]

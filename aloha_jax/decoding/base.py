@@ -12,9 +12,15 @@ SampleFn = Callable[[jax.Array, int], jax.Array]
 
 
 class Decoder:
-    """Base: subclasses set `replan_every` and implement init / plan / act."""
+    """Base: subclasses set `replan_every` (or override `needs_plan`) and implement init / plan / act."""
 
     replan_every: int = 1
+
+    def needs_plan(self, dec_state, t: jax.Array) -> jax.Array:
+        """Whether this episode plans before acting at step t (bool scalar). Fixed-rate decoders
+        plan every `replan_every` steps; the gate decoder when its chunk of K_t actions is spent."""
+        del dec_state
+        return t % self.replan_every == 0
 
     def init(self, action_size: int, chunk_size: int) -> Any:
         raise NotImplementedError
@@ -27,7 +33,7 @@ class Decoder:
 
     def step(self, dec_state, sample_fn: SampleFn, rng: jax.Array, t: jax.Array, weak_fn=None):
         """DESIGN.md's one-call form for a single episode at step t: plan if due, then act."""
-        dec_state = jax.lax.cond(t % self.replan_every == 0,
+        dec_state = jax.lax.cond(self.needs_plan(dec_state, t),
                                  lambda s: self.plan(s, sample_fn, rng, weak_fn), lambda s: s, dec_state)
         return self.act(dec_state)
 
@@ -69,3 +75,38 @@ class OpenLoop(ChunkDecoder):
 
     def plan(self, dec_state, sample_fn, rng, weak_fn=None):
         return self._hold(sample_fn(rng, 1)[0])
+
+
+@dataclasses.dataclass(frozen=True)
+class Gate(ChunkDecoder):
+    """Adaptive action chunking's gate (Wen et al. 2026): on each plan the policy returns a chunk
+    and K_t (`sample_fn(rng, 1, return_chunk_size=True)`); the first K_t actions run open loop,
+    then it replans. `fixed_k` > 0 ignores the prediction and executes K = fixed_k (the paper's
+    Ours-Frozen, K = 25)."""
+
+    fixed_k: int = 0
+
+    def __post_init__(self):
+        if self.fixed_k < 0:
+            raise ValueError(f"fixed_k must be >= 0, got {self.fixed_k}")
+
+    @property
+    def replan_every(self) -> int:  # only a lower bound on the interval; needs_plan decides
+        return 1
+
+    def init(self, action_size, chunk_size):
+        if self.fixed_k > chunk_size:
+            raise ValueError(f"fixed_k {self.fixed_k} exceeds the policy's chunk of {chunk_size}")
+        return {"chunk": jnp.zeros((chunk_size, action_size)), "i": jnp.zeros((), jnp.int32),
+                "started": jnp.zeros((), bool), "k": jnp.zeros((), jnp.int32)}
+
+    def needs_plan(self, dec_state, t):
+        return ~dec_state["started"] | (dec_state["i"] >= dec_state["k"])
+
+    def plan(self, dec_state, sample_fn, rng, weak_fn=None):
+        if self.fixed_k:
+            chunk, k = sample_fn(rng, 1)[0], jnp.asarray(self.fixed_k, jnp.int32)
+        else:
+            chunks, k = sample_fn(rng, 1, return_chunk_size=True)
+            chunk = chunks[0]
+        return {**self._hold(chunk), "k": jnp.clip(k, 1, chunk.shape[0]).astype(jnp.int32)}

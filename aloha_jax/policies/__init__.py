@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import ml_collections
 
-from aloha_jax.policies import act, diffusion
+from aloha_jax.policies import act, adaptive, diffusion
 from aloha_jax.policies.base import Policy
 
-_POLICIES = {"act": (act.ACTPolicy, act.default_config), "diffusion": (diffusion.DiffusionPolicy, diffusion.default_config)}
+_POLICIES = {"act": (act.ACTPolicy, act.default_config), "adaptive": (adaptive.AdaptivePolicy, adaptive.default_config),
+             "diffusion": (diffusion.DiffusionPolicy, diffusion.default_config)}
 NAMES = tuple(sorted(_POLICIES))
 
 

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
+from aloha_jax.policies import chunking
 from aloha_jax.policies.base import Policy, dtype_of, split_obs
 from aloha_jax.policies.nets import transformer as tf
 from aloha_jax.policies.nets.resnet import ResNet18
@@ -42,6 +43,11 @@ def default_config() -> ml_collections.ConfigDict:
     c.kl_weight = 10.0
     c.dtype = "float32"
     c.norm_mode = "meanstd"
+    # The adaptive-chunking variant (Wen et al. 2026): a chunk-size head on the transformer
+    # encoder's output (mean over its tokens); empty = plain ACT.
+    c.chunk_sizes = ()
+    c.chunk_head = (256,)
+    c.ce_weight = 1.0
     return c
 
 
@@ -57,6 +63,8 @@ class _Net(nn.Module):
     latent: int
     dropout: float
     dtype: jnp.dtype
+    num_sizes: int = 0
+    chunk_head: tuple = (256,)
 
     def setup(self):
         d, dt = self.d, self.dtype
@@ -77,6 +85,8 @@ class _Net(nn.Module):
         self.decoder = tf.Decoder(self.dec_layers, d, self.heads, self.ff, self.dropout, dt)
         self.queries = self.param("queries", nn.initializers.normal(0.02), (self.chunk, d))
         self.head = nn.Dense(self.action_size)
+        if self.num_sizes:
+            self.size_head = chunking.ChunkSizeHead(self.num_sizes, self.chunk_head)
 
     def posterior(self, state, actions, is_pad, train):
         """state [B, D], actions [B, k, A] (normalised) -> mu, logvar [B, latent]."""
@@ -91,7 +101,8 @@ class _Net(nn.Module):
         return mu, logvar
 
     def __call__(self, z, images: dict, state, train: bool = False):
-        """z [B, latent], images {key: [B, H, W, 3]}, state [B, D] -> actions [B, k, A] (normalised)."""
+        """z [B, latent], images {key: [B, H, W, 3]}, state [B, D] -> actions [B, k, A] (normalised),
+        and chunk-size logits [B, num_sizes] (None without a chunk-size head)."""
         b = z.shape[0]
         tokens = [self.latent_in(z)[:, None], self.state_in(state)[:, None]]
         pos = [jnp.broadcast_to(self.extra_pos, (b, 2, self.d))]
@@ -105,7 +116,8 @@ class _Net(nn.Module):
         memory = self.encoder(memory, memory_pos, train)
         query_pos = jnp.broadcast_to(self.queries, (b, self.chunk, self.d)).astype(self.dtype)
         out = self.decoder(jnp.zeros_like(query_pos), memory, query_pos, memory_pos, train)
-        return self.head(out.astype(jnp.float32))
+        logits = self.size_head(jnp.mean(memory, axis=1)) if self.num_sizes else None
+        return self.head(out.astype(jnp.float32)), logits
 
 
 class ACTPolicy(Policy):
@@ -113,9 +125,10 @@ class ACTPolicy(Policy):
         super().__init__(config, normalizer, action_size)
         if config.obs_horizon != 1:
             raise ValueError(f"ACT conditions on the current observation only: obs_horizon must be 1, got {config.obs_horizon}")
+        self.sizes = chunking.check_sizes(config.chunk_sizes, self.chunk_size) if config.chunk_sizes else ()
         self.net = _Net(self.action_size, config.horizon, config.d_model, config.heads, config.ff_dim,
                         config.enc_layers, config.dec_layers, config.cvae_layers, config.latent_dim,
-                        config.dropout, dtype_of(config.dtype))
+                        config.dropout, dtype_of(config.dtype), len(self.sizes), tuple(config.chunk_head))
 
     def _inputs(self, obs):
         images, state = split_obs(self.normalizer, obs)
@@ -142,21 +155,35 @@ class ACTPolicy(Policy):
         mu, logvar = self.net.apply(params, state, actions, batch["action_is_pad"], train,
                                     method=_Net.posterior, rngs={"dropout": k_d1})
         z = mu + jnp.exp(0.5 * logvar) * jax.random.normal(k_z, mu.shape)
-        pred = self.net.apply(params, z, images, state, train, rngs={"dropout": k_d2})
+        pred, logits = self.net.apply(params, z, images, state, train, rngs={"dropout": k_d2})
         valid = ~batch["action_is_pad"][..., None]
         l1 = jnp.mean(jnp.abs(pred - actions) * valid)  # ACT: padded steps count as zero error
         kl = jnp.mean(jnp.sum(-0.5 * (1 + logvar - mu ** 2 - jnp.exp(logvar)), axis=-1))
         loss = l1 + self.config.kl_weight * kl
-        return loss, {"loss": loss, "l1": l1, "kl": kl}
+        metrics = {"l1": l1, "kl": kl}
+        if self.sizes:
+            ce = chunking.chunk_ce(logits, batch["chunk_label"])
+            loss = loss + self.config.ce_weight * ce
+            metrics.update(ce=ce, chunk_acc=jnp.mean(jnp.argmax(logits, -1) == batch["chunk_label"]))
+        return loss, {"loss": loss, **metrics}
 
-    def sample_chunk(self, params, obs_history, rng, num_samples: int):
+    def sample_chunk(self, params, obs_history, rng, num_samples: int, return_chunk_size: bool = False):
         """obs_history leaves [1, ...] -> actions [num_samples, chunk_size, A]; z = 0 for one sample,
-        z ~ N(0, I) for several."""
+        z ~ N(0, I) for several. return_chunk_size (the adaptive variant): also K_t, int32 scalar,
+        from the z = 0 pass."""
         images, state = self._inputs(self._add_batch(obs_history))
         z = jnp.zeros((num_samples, self.config.latent_dim))
         if num_samples > 1:
             z = jax.random.normal(rng, z.shape)
         images = {k: jnp.broadcast_to(v, (num_samples,) + v.shape[1:]) for k, v in images.items()}
         state = jnp.broadcast_to(state, (num_samples,) + state.shape[1:])
-        pred = self.net.apply(params, z, images, state, False)
-        return self.normalizer.unnormalize("action", pred)
+        pred, logits = self.net.apply(params, z, images, state, False)
+        chunk = self.normalizer.unnormalize("action", pred)
+        if not return_chunk_size:
+            return chunk
+        if not self.sizes:
+            raise ValueError("this ACT policy has no chunk-size head (policy.chunk_sizes is empty)")
+        if num_samples > 1:  # K_t from the mean latent, as the single-sample prediction
+            _, logits = self.net.apply(params, jnp.zeros_like(z[:1]), {k: v[:1] for k, v in images.items()},
+                                       state[:1], False)
+        return chunk, chunking.chosen_size(logits[0], self.sizes)

@@ -1,0 +1,157 @@
+"""Chunk-size labels for adaptive action chunking (Wen et al. 2026), computed from demonstrations.
+
+The heuristic (documented in WORKSPACE.md): a step is *precise* when the demonstration is doing
+something that needs feedback soon — its expert phase is one of the task's contact phases
+(grasp, insert, place, release, ...), a gripper command changes within `gripper_window` steps,
+the task is nearly done (reward >= `precise_reward`: Push-T's final alignment, where the
+expert's phases are absent), or, when switched on, the commanded motion is slow (speed below
+`slow_fraction` x the episode's median) or turns sharply (more than `turn_degrees`). The label of step t is then
+the longest chunk K of `sizes` that ends before the next precise step:
+
+    d(t) = steps from t to the next precise step at or after t (episode end: never precise)
+    K_t  = max {K in sizes : K <= d(t)}, or min(sizes) when d(t) < min(sizes)
+
+so chunks are long in free motion, shrink as a contact approaches and stay short through it.
+Labels are class indices into `sizes` ([N] int32), stored beside the demos as
+`chunk_labels.npz` with the heuristic's config, and recomputed when the config changes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import ml_collections
+import numpy as np
+
+DEFAULT_SIZES = (5, 10, 15, 20, 25, 30)
+FILE = "chunk_labels.npz"
+# Expert phases that involve contact or placement precision, by phase name (any task).
+PRECISE_PHASES = ("grasp", "handover", "insert", "place", "release")
+
+
+def default_config(env_name: str = "") -> ml_collections.ConfigDict:
+    c = ml_collections.ConfigDict()
+    c.sizes = DEFAULT_SIZES
+    c.precise_phases = PRECISE_PHASES
+    # ALOHA: the gripper commands are action entries 6 and 13; Push-T has none.
+    c.gripper_dims = (6, 13) if env_name.startswith("aloha") else ()
+    c.gripper_tol = 0.05  # a command change larger than this (normalised 0..1) is an event
+    c.gripper_window = 5  # steps either side of a gripper event that count as precise
+    # Push-T has no phases or gripper: its precise part is the final alignment (coverage >= 0.8;
+    # 31% of the expert's steps). Speed and turning signals label ~80% of its stop-and-go
+    # strokes as precise, so they are off by default.
+    c.precise_reward = 0.8 if env_name == "pusht" else 0.0  # 0: off
+    c.slow_fraction = 0.0  # 0: off
+    c.turn_degrees = 0.0  # 0: off
+    return c
+
+
+def _check(config):
+    sizes = tuple(int(s) for s in config.sizes)
+    if not sizes or any(s < 1 for s in sizes) or list(sizes) != sorted(set(sizes)):
+        raise ValueError(f"chunk sizes must be distinct positive integers in increasing order, got {sizes}")
+    return sizes
+
+
+def precise_mask(action: np.ndarray, episode_ends: np.ndarray, config, phase: np.ndarray | None = None,
+                 phase_names=(), reward: np.ndarray | None = None) -> np.ndarray:
+    """action [N, A], episode_ends [E], phase [N] (index into phase_names), reward [N] ->
+    precise [N] bool."""
+    n = len(action)
+    precise = np.zeros(n, bool)
+    if config.precise_reward > 0 and reward is not None:
+        precise |= np.asarray(reward) >= config.precise_reward
+    if phase is not None and len(phase_names):
+        ids = [i for i, name in enumerate(phase_names) if name in tuple(config.precise_phases)]
+        precise |= np.isin(phase, ids)
+    starts = np.concatenate([[0], episode_ends[:-1]]).astype(int)
+    for s, e in zip(starts, np.asarray(episode_ends, int)):
+        a = np.asarray(action[s:e], np.float64)
+        if len(a) < 2:
+            continue
+        if len(config.gripper_dims):
+            g = a[:, list(config.gripper_dims)]
+            event = np.any(np.abs(np.diff(g, axis=0)) > config.gripper_tol, axis=1)  # between t and t+1
+            for t in np.flatnonzero(event):
+                lo, hi = max(0, t - config.gripper_window), min(len(a), t + 1 + config.gripper_window + 1)
+                precise[s + lo:s + hi] = True
+        if config.slow_fraction > 0 or config.turn_degrees > 0:
+            disp = np.diff(a, axis=0)  # [T-1, A]: commanded motion from t to t+1
+            speed = np.linalg.norm(disp, axis=1)
+            if config.slow_fraction > 0:
+                slow = speed < config.slow_fraction * max(np.median(speed), 1e-9)
+                precise[s:e - 1] |= slow
+            if config.turn_degrees > 0 and len(disp) > 1:
+                u, v = disp[:-1], disp[1:]
+                cos = np.sum(u * v, 1) / np.maximum(np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1), 1e-9)
+                turn = np.degrees(np.arccos(np.clip(cos, -1, 1))) > config.turn_degrees
+                precise[s + 1:e - 1] |= turn
+    return precise
+
+
+def labels_from_mask(precise: np.ndarray, episode_ends: np.ndarray, sizes) -> np.ndarray:
+    """precise [N] bool -> class index into sizes [N] int32 (the rule in the module docstring)."""
+    sizes = np.asarray(sizes)
+    out = np.zeros(len(precise), np.int32)
+    starts = np.concatenate([[0], episode_ends[:-1]]).astype(int)
+    for s, e in zip(starts, np.asarray(episode_ends, int)):
+        p = precise[s:e]
+        d = np.full(e - s, np.iinfo(np.int32).max, np.int64)  # steps to the next precise step
+        nxt = np.iinfo(np.int32).max
+        for t in range(e - s - 1, -1, -1):
+            if p[t]:
+                nxt = t
+            d[t] = nxt - t if nxt != np.iinfo(np.int32).max else nxt
+        out[s:e] = np.maximum(np.searchsorted(sizes, d, side="right") - 1, 0)
+    return out
+
+
+def compute(arrays: dict, config, phase_names=()) -> np.ndarray:
+    """Labels [N] int32 for a loaded demos.npz (`aloha_jax.data.demos.load`)."""
+    sizes = _check(config)
+    mask = precise_mask(arrays["action"], arrays["episode_ends"], config, arrays.get("phase"), phase_names,
+                        arrays.get("reward"))
+    return labels_from_mask(mask, arrays["episode_ends"], sizes)
+
+
+def _config_key(config) -> str:
+    return json.dumps(config.to_dict(), sort_keys=True, default=list)
+
+
+def load_or_compute(workdir: str, arrays: dict, config, phase_names=()) -> np.ndarray:
+    """The labels stored in DIR/chunk_labels.npz if made with this config, else computed and
+    stored (atomically; a read-only folder just skips the store)."""
+    from aloha_jax import io
+
+    path = os.path.join(workdir, FILE)
+    key = _config_key(config)
+    if os.path.exists(path):
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                stored_key, labels = str(f["config"]), f["label"]
+        except Exception as e:
+            raise ValueError(f"cannot read chunk labels {path}: {type(e).__name__}: {e}") from None
+        if stored_key == key and len(labels) == len(arrays["action"]):
+            return labels.astype(np.int32)
+    labels = compute(arrays, config, phase_names)
+    try:
+        io.write_npz(path, {"label": labels, "sizes": np.asarray(config.sizes, np.int32), "config": np.asarray(key)})
+    except OSError:
+        pass
+    return labels
+
+
+def distribution(labels: np.ndarray, sizes, phase: np.ndarray | None = None, phase_names=()) -> dict:
+    """{phase name (or 'all'): {K: fraction of that phase's steps labelled K}}."""
+    sizes = list(sizes)
+    groups = {"all": np.ones(len(labels), bool)}
+    if phase is not None and len(phase_names):
+        groups.update({name: phase == i for i, name in enumerate(phase_names)})
+    out = {}
+    for name, m in groups.items():
+        n = int(m.sum())
+        if n:
+            counts = np.bincount(labels[m], minlength=len(sizes))
+            out[name] = {"steps": n, **{str(k): float(c / n) for k, c in zip(sizes, counts)}}
+    return out

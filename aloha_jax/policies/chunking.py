@@ -1,0 +1,47 @@
+"""The chunk-size head shared by the adaptive policy and ACT's adaptive variant (Wen et al. 2026):
+a classifier over a discrete set of chunk sizes, its cross-entropy loss, and the chosen size.
+
+    logits = ChunkSizeHead(num_sizes, hidden)(features [B, F])  -> [B, num_sizes]
+    chunk_ce(logits, labels [B] int) -> scalar
+    chosen_size(logits [..., S], sizes) -> int32 [...] (the argmax class's K)
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import optax
+
+
+class ChunkSizeHead(nn.Module):
+    num_sizes: int
+    hidden: Sequence[int] = (256,)
+
+    @nn.compact
+    def __call__(self, x):
+        x = x.astype(jnp.float32)
+        for h in self.hidden:
+            x = nn.gelu(nn.Dense(h)(x))
+        return nn.Dense(self.num_sizes)(x)
+
+
+def chunk_ce(logits: jax.Array, labels: jax.Array) -> jax.Array:
+    return jnp.mean(optax.softmax_cross_entropy_with_integer_labels(logits, labels))
+
+
+def chosen_size(logits: jax.Array, sizes: Sequence[int]) -> jax.Array:
+    return jnp.asarray(sizes, jnp.int32)[jnp.argmax(logits, axis=-1)]
+
+
+def check_sizes(sizes: Sequence[int], chunk: int) -> tuple[int, ...]:
+    """The configured sizes as a tuple; raises unless they are increasing, positive and fit the
+    predicted chunk."""
+    sizes = tuple(int(s) for s in sizes)
+    if not sizes or any(s < 1 for s in sizes) or list(sizes) != sorted(set(sizes)):
+        raise ValueError(f"chunk_sizes must be distinct positive integers in increasing order, got {sizes}")
+    if sizes[-1] > chunk:
+        raise ValueError(f"largest chunk size {sizes[-1]} exceeds the predicted chunk of {chunk} actions")
+    return sizes

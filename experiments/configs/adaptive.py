@@ -1,0 +1,57 @@
+"""Adaptive action chunking (Wen et al. 2026): chunk-size head + gate.
+
+    --config=experiments/configs/adaptive.py:transport_place        the MLP/ViT adaptive policy
+    --config=experiments/configs/adaptive.py:transport_place,act    the chunk-size head on ACT
+    --config=experiments/configs/adaptive.py:pusht                  Push-T (state)
+    (add ",image" for camera observations through the ViT, ",runlocal" for a CPU minute)
+The paper's training settings: AdamW, lr 3e-4, weight decay 0.1, batch 64, lambda 1. Labels:
+`aloha_jax.data.chunk_labels` (config `chunk_labels`, computed on first use and stored beside the
+demos).
+"""
+
+from aloha_jax.data import chunk_labels
+from experiments.configs import common
+
+TASKS = {"transfer_cube", "insertion", "transport_place", "pusht"}
+
+
+def get_config(arg: str = "transport_place"):
+    opts = common.parse(arg, TASKS | {"act", "image", "runlocal"})
+    tasks = opts & TASKS
+    if len(tasks) != 1:
+        raise ValueError(f"name exactly one task of {sorted(TASKS)}, got {sorted(tasks)}")
+    task = tasks.pop()
+    env = task if task == "pusht" else f"aloha_{task}"
+    if "image" in opts and task != "pusht":
+        raise ValueError(f"option 'image': the ALOHA tasks have state observations only; images work with pusht")
+    obs_type = "pixels_agent_pos" if "image" in opts else "state"
+    c = common.base(env, obs_type, f"workdir/demos/{env}" + ("" if obs_type == "state" else f"_{obs_type}"),
+                    "act" if "act" in opts else "adaptive")
+    p = c.policy
+    p.chunk_sizes = chunk_labels.DEFAULT_SIZES
+    if "act" in opts:  # ACT's defaults, a chunk long enough for the fixed-chunk baselines (10/30/50)
+        p.horizon = p.action_horizon = 50
+    c.chunk_labels = chunk_labels.default_config(env)
+    c.chunk_labels.sizes = p.chunk_sizes
+    t = c.train
+    t.batch_size, t.lr, t.weight_decay = 64, 3e-4, 0.1
+    t.warmup_steps, t.num_steps = 500, 20_000
+    t.ema_decay = 0.0
+    t.ckpt_every, t.log_every, t.steps_per_call = 2000, 200, 20
+    if "act" in opts:
+        t.lr, t.weight_decay, t.grad_clip = 8e-5, 1e-4, 10.0  # ACT's (batch-scaled) settings
+    c.eval.weights = "params"
+    c.eval.decoder = "adaptive"
+    if "runlocal" in opts:
+        c.dataset = c.dataset + "_small"
+        if "act" in opts:
+            p.d_model, p.ff_dim, p.heads = 64, 128, 4
+            p.enc_layers, p.dec_layers, p.cvae_layers = 1, 1, 1
+        else:
+            p.embed_dim, p.state_hidden, p.action_head, p.chunk_head = 64, (64,), (64,), (32,)
+            p.vit_dim, p.vit_layers, p.vit_ff = 32, 1, 64
+        t.batch_size, t.num_steps, t.warmup_steps = 16, 100, 10
+        t.ckpt_every, t.log_every, t.steps_per_call = 50, 10, 10
+        c.eval.episodes = c.eval.batch_size = 4
+        c.eval.max_steps = 100
+    return c

@@ -1,0 +1,132 @@
+"""Adaptive action chunking: the label heuristic, the chunk-size head's learning, and the gate."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from aloha_jax import decoding, policies, train
+from aloha_jax.data import chunk_labels, dataset, normalize
+
+SIZES = (5, 10, 15, 20, 25, 30)
+
+
+def test_labels_shrink_before_contact_and_stay_short_through_it():
+    # One 60-step episode: free motion, a grasp (steps 40-44), then free motion again.
+    precise = np.zeros(60, bool)
+    precise[40:45] = True
+    labels = np.asarray(SIZES)[chunk_labels.labels_from_mask(precise, np.array([60]), SIZES)]
+    assert labels[0] == 30  # 40 free steps ahead: the longest chunk fits
+    assert labels[10] == 30 and labels[11] == 25  # at t = 11 only 29 steps remain before the grasp
+    assert labels[25] == 15 and labels[36] == 5  # shrinking as the contact approaches
+    assert np.all(labels[40:45] == 5)  # short through the contact
+    assert labels[45] == 30  # the episode's end is not a precise event
+    # Each episode has its own distances: a contact in the second does not shorten the first.
+    mask = np.zeros(40, bool)
+    mask[22] = True
+    two = np.asarray(SIZES)[chunk_labels.labels_from_mask(mask, np.array([20, 40]), SIZES)]
+    assert two[19] == 30 and two[20] == 5 and two[22] == 5 and two[23] == 30
+
+
+def test_precise_signals_phases_gripper_and_reward():
+    n = 50
+    action = np.zeros((n, 14), np.float32)
+    action[:, 6] = 1.0
+    action[30:, 6] = 0.0  # the left gripper closes between steps 29 and 30
+    phase = np.zeros(n, np.int32)
+    phase[10:12] = 1  # 'grasp'
+    cfg = chunk_labels.default_config("aloha_transfer_cube")
+    mask = chunk_labels.precise_mask(action, np.array([n]), cfg, phase, ("approach", "grasp"))
+    want = np.zeros(n, bool)
+    want[10:12] = True
+    want[29 - cfg.gripper_window:30 + cfg.gripper_window + 1] = True
+    np.testing.assert_array_equal(mask, want)
+    pusht = chunk_labels.default_config("pusht")
+    reward = np.linspace(0, 1, n)
+    m = chunk_labels.precise_mask(np.zeros((n, 2)), np.array([n]), pusht, reward=reward)
+    np.testing.assert_array_equal(m, reward >= 0.8)
+    bad = chunk_labels.default_config()
+    bad.sizes = (10, 5)
+    with pytest.raises(ValueError, match="increasing"):
+        chunk_labels.compute({"action": action, "episode_ends": np.array([n])}, bad)
+
+
+def _labelled_data(policy_name, **over):
+    """A tiny dataset whose chunk label is a function of the observation (learnable)."""
+    rng = np.random.default_rng(0)
+    n = 64
+    obs = rng.uniform(-1, 1, (n, 3)).astype(np.float32)
+    action = np.stack([np.sin(3 * obs[:, 0]), obs[:, 1] * obs[:, 2]], -1).astype(np.float32)
+    label = (obs[:, 0] > 0).astype(np.int32) * 3 + (obs[:, 1] > 0).astype(np.int32)
+    cfg = policies.default_config(policy_name)
+    cfg.update(over)
+    norm = normalize.fit(obs, action, cfg.norm_mode)
+    policy = policies.make(cfg, norm, 2)
+    data = dataset.from_arrays(obs, action, np.array([32, 64]), policy.obs_horizon, policy.horizon,
+                               chunk_label=label)
+    return policy, data
+
+
+TINY = {
+    "adaptive": dict(horizon=10, action_horizon=10, chunk_sizes=(2, 4, 6, 8, 9, 10), embed_dim=64,
+                     state_hidden=(64,), action_head=(64,), chunk_head=(64,)),
+    "act": dict(d_model=32, heads=2, ff_dim=64, enc_layers=1, dec_layers=1, cvae_layers=1, latent_dim=4,
+                horizon=10, action_horizon=10, dropout=0.0, chunk_sizes=(2, 4, 6, 8, 9, 10), chunk_head=(64,)),
+}
+
+
+@pytest.mark.parametrize("name", ["adaptive", "act"])
+def test_chunk_head_learns_the_labels(name):
+    policy, data = _labelled_data(name, **TINY[name])
+    tc = train.default_config()
+    tc.update(dict(num_steps=400, steps_per_call=100, log_every=100, ckpt_every=100, batch_size=32, lr=3e-3,
+                   warmup_steps=20, ema_decay=0.0, weight_decay=0.0))
+    trainer = train.Trainer(tc, policy, data)
+    everything = data.gather(jnp.arange(data.num_windows))
+    probe = jax.jit(lambda p: policy.loss(p, everything, jax.random.PRNGKey(3), train=False)[1])
+    state = trainer.init_state()
+    first = probe(state.params)
+    for _ in range(4):
+        state, _ = trainer.update(state)
+    last = probe(state.params)
+    assert float(last["ce"]) < float(first["ce"]) / 4, (first["ce"], last["ce"])
+    assert float(last["chunk_acc"]) > 0.9
+    # The gate's K_t is the head's argmax, in chunk-size units.
+    hist = jax.tree.map(lambda x: x[0], everything["obs"])
+    chunk, k = jax.jit(lambda p, h: policy.sample_chunk(p, h, jax.random.PRNGKey(0), 1, return_chunk_size=True))(
+        state.params, hist)
+    assert chunk.shape == (1, policy.chunk_size, 2)
+    assert int(k) == TINY[name]["chunk_sizes"][int(everything["chunk_label"][0])]
+
+
+def test_gate_executes_exactly_k_actions_before_replanning():
+    # The "policy" returns chunk t (values 100 t + i) and a K that cycles 3, 1, 4.
+    ks = [3, 1, 4, 3, 1, 4]
+    chunks = np.array([[[100 * t + i] for i in range(5)] for t in range(6)], np.float32)
+    calls = []
+
+    def at(t):
+        def sample(rng, n, return_chunk_size=False):
+            assert return_chunk_size
+            return jnp.asarray(chunks[len(calls)])[None].repeat(n, 0), jnp.asarray(ks[len(calls)])
+        return sample
+
+    dec = decoding.make("adaptive", type("P", (), {"sizes": (1, 3, 4)})())
+    s = dec.init(1, 5)
+    out = []
+    for t in range(8):
+        if bool(dec.needs_plan(s, jnp.asarray(t))):
+            s = dec.plan(s, at(t), jax.random.PRNGKey(t))
+            calls.append(t)
+        a, s = dec.act(s)
+        out.append(int(a[0]))
+    assert calls == [0, 3, 4]  # plans after exactly 3, then 1, then 4 actions
+    assert out == [0, 1, 2, 100, 200, 201, 202, 203]
+    frozen = decoding.make("frozen25", None)
+    assert frozen.fixed_k == 25
+    with pytest.raises(ValueError, match="exceeds"):
+        frozen.init(1, 20)
+    with pytest.raises(ValueError, match="chunk-size head"):
+        decoding.make("adaptive", object())
