@@ -25,13 +25,15 @@ class Evaluator:
     batch, noise level and seed; episodes sharded over `devices` (default: all local ones)."""
 
     def __init__(self, env, policy, decoder, max_steps: int = 0, noise=None, weak_policy=None,
-                 devices=None, batch_size: int = 1000):
+                 devices=None, batch_size: int = 1000, **perturb):
+        """perturb: `init_perturbation` / `obs_noise` of `rollout.make_rollout`."""
         self.mesh = Mesh(np.asarray(devices if devices is not None else jax.devices()), ("batch",))
         self.batch_size = batch_size - batch_size % self.mesh.size
         if self.batch_size < 1:
             raise ValueError(f"need at least {self.mesh.size} episodes per batch (one per device)")
         self.steps = max_steps or int(env.config.episode_length)
-        self.run = jax.jit(rollout.make_rollout(env, policy, decoder, self.steps, noise, weak_policy=weak_policy))
+        self.run = jax.jit(rollout.make_rollout(env, policy, decoder, self.steps, noise, weak_policy=weak_policy,
+                                                **perturb))
         self.sharding = NamedSharding(self.mesh, P("batch"))
         self.replicated = NamedSharding(self.mesh, P())
 
@@ -75,10 +77,11 @@ def evaluate(env, policy, params, decoder, episodes: int, batch_size: int, seed:
 
 def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seeds: int, seed: int = 0,
           batch_size: int = 1000, max_steps: int = 0, weak_policy=None, weak_params=None, devices=None,
-          log=print) -> list[dict]:
+          log=print, **perturb) -> list[dict]:
     """Every decoder x noise level, `episodes` per seed for `seeds` seeds (episode seeds of seed
     `seed + s`, so the same episodes meet every decoder). decoders: {name: Decoder}. Action noise:
-    `envs.noise.ActionNoise` with the level traced, one compile per decoder.
+    `envs.noise.ActionNoise` with the level traced, one compile per decoder; `perturb`: the
+    robustness settings of `rollout.make_rollout` (init_perturbation, obs_noise), for every cell.
     -> cells [{"decoder", "noise", "episodes", "success_rate", "success_ci95", "mean_max_reward",
     "seed_success_rates", ..., "wall_s"}]."""
     from envs.noise import ActionNoise
@@ -87,7 +90,7 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
     keys = [episode_keys(seed + s, episodes) for s in range(seeds)]
     for name, dec in decoders.items():
         ev = Evaluator(env, policy, dec, max_steps, ActionNoise(), weak_policy if name == "bid" else None,
-                       devices, min(batch_size, episodes))
+                       devices, min(batch_size, episodes), **perturb)
         for level in noise_levels:
             results, wall = [], 0.0
             for k in keys:
@@ -101,6 +104,7 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
                     "mean_max_reward": summ.get("mean_max_reward"),
                     "mean_max_reward_ci95": summ.get("mean_max_reward_ci95"),
                     "seed_success_rates": [float(np.mean(r["success"] > 0.5)) for r in results],
+                    "mean_steps_to_success": summ["mean_steps_to_success"],
                     "nan_episodes": summ["nan_episodes"], "wall_s": round(wall, 2)}
             for key, v in summ.items():
                 if key.startswith("mean_max_") and key not in cell:

@@ -32,13 +32,15 @@ def _where(mask, new, old):
 
 
 def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool = False,
-                 weak_policy=None) -> Callable:
+                 weak_policy=None, init_perturbation=None, obs_noise=None) -> Callable:
     """Returns `run(params, keys [E, 2], noise_level, weak_params) -> dict of [E] (and [E, T, ...])
     arrays`.
 
     env: an `envs` task (unbatched contract); policy: `aloha_jax.policies` Policy; decoder: an
     `aloha_jax.decoding` Decoder; noise: optional `envs.noise.ActionNoise` (its level is the
-    traced `noise_level` argument, so one compiled rollout serves a whole noise sweep).
+    traced `noise_level` argument, so one compiled rollout serves a whole noise sweep);
+    init_perturbation: optional `envs.noise.InitPerturbation` (objects moved after the task's own
+    randomisation); obs_noise: optional `envs.noise.ObsNoise` on what the policy sees.
     """
     to = policy.obs_horizon
     a_size = env.action_size
@@ -48,7 +50,18 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
         k_reset, k_dec, k_noise, k_loop = (jax.vmap(lambda k, i=i: jax.random.fold_in(k, i))(keys)
                                            for i in range(4))
         state = jax.vmap(env.reset)(k_reset)
-        hist = jax.tree.map(lambda o: jnp.repeat(o[:, None], to, axis=1), state.obs)
+        if init_perturbation is not None:
+            k_pert = jax.vmap(lambda k: jax.random.fold_in(k, 7))(k_reset)
+            init = jax.vmap(lambda k, s: init_perturbation.apply(env, k, s))(k_pert, state.info["init_state"])
+            state = jax.vmap(env.reset_to)(k_reset, init)
+
+        def observe(obs, t):  # what the policy sees after step t (t = -1: the reset; keys disjoint from the loop's)
+            if obs_noise is None:
+                return obs
+            k_obs = jax.vmap(lambda k: jax.random.fold_in(jax.random.fold_in(k, 11), t + 1))(keys)
+            return jax.vmap(obs_noise.apply)(k_obs, obs)
+
+        hist = jax.tree.map(lambda o: jnp.repeat(o[:, None], to, axis=1), observe(state.obs, -1))
         dec = jax.vmap(lambda _: decoder.init(a_size, policy.chunk_size))(jnp.arange(e))
         ns = jax.vmap(lambda k: noise.init(k, a_size))(k_noise) if noise is not None else None
         zero = jnp.zeros((e,), jnp.float32)
@@ -82,7 +95,8 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
             new = jax.vmap(env.step)(state, executed)
             live = state.done < 0.5  # finished episodes keep their final state
             state = _where(live, new, state)
-            hist = jax.tree.map(lambda h, o: jnp.concatenate([h[:, 1:], o[:, None]], axis=1), hist, state.obs)
+            hist = jax.tree.map(lambda h, o: jnp.concatenate([h[:, 1:], o[:, None]], axis=1), hist,
+                                observe(state.obs, t))
             solved = state.metrics["success"] > 0.5
             acc = {
                 "success": jnp.maximum(acc["success"], solved.astype(jnp.float32)),

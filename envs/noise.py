@@ -87,3 +87,38 @@ class BlockDrift:
         p = self.p if p is None else p
         delta = jnp.full((2,), 1.0) * p
         return env.displace_block(state, delta)
+
+
+@dataclasses.dataclass(frozen=True)
+class InitPerturbation:
+    """Robustness test of the adaptive-chunking paper (Table 4): the objects' initial pose is moved
+    by up to `max_shift` (env position units: ALOHA metres, Push-T pixels) in a uniformly drawn
+    direction and turned by up to `max_yaw_deg` about the vertical, after the task's own
+    randomisation. Needs `env.perturb_init(init_state, dxy [2], dyaw) -> init_state`."""
+
+    max_shift: float = 0.0
+    max_yaw_deg: float = 0.0
+
+    def apply(self, env, rng: jax.Array, init_state: jax.Array) -> jax.Array:
+        if not hasattr(env.unwrapped if hasattr(env, "unwrapped") else env, "perturb_init"):
+            raise ValueError(f"{type(env).__name__} has no perturb_init: initial-pose perturbation is not defined for it")
+        k1, k2, k3 = jax.random.split(rng, 3)
+        r = self.max_shift * jnp.sqrt(jax.random.uniform(k1))  # uniform over the disc
+        phi = jax.random.uniform(k2, minval=-jnp.pi, maxval=jnp.pi)
+        dyaw = jnp.deg2rad(self.max_yaw_deg) * jax.random.uniform(k3, minval=-1.0, maxval=1.0)
+        return env.perturb_init(init_state, r * jnp.stack([jnp.cos(phi), jnp.sin(phi)]), dyaw)
+
+
+@dataclasses.dataclass(frozen=True)
+class ObsNoise:
+    """Gaussian observation noise (the paper's Table 4): N(0, std^2) added to every non-image
+    observation leaf the policy sees (env units); the env's own state is untouched."""
+
+    std: float = 0.0
+
+    def apply(self, rng: jax.Array, obs):
+        leaves, tree = jax.tree.flatten(obs)
+        keys = jax.random.split(rng, len(leaves))
+        noisy = [x if x.dtype == jnp.uint8 else x + self.std * jax.random.normal(k, x.shape, x.dtype)
+                 for x, k in zip(leaves, keys)]
+        return jax.tree.unflatten(tree, noisy)

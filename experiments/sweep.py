@@ -30,6 +30,9 @@ flags.DEFINE_integer("batch_size", 1000, "episodes per jitted rollout")
 flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_length)")
 flags.DEFINE_integer("bid_samples", 15, "BID: candidates from each policy")
 flags.DEFINE_integer("inference_steps", 0, "diffusion sampler steps (0: the policy's own; fewer = faster, coarser)")
+flags.DEFINE_float("init_shift", 0.0, "robustness: objects' initial pose moved up to this far (env units: m / px)")
+flags.DEFINE_float("init_yaw_deg", 0.0, "robustness: and turned up to this many degrees")
+flags.DEFINE_float("obs_noise", 0.0, "robustness: Gaussian noise std on the policy's non-image observations")
 flags.DEFINE_string("workdir", None, "output folder", required=True)
 
 
@@ -75,12 +78,24 @@ def main(argv):
         return 2
     print(f"# sweep {config.env}: policy {FLAGS.policy} (step {step}), weak {weak_dir} (step {weak_step}), "
           f"{FLAGS.episodes} episodes x {FLAGS.seeds} seeds per cell")
-    cells = evaluate.sweep(env, policy, params, decoders, noise, FLAGS.episodes, FLAGS.seeds, FLAGS.seed,
-                           FLAGS.batch_size, FLAGS.max_steps, weak_policy=weak, weak_params=weak_params)
+    from envs.noise import InitPerturbation, ObsNoise
+
+    perturb = {}
+    if FLAGS.init_shift > 0 or FLAGS.init_yaw_deg > 0:
+        perturb["init_perturbation"] = InitPerturbation(FLAGS.init_shift, FLAGS.init_yaw_deg)
+    if FLAGS.obs_noise > 0:
+        perturb["obs_noise"] = ObsNoise(FLAGS.obs_noise)
+    try:
+        cells = evaluate.sweep(env, policy, params, decoders, noise, FLAGS.episodes, FLAGS.seeds, FLAGS.seed,
+                               FLAGS.batch_size, FLAGS.max_steps, weak_policy=weak, weak_params=weak_params,
+                               **perturb)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     os.makedirs(FLAGS.workdir, exist_ok=True)
     flag_values = {f: getattr(FLAGS, f) for f in ("env", "policy", "weak_policy", "weak_step", "decoders", "noise",
                                                    "episodes", "seeds", "seed", "batch_size", "max_steps", "bid_samples",
-                                                   "inference_steps")}
+                                                   "inference_steps", "init_shift", "init_yaw_deg", "obs_noise")}
     sweep_config = dict(flag_values, env=config.env, policy_step=int(step), weak_step=int(weak_step),
                         policy_config=config.to_dict(), command=" ".join(sys.argv))
     cols = ["decoder", "noise", "episodes", "success_rate", "success_lo", "success_hi", "mean_max_reward", "wall_s"]

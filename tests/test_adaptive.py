@@ -130,3 +130,44 @@ def test_gate_executes_exactly_k_actions_before_replanning():
         frozen.init(1, 20)
     with pytest.raises(ValueError, match="chunk-size head"):
         decoding.make("adaptive", object())
+
+
+def test_robustness_perturbations_move_objects_and_blur_observations():
+    import envs
+    from aloha_jax import rollout
+    from envs.noise import InitPerturbation, ObsNoise
+
+    pert = InitPerturbation(max_shift=0.05, max_yaw_deg=10.0)
+    cube = envs.load("aloha_transfer_cube")
+    init = cube.sample_object_qpos(jax.random.PRNGKey(0))
+    moved = jax.vmap(lambda k: pert.apply(cube, k, init))(jax.random.split(jax.random.PRNGKey(1), 200))
+    shift = np.linalg.norm(np.asarray(moved[:, :2] - init[:2]), axis=1)
+    assert shift.max() <= 0.05 + 1e-6 and shift.max() > 0.04
+    np.testing.assert_allclose(np.asarray(moved[:, 2]), float(init[2]))  # height unchanged
+    # The cube starts upright (identity quaternion): the result is a pure yaw of at most 10 deg.
+    q = np.asarray(moved[:, 3:7])
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-5)
+    np.testing.assert_allclose(q[:, 1:3], 0.0, atol=1e-6)
+    yaw = np.degrees(2 * np.arctan2(q[:, 3], q[:, 0]))
+    assert np.abs(yaw).max() <= 10.0 + 1e-4 and np.abs(yaw).max() > 8.0
+
+    noisy = ObsNoise(std=2.0).apply(jax.random.PRNGKey(0), {"x": jnp.zeros((1000,)), "img": jnp.zeros((4, 4, 3), jnp.uint8)})
+    assert float(jnp.std(noisy["x"])) == pytest.approx(2.0, rel=0.1) and int(noisy["img"].sum()) == 0
+
+    # In the fused rollout: a policy that commands its observed agent position (state[:2]).
+    env = envs.load("pusht")
+
+    class Echo:
+        obs_horizon, chunk_size = 1, 1
+
+        def sample_chunk(self, params, hist, rng, n, **kw):
+            return jnp.broadcast_to(hist[-1, :2], (n, 1, 2))
+
+    keys = jax.random.split(jax.random.PRNGKey(3), 2)
+    both = {"obs_noise": ObsNoise(20.0), "init_perturbation": InitPerturbation(30.0, 0.0)}
+    plain, pert = (np.asarray(jax.jit(rollout.make_rollout(env, Echo(), decoding.OpenLoop(1), 2, record=True, **kw))(
+        None, keys)["state"]) for kw in ({}, both))
+    block_shift = np.linalg.norm(pert[:, 0, 2:4] - plain[:, 0, 2:4], axis=-1)
+    assert np.all(block_shift > 0.1) and np.all(block_shift < 31.0)
+    # The agent went where it saw itself, not where it was: two noisy targets, two different paths.
+    assert np.abs(np.diff(pert[:, :, :2], axis=1) - np.diff(plain[:, :, :2], axis=1)).max() > 1.0

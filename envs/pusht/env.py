@@ -145,6 +145,11 @@ class PushT(Env):
         init = jnp.concatenate([agent.astype(jnp.float32), block.astype(jnp.float32), angle])
         return self.reset_to(rng, init)
 
+    def perturb_init(self, init_state: jax.Array, dxy: jax.Array, dyaw: jax.Array) -> jax.Array:
+        """The block moved by dxy [2] px and turned by dyaw rad (the agent stays); for
+        `envs.noise.InitPerturbation`."""
+        return init_state.at[2:4].add(dxy).at[4].add(dyaw)
+
     def reset_to(self, rng: jax.Array, init_state: jax.Array) -> State:
         """Starts from `[agent_x, agent_y, block_x, block_y, angle]`, as gym-pusht's
         `reset(options={"reset_to_state": ...})`: with its quirk of setting the block's position

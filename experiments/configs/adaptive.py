@@ -23,7 +23,7 @@ def get_config(arg: str = "transport_place"):
     task = tasks.pop()
     env = task if task == "pusht" else f"aloha_{task}"
     if "image" in opts and task != "pusht":
-        raise ValueError(f"option 'image': the ALOHA tasks have state observations only; images work with pusht")
+        raise ValueError("option 'image': the ALOHA tasks have state observations only; images work with pusht")
     obs_type = "pixels_agent_pos" if "image" in opts else "state"
     c = common.base(env, obs_type, f"workdir/demos/{env}" + ("" if obs_type == "state" else f"_{obs_type}"),
                     "act" if "act" in opts else "adaptive")
