@@ -79,10 +79,12 @@ def time_model(model: str, dtype: str):
     trainer, batch = build(model, dtype)
     state = trainer.init_state()
     params = sum(x.size for x in jax.tree.leaves(state.params))
-    compiled = trainer._update.lower(state, trainer.data).compile()
-    cost = compiled.cost_analysis()
+    # FLOPs of one update from the HLO before backend optimisation: the compiled program's cost
+    # analysis counts a scan body once (not steps_per_call times), and on the GPU it counts
+    # nothing inside the cuBLAS / cuDNN custom calls that carry the matmuls and convolutions.
+    cost = jax.jit(trainer._one).lower(state, trainer.data).cost_analysis()
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-    flops = float(cost.get("flops", 0.0)) if cost else 0.0
+    flops_step = float(cost.get("flops", 0.0)) if cost else 0.0
     state, m = trainer.update(state)  # warm up
     jax.block_until_ready(m)
     t0 = time.perf_counter()
@@ -91,9 +93,9 @@ def time_model(model: str, dtype: str):
     jax.block_until_ready(m)
     dt = time.perf_counter() - t0
     steps = FLAGS.calls * FLAGS.steps_per_call
-    tflops = flops * FLAGS.calls / dt / 1e12
+    tflops = flops_step * steps / dt / 1e12
     return {"model": model, "dtype": dtype, "batch": batch, "params_M": params / 1e6, "steps_s": steps / dt,
-            "samples_s": steps * batch / dt, "tflops": tflops, "gflop_step": flops / FLAGS.steps_per_call / 1e9, "loss": float(m["loss"])}
+            "samples_s": steps * batch / dt, "tflops": tflops, "gflop_step": flops_step / 1e9, "loss": float(m["loss"])}
 
 
 def main(argv):
