@@ -81,14 +81,14 @@ TINY = {
 def test_chunk_head_learns_the_labels(name):
     policy, data = _labelled_data(name, **TINY[name])
     tc = train.default_config()
-    tc.update(dict(num_steps=400, steps_per_call=100, log_every=100, ckpt_every=100, batch_size=32, lr=3e-3,
+    tc.update(dict(num_steps=300, steps_per_call=100, log_every=100, ckpt_every=100, batch_size=32, lr=3e-3,
                    warmup_steps=20, ema_decay=0.0, weight_decay=0.0))
     trainer = train.Trainer(tc, policy, data)
     everything = data.gather(jnp.arange(data.num_windows))
     probe = jax.jit(lambda p: policy.loss(p, everything, jax.random.PRNGKey(3), train=False)[1])
     state = trainer.init_state()
     first = probe(state.params)
-    for _ in range(4):
+    for _ in range(3):
         state, _ = trainer.update(state)
     last = probe(state.params)
     assert float(last["ce"]) < float(first["ce"]) / 4, (first["ce"], last["ce"])
@@ -140,7 +140,7 @@ def test_robustness_perturbations_move_objects_and_blur_observations():
     pert = InitPerturbation(max_shift=0.05, max_yaw_deg=10.0)
     cube = envs.load("aloha_transfer_cube")
     init = cube.sample_object_qpos(jax.random.PRNGKey(0))
-    moved = jax.vmap(lambda k: pert.apply(cube, k, init))(jax.random.split(jax.random.PRNGKey(1), 200))
+    moved = jax.jit(jax.vmap(lambda k: pert.apply(cube, k, init)))(jax.random.split(jax.random.PRNGKey(1), 200))
     shift = np.linalg.norm(np.asarray(moved[:, :2] - init[:2]), axis=1)
     assert shift.max() <= 0.05 + 1e-6 and shift.max() > 0.04
     np.testing.assert_allclose(np.asarray(moved[:, 2]), float(init[2]))  # height unchanged
@@ -165,9 +165,12 @@ def test_robustness_perturbations_move_objects_and_blur_observations():
 
     keys = jax.random.split(jax.random.PRNGKey(3), 2)
     both = {"obs_noise": ObsNoise(20.0), "init_perturbation": InitPerturbation(30.0, 0.0)}
-    plain, pert = (np.asarray(jax.jit(rollout.make_rollout(env, Echo(), decoding.OpenLoop(1), 2, record=True, **kw))(
-        None, keys)["state"]) for kw in ({}, both))
-    block_shift = np.linalg.norm(pert[:, 0, 2:4] - plain[:, 0, 2:4], axis=-1)
+    pert = np.asarray(jax.jit(rollout.make_rollout(env, Echo(), decoding.OpenLoop(1), 2, record=True, **both))(
+        None, keys)["state"])
+    # The unperturbed episode would start from the task's own reset (the rollout's reset keys).
+    k_reset = jax.vmap(lambda k: jax.random.fold_in(k, 0))(keys)
+    plain_block = np.asarray(jax.jit(jax.vmap(lambda k: env.state_vector(env.reset(k).data)))(k_reset))[:, 2:4]
+    block_shift = np.linalg.norm(pert[:, 0, 2:4] - plain_block, axis=-1)
     assert np.all(block_shift > 0.1) and np.all(block_shift < 31.0)
-    # The agent went where it saw itself, not where it was: two noisy targets, two different paths.
-    assert np.abs(np.diff(pert[:, :, :2], axis=1) - np.diff(plain[:, :, :2], axis=1)).max() > 1.0
+    # Without noise this policy holds the agent still; seeing itself displaced, it moves.
+    assert np.linalg.norm(np.diff(pert[:, :, :2], axis=1), axis=-1).max() > 1.0

@@ -170,26 +170,19 @@ def test_aloha_bad_input_errors(cube):
         envs.load("aloha_transfer_cube", obs_type="pixels")
 
 
-def test_transfer_cube_expert_succeeds_and_labels_phases(cube, tmp_path):
-    """Two episodes through experiments.generate_demos: full 400-step joint-space episodes that
-    reach stage 4, with phases in order."""
-    import json
-
+def test_transfer_cube_expert_succeeds_and_labels_phases(cube):
+    """Two full 400-step episodes collected as generate_demos does (the script itself is tested
+    on Push-T), replayed in joint space: both reach stage 4, with phases in order."""
+    from aloha_jax import experts
+    from aloha_jax.data import demos
     from aloha_jax.experts import TransferCubeExpert
 
-    out = tmp_path / "cube"
-    res = subprocess.run([sys.executable, "-m", "experiments.generate_demos", "--env=aloha_transfer_cube",
-                          "--num_episodes=2", "--batch_size=2", f"--workdir={out}"],
-                         cwd=ROOT, capture_output=True, text=True, timeout=900)
-    assert res.returncode == 0, res.stderr[-2000:]
-    summary = json.loads((out / "summary.json").read_text())
+    env, _, _ = cube
+    expert = experts.make("aloha_transfer_cube", env)
+    assert isinstance(expert, TransferCubeExpert)
+    data, counts = demos.collect(env, expert, seed=0, num_episodes=2, batch_size=2, max_steps=400)
     # Measured on 1000 resets in benchmarks/RESULTS.md; both of two is the floor here.
-    assert summary["episodes"] == 2 and summary["successes"] == 2
-    meta = json.loads((out / "meta.json").read_text())
-    assert meta["phase_names"] == list(TransferCubeExpert.PHASES)
-    from aloha_jax.data import demos
-
-    data = demos.load(str(out))
+    assert counts["episodes"] == 2 and counts["successes"] == 2, counts
     assert data["action"].shape == (800, 14) and data["obs"].shape == (800, 35)
     assert np.all(data["episode_length"] == 400)
     for e in range(2):
@@ -245,14 +238,13 @@ def transport():
 
 def test_transport_place_stages_and_goal_observation(transport):
     env, reset, _ = transport
-    stage = jax.jit(lambda d: env.stage(mjx.forward(env.mjx_model, d)))
     reset_to = jax.jit(env.reset_to)
     goal = [0.02, 0.34]
 
-    def at(bar_xyz, yaw=0.0):
+    def at(bar_xyz, yaw=0.0):  # the stage of the state reset_to builds (arms at the start pose)
         q = [*bar_xyz, np.cos(yaw / 2), 0, 0, np.sin(yaw / 2), *goal]
         state = reset_to(jax.random.PRNGKey(0), jnp.asarray(q, jnp.float32))
-        return int(stage(state.data)), state
+        return int(state.metrics["stage"]), state
 
     s, state = at([0.02, 0.34, 0.0149])
     assert s == 4  # at rest on the table, wholly inside, no gripper: placed

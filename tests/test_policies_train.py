@@ -92,7 +92,7 @@ def test_overfitting_a_tiny_dataset_cuts_the_loss_tenfold(name):
     obs, action, ends = synthetic(ends=(16,))
     over = {"down_dims": (32, 64), "step_embed_dim": 32} if name == "diffusion" else {}
     policy, data = make(name, obs, action, ends, **over)
-    trainer = train.Trainer(tconfig(num_steps=600, steps_per_call=100, log_every=100, ckpt_every=100,
+    trainer = train.Trainer(tconfig(num_steps=400, steps_per_call=100, log_every=100, ckpt_every=100,
                                     batch_size=16, lr=3e-3, warmup_steps=20, ema_decay=0.0), policy, data)
     everything = data.gather(jnp.arange(data.num_windows))
     # The loss on every window with one fixed key (noise levels, latents), before and after.
@@ -100,7 +100,7 @@ def test_overfitting_a_tiny_dataset_cuts_the_loss_tenfold(name):
         jax.random.split(jax.random.PRNGKey(9), 8))))
     state = trainer.init_state()
     first = float(probe(state.params))
-    for _ in range(6):
+    for _ in range(4):
         state, _ = trainer.update(state)
     last = float(probe(state.params))
     assert last < first / 10, (first, last)

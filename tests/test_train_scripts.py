@@ -95,7 +95,9 @@ def test_fused_rollout_equals_a_step_by_step_python_loop(trained_run):
     assert fused["action"].shape == (2, steps, 2) and fused["state"].shape == (2, steps, 5)
     assert fused["success"].shape == (2,) and fused["max_coverage"].shape == (2,)
     sample = jax.jit(policy.sample_chunk, static_argnums=3)
-    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    from conftest import jitted
+
+    _, reset, step = jitted("pusht")  # the run's env (Push-T, state), compiled once per session
     for e in range(2):
         k_reset, _, _, k_loop = (jax.random.fold_in(keys[e], i) for i in range(4))
         state = reset(k_reset)
