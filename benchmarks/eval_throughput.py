@@ -58,10 +58,25 @@ def timed(fn, *args):
     return time.perf_counter() - t0
 
 
-def flops_of(fn, *args) -> float:
-    cost = fn.lower(*args).compile().cost_analysis()
+def policy_flops(policy, params, batch: int, planning_calls: int) -> float:
+    """FLOPs the policy spends in one rollout: the U-Net at `batch` samples (episodes x
+    candidates) times the sampler's steps, times the planning calls. Counted from the HLO before
+    backend optimisation, one denoiser call at a time: a compiled program's cost analysis counts
+    a loop body once, and on the GPU nothing inside cuBLAS / cuDNN calls. (The observation
+    encoder of state policies is a reshape, so it adds nothing.)"""
+    import jax
+    import jax.numpy as jnp
+
+    from aloha_jax.policies.diffusion import _Net
+
+    cond_dim = policy.obs_horizon * 5
+    x = jnp.zeros((batch, policy.horizon, policy.action_size))
+    t = jnp.zeros((batch,), jnp.int32)
+    c = jnp.zeros((batch, cond_dim))
+    cost = jax.jit(lambda p, x, t, c: policy.net.apply(p, x, t, c, method=_Net.denoise)).lower(params, x, t, c).cost_analysis()
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-    return float(cost.get("flops", 0.0)) if cost else 0.0
+    per_call = float(cost.get("flops", 0.0)) if cost else 0.0
+    return per_call * len(policy.timesteps()) * planning_calls
 
 
 def main(argv):
@@ -89,9 +104,9 @@ def main(argv):
                 run = jax.jit(rollout.make_rollout(env, policy, dec, FLAGS.steps, weak_policy=weak))
                 args = (params, keys, jnp.float32(0.0), params if weak else None)
                 fused = timed(run, *args)
-                fl = flops_of(run, *args)
                 # The halves alone: every planning call's sampling on the same batch, and physics.
                 n = 1 if name != "bid" else 2 * dec.num_samples
+                fl = policy_flops(policy, params, e * n, -(-FLAGS.steps // dec.replan_every))
                 obs = jnp.zeros((e, policy.obs_horizon, 5)) + 256.0
                 sample = jax.jit(jax.vmap(lambda h, k: policy.sample_chunk(params, h, k, n)))
                 t_pol = timed(sample, obs, keys) * FLAGS.steps

@@ -202,12 +202,8 @@ assert n1 == 1 and n8 == 8, (n1, n8)
 for a, b in zip(jax.tree.leaves(p1), jax.tree.leaves(p8)):
     np.testing.assert_allclose(a, b, rtol=2e-4, atol=2e-5)
 assert abs(l1 - l8) < 1e-4 * max(1, abs(l1)), (l1, l8)
-print("OK", l1, l8)
+print("STEP OK", l1, l8)
 """
-
-
-def test_sharded_step_equals_single_device_step():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=8", JAX_PLATFORMS="cpu")
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    res = subprocess.run([sys.executable, "-c", SHARDED], cwd=root, env=env, capture_output=True, text=True, timeout=600)
-    assert res.returncode == 0 and "OK" in res.stdout, res.stderr[-3000:]
+# The check runs in a subprocess with 8 virtual CPU devices, shared with the sharded-rollout
+# check (tests/test_train_scripts.py::test_sharded_step_equals_single_device_step): one
+# interpreter start and one set of compiles for both.

@@ -134,13 +134,30 @@ out = [evaluate.Evaluator(env, policy, dec, 8, devices=d, batch_size=8).episodes
        for d in (jax.devices()[:1], jax.devices())]
 for k in out[0]:
     np.testing.assert_allclose(out[0][k], out[1][k], rtol=1e-4, atol=1e-4)
-print("OK", len(jax.devices()))
+print("ROLLOUT OK", len(jax.devices()))
 """
 
 
-def test_sharded_rollout_equals_unsharded(trained_run):
+@pytest.fixture(scope="module")
+def sharded_checks(trained_run):
+    """One subprocess with 8 virtual CPU devices runs the trainer's and the rollout's sharding
+    checks, each reporting on its own (a failure in one still lets the other run)."""
+    from tests.test_policies_train import SHARDED
+
+    script = ("import traceback, sys\n"
+              f"for name, code in (('step', {SHARDED!r}), ('rollout', {SHARDED_ROLLOUT!r})):\n"
+              "    try:\n        exec(compile(code, name, 'exec'), {'__name__': name})\n"
+              "    except Exception:\n        print(name.upper(), 'FAILED'); traceback.print_exc()\n")
     run, _ = trained_run
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
-    res = subprocess.run([sys.executable, "-c", SHARDED_ROLLOUT, run], cwd=ROOT, env=env, capture_output=True,
-                         text=True, timeout=600)
-    assert res.returncode == 0 and "OK 4" in res.stdout, res.stderr[-3000:]
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=8", JAX_PLATFORMS="cpu")
+    return subprocess.run([sys.executable, "-c", script, run], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=900)
+
+
+def test_sharded_step_equals_single_device_step(sharded_checks):
+    """Params replicated, batch sharded over 8 devices: the same update as on one device."""
+    assert "STEP OK" in sharded_checks.stdout, sharded_checks.stdout[-2000:] + sharded_checks.stderr[-3000:]
+
+
+def test_sharded_rollout_equals_unsharded(sharded_checks):
+    assert "ROLLOUT OK 8" in sharded_checks.stdout, sharded_checks.stdout[-2000:] + sharded_checks.stderr[-3000:]
