@@ -3,7 +3,6 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
