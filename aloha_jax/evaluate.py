@@ -77,11 +77,12 @@ def evaluate(env, policy, params, decoder, episodes: int, batch_size: int, seed:
 
 def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seeds: int, seed: int = 0,
           batch_size: int = 1000, max_steps: int = 0, weak_policy=None, weak_params=None, devices=None,
-          log=print, **perturb) -> list[dict]:
+          log=print, on_cell=None, **perturb) -> list[dict]:
     """Every decoder x noise level, `episodes` per seed for `seeds` seeds (episode seeds of seed
     `seed + s`, so the same episodes meet every decoder). decoders: {name: Decoder}. Action noise:
     `envs.noise.ActionNoise` with the level traced, one compile per decoder; `perturb`: the
-    robustness settings of `rollout.make_rollout` (init_perturbation, obs_noise), for every cell.
+    robustness settings of `rollout.make_rollout` (init_perturbation, obs_noise), for every cell;
+    `on_cell(cells)` is called after each finished cell (e.g. to save partial results).
     -> cells [{"decoder", "noise", "episodes", "success_rate", "success_ci95", "mean_max_reward",
     "seed_success_rates", ..., "wall_s"}]."""
     from envs.noise import ActionNoise
@@ -110,6 +111,8 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
                 if key.startswith("mean_max_") and key not in cell:
                     cell[key] = v
             cells.append(cell)
+            if on_cell is not None:
+                on_cell(cells)
             lo, hi = cell["success_ci95"]
             log(f"  {name:>17} noise {level:.2f}: success {cell['success_rate']:.3f} [{lo:.3f}, {hi:.3f}] "
                 f"max reward {cell['mean_max_reward']:.3f}  ({wall:.1f} s)")

@@ -18,4 +18,6 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -
     denom = 1.0 + z * z / trials
     centre = (p + z * z / (2 * trials)) / denom
     half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # The interval always holds p; at 0 or all successes the bound equals it exactly (rounding
+    # would otherwise leave e.g. 5.6e-17 above a rate of 0).
+    return min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half))

@@ -85,31 +85,38 @@ def main(argv):
         perturb["init_perturbation"] = InitPerturbation(FLAGS.init_shift, FLAGS.init_yaw_deg)
     if FLAGS.obs_noise > 0:
         perturb["obs_noise"] = ObsNoise(FLAGS.obs_noise)
-    try:
-        cells = evaluate.sweep(env, policy, params, decoders, noise, FLAGS.episodes, FLAGS.seeds, FLAGS.seed,
-                               FLAGS.batch_size, FLAGS.max_steps, weak_policy=weak, weak_params=weak_params,
-                               **perturb)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    os.makedirs(FLAGS.workdir, exist_ok=True)
     flag_values = {f: getattr(FLAGS, f) for f in ("env", "policy", "weak_policy", "weak_step", "decoders", "noise",
                                                    "episodes", "seeds", "seed", "batch_size", "max_steps", "bid_samples",
                                                    "inference_steps", "init_shift", "init_yaw_deg", "obs_noise")}
     sweep_config = dict(flag_values, env=config.env, policy_step=int(step), weak_step=int(weak_step),
                         policy_config=config.to_dict(), command=" ".join(sys.argv))
-    cols = ["decoder", "noise", "episodes", "success_rate", "success_lo", "success_hi", "mean_max_reward", "wall_s"]
-    buf = stdio.StringIO()
-    w = csv.writer(buf)
-    w.writerow(cols)
-    for c in cells:
-        w.writerow([c["decoder"], c["noise"], c["episodes"], f"{c['success_rate']:.4f}", f"{c['success_ci95'][0]:.4f}",
-                    f"{c['success_ci95'][1]:.4f}", f"{c['mean_max_reward']:.4f}", c["wall_s"]])
-    with io.atomic_path(os.path.join(FLAGS.workdir, "results.csv")) as tmp:
-        with open(tmp, "w") as f:
-            f.write(buf.getvalue())
-    io.write_json(os.path.join(FLAGS.workdir, "results.json"),
-                  {"config": sweep_config, "git_commit": io.git_commit(), "cells": cells})
+
+    def save(cells, complete: bool):
+        """results.csv / results.json so far (atomic); `complete` is false until every cell ran, so
+        a sweep cut short (a lease, a kill) keeps the cells it finished."""
+        os.makedirs(FLAGS.workdir, exist_ok=True)
+        cols = ["decoder", "noise", "episodes", "success_rate", "success_lo", "success_hi", "mean_max_reward", "wall_s"]
+        buf = stdio.StringIO()
+        w = csv.writer(buf)
+        w.writerow(cols)
+        for c in cells:
+            w.writerow([c["decoder"], c["noise"], c["episodes"], f"{c['success_rate']:.4f}",
+                        f"{c['success_ci95'][0]:.4f}", f"{c['success_ci95'][1]:.4f}", f"{c['mean_max_reward']:.4f}",
+                        c["wall_s"]])
+        with io.atomic_path(os.path.join(FLAGS.workdir, "results.csv")) as tmp:
+            with open(tmp, "w") as f:
+                f.write(buf.getvalue())
+        io.write_json(os.path.join(FLAGS.workdir, "results.json"),
+                      {"config": sweep_config, "git_commit": io.git_commit(), "complete": complete, "cells": cells})
+
+    try:
+        cells = evaluate.sweep(env, policy, params, decoders, noise, FLAGS.episodes, FLAGS.seeds, FLAGS.seed,
+                               FLAGS.batch_size, FLAGS.max_steps, weak_policy=weak, weak_params=weak_params,
+                               on_cell=lambda cs: save(cs, False), **perturb)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    save(cells, True)
     plot(cells, os.path.join(FLAGS.workdir, "success_vs_noise.png"), config.env)
     print()
     print(table(cells, noise))

@@ -1,0 +1,11 @@
+# Issue "Decoding strategies and BID": every decoder x noise level on Push-T with the Diffusion
+# Policy of train_pusht.sh (run it first on the same warm machine, or unpack its exported parts
+# into workdir/gpu), 1000 episodes per cell; results.json is rewritten after each cell, so a cut
+# run keeps what it finished. BID last: it costs ~30x a closed-loop decoder.
+#   JOB=sweep_pusht bash experiments/gpu/sweep_pusht.sh
+JOB=${JOB:-sweep_pusht}; . experiments/gpu/common.sh
+W=${W:-workdir/gpu}; LIMIT=${LIMIT:-560}
+stage $LIMIT sweep python -m experiments.sweep --env=pusht --policy=$W/dp_final --weak_policy=$W/dp_weak \
+  --decoders=open_loop,closed_loop,ema,warmstart,lowvar,temporal_ensemble,bid --noise=0,1.0,1.5 \
+  --episodes=1000 --seeds=1 --batch_size=1000 --workdir=$OUT/bid_pusht
+echo "### done t=$(( $(date +%s) - T0 ))s" | tee -a "$LOG"
