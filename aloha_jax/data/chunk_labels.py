@@ -47,8 +47,9 @@ def default_config(env_name: str = "") -> ml_collections.ConfigDict:
     return c
 
 
-def _check(config):
-    sizes = tuple(int(s) for s in config.sizes)
+def check_sizes(sizes) -> tuple[int, ...]:
+    """The chunk sizes as a tuple; raises unless they are distinct, positive and increasing."""
+    sizes = tuple(int(s) for s in sizes)
     if not sizes or any(s < 1 for s in sizes) or list(sizes) != sorted(set(sizes)):
         raise ValueError(f"chunk sizes must be distinct positive integers in increasing order, got {sizes}")
     return sizes
@@ -96,20 +97,16 @@ def labels_from_mask(precise: np.ndarray, episode_ends: np.ndarray, sizes) -> np
     out = np.zeros(len(precise), np.int32)
     starts = np.concatenate([[0], episode_ends[:-1]]).astype(int)
     for s, e in zip(starts, np.asarray(episode_ends, int)):
-        p = precise[s:e]
-        d = np.full(e - s, np.iinfo(np.int32).max, np.int64)  # steps to the next precise step
-        nxt = np.iinfo(np.int32).max
-        for t in range(e - s - 1, -1, -1):
-            if p[t]:
-                nxt = t
-            d[t] = nxt - t if nxt != np.iinfo(np.int32).max else nxt
+        t = np.arange(e - s)
+        events = np.append(np.flatnonzero(precise[s:e]), np.iinfo(np.int32).max)  # sentinel: none ahead
+        d = events[np.searchsorted(events, t)] - t  # steps to the first precise step at or after t
         out[s:e] = np.maximum(np.searchsorted(sizes, d, side="right") - 1, 0)
     return out
 
 
 def compute(arrays: dict, config, phase_names=()) -> np.ndarray:
     """Labels [N] int32 for a loaded demos.npz (`aloha_jax.data.demos.load`)."""
-    sizes = _check(config)
+    sizes = check_sizes(config.sizes)
     mask = precise_mask(arrays["action"], arrays["episode_ends"], config, arrays.get("phase"), phase_names,
                         arrays.get("reward"))
     return labels_from_mask(mask, arrays["episode_ends"], sizes)

@@ -15,6 +15,8 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from aloha_jax.data import chunk_labels
+
 
 class ChunkSizeHead(nn.Module):
     num_sizes: int
@@ -39,9 +41,7 @@ def chosen_size(logits: jax.Array, sizes: Sequence[int]) -> jax.Array:
 def check_sizes(sizes: Sequence[int], chunk: int) -> tuple[int, ...]:
     """The configured sizes as a tuple; raises unless they are increasing, positive and fit the
     predicted chunk."""
-    sizes = tuple(int(s) for s in sizes)
-    if not sizes or any(s < 1 for s in sizes) or list(sizes) != sorted(set(sizes)):
-        raise ValueError(f"chunk_sizes must be distinct positive integers in increasing order, got {sizes}")
+    sizes = chunk_labels.check_sizes(sizes)
     if sizes[-1] > chunk:
         raise ValueError(f"largest chunk size {sizes[-1]} exceeds the predicted chunk of {chunk} actions")
     return sizes
