@@ -100,7 +100,7 @@ class InitPerturbation:
     max_yaw_deg: float = 0.0
 
     def apply(self, env, rng: jax.Array, init_state: jax.Array) -> jax.Array:
-        if not hasattr(env.unwrapped if hasattr(env, "unwrapped") else env, "perturb_init"):
+        if not hasattr(env, "perturb_init"):  # wrappers forward attributes to the task
             raise ValueError(f"{type(env).__name__} has no perturb_init: initial-pose perturbation is not defined for it")
         k1, k2, k3 = jax.random.split(rng, 3)
         r = self.max_shift * jnp.sqrt(jax.random.uniform(k1))  # uniform over the disc

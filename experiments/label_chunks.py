@@ -24,8 +24,6 @@ flags.DEFINE_string("overrides", "", "heuristic overrides 'key=value;key=value' 
 
 def main(argv):
     del argv
-    import numpy as np
-
     from aloha_jax import io
     from aloha_jax.data import chunk_labels, dataset, demos
 
@@ -54,7 +52,6 @@ def main(argv):
     for name, d in dist.items():
         mean_k = sum(k * d[str(k)] for k in sizes)
         print(f"| {name} | {d['steps']} | " + " | ".join(f"{d[str(k)]:.2f}" for k in sizes) + f" | {mean_k:.1f} |")
-    del np
     return 0
 
 

@@ -87,6 +87,7 @@ class Gate(ChunkDecoder):
     fixed_k: int = 0
 
     def __post_init__(self):
+        super().__post_init__()
         if self.fixed_k < 0:
             raise ValueError(f"fixed_k must be >= 0, got {self.fixed_k}")
 
@@ -97,8 +98,7 @@ class Gate(ChunkDecoder):
     def init(self, action_size, chunk_size):
         if self.fixed_k > chunk_size:
             raise ValueError(f"fixed_k {self.fixed_k} exceeds the policy's chunk of {chunk_size}")
-        return {"chunk": jnp.zeros((chunk_size, action_size)), "i": jnp.zeros((), jnp.int32),
-                "started": jnp.zeros((), bool), "k": jnp.zeros((), jnp.int32)}
+        return {**super().init(action_size, chunk_size), "k": jnp.zeros((), jnp.int32)}
 
     def needs_plan(self, dec_state, t):
         return ~dec_state["started"] | (dec_state["i"] >= dec_state["k"])

@@ -165,15 +165,12 @@ class AlohaEnv(Env):
     def perturb_init(self, init_state: jax.Array, dxy: jax.Array, dyaw: jax.Array) -> jax.Array:
         """Every object moved by dxy [2] m and turned by dyaw rad about the world z axis (task
         extras such as a goal stay); for `envs.noise.InitPerturbation`."""
+        from brax import math
+
         out = init_state
-        half = 0.5 * dyaw
-        qz = jnp.stack([jnp.cos(half), 0.0, 0.0, jnp.sin(half)])
+        qz = math.quat_rot_axis(jnp.array([0.0, 0.0, 1.0]), dyaw)
         for j in range(len(self._object_qpos) // 7):
-            q = init_state[7 * j + 3:7 * j + 7]
-            w1, x1, y1, z1 = qz
-            w2, x2, y2, z2 = q[0], q[1], q[2], q[3]
-            rotated = jnp.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                                 w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+            rotated = math.quat_mul(qz, init_state[7 * j + 3:7 * j + 7])  # world-frame yaw, then the object's own
             out = out.at[7 * j:7 * j + 2].add(dxy).at[7 * j + 3:7 * j + 7].set(rotated)
         return out
 
