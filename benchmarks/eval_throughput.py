@@ -60,22 +60,18 @@ def timed(fn, *args):
 
 def policy_flops(policy, params, batch: int, planning_calls: int) -> float:
     """FLOPs the policy spends in one rollout: the U-Net at `batch` samples (episodes x
-    candidates) times the sampler's steps, times the planning calls. Counted from the HLO before
-    backend optimisation, one denoiser call at a time: a compiled program's cost analysis counts
-    a loop body once, and on the GPU nothing inside cuBLAS / cuDNN calls. (The observation
-    encoder of state policies is a reshape, so it adds nothing.)"""
-    import jax
+    candidates) times the sampler's steps, times the planning calls (`flops.hlo_flops` of one
+    denoiser call; the observation encoder of state policies is a reshape and adds nothing)."""
     import jax.numpy as jnp
 
     from aloha_jax.policies.diffusion import _Net
+    from benchmarks.flops import hlo_flops
 
     cond_dim = policy.obs_horizon * 5
     x = jnp.zeros((batch, policy.horizon, policy.action_size))
     t = jnp.zeros((batch,), jnp.int32)
     c = jnp.zeros((batch, cond_dim))
-    cost = jax.jit(lambda p, x, t, c: policy.net.apply(p, x, t, c, method=_Net.denoise)).lower(params, x, t, c).cost_analysis()
-    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-    per_call = float(cost.get("flops", 0.0)) if cost else 0.0
+    per_call = hlo_flops(lambda p, x, t, c: policy.net.apply(p, x, t, c, method=_Net.denoise), params, x, t, c)
     return per_call * len(policy.timesteps()) * planning_calls
 
 

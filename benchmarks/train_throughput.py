@@ -76,15 +76,12 @@ def build(model: str, dtype: str):
 def time_model(model: str, dtype: str):
     import jax
 
+    from benchmarks.flops import hlo_flops
+
     trainer, batch = build(model, dtype)
     state = trainer.init_state()
     params = sum(x.size for x in jax.tree.leaves(state.params))
-    # FLOPs of one update from the HLO before backend optimisation: the compiled program's cost
-    # analysis counts a scan body once (not steps_per_call times), and on the GPU it counts
-    # nothing inside the cuBLAS / cuDNN custom calls that carry the matmuls and convolutions.
-    cost = jax.jit(trainer._one).lower(state, trainer.data).cost_analysis()
-    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-    flops_step = float(cost.get("flops", 0.0)) if cost else 0.0
+    flops_step = hlo_flops(trainer._one, state, trainer.data)  # one update (see benchmarks.flops)
     state, m = trainer.update(state)  # warm up
     jax.block_until_ready(m)
     t0 = time.perf_counter()
