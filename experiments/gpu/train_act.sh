@@ -2,9 +2,11 @@
 # scripted demos each, trained within one device call, evaluated on 1000 episodes each; then
 # training throughput (fp32 vs bf16) of the ACT image, ACT state and Diffusion models.
 #   JOB=train_act bash experiments/gpu/train_act.sh
+# TASKS="transfer_cube" SECONDS_TRAIN=240 THROUGHPUT=0 SWEEP=1: one task with more training, then
+# its decoder sweep instead of the throughput table.
 JOB=${JOB:-train_act}; . experiments/gpu/common.sh
 W=${W:-workdir/gpu}; SECONDS_TRAIN=${SECONDS_TRAIN:-130}; PEAK=${PEAK:-790}
-for t in transfer_cube insertion; do
+for t in ${TASKS:-transfer_cube insertion}; do
   stage 80 demos_$t python -m experiments.generate_demos --env=aloha_$t --num_episodes=50 --batch_size=50 --seed=0 --workdir=$W/demos_$t
   stage $((SECONDS_TRAIN + 120)) train_act_$t python -m experiments.train --config=experiments/configs/act_aloha.py:$t \
     --config.dataset=$W/demos_$t --workdir=$W/act_$t --progress=false \
@@ -12,5 +14,9 @@ for t in transfer_cube insertion; do
     --config.train.log_every=500 --config.train.ckpt_every=1000 --config.eval.episodes=1000 --config.eval.batch_size=1000
   cp $W/act_$t/metrics.jsonl $OUT/metrics_act_$t.jsonl; cp $W/act_$t/eval.json $OUT/eval_act_$t.json
 done
-stage 120 train_throughput python -m benchmarks.train_throughput --models=act_image,act_state,dp_state --peak_tflops=$PEAK
+# ACT decoders on transfer cube (issue "Decoding strategies"); SWEEP_DECODERS / SWEEP_NOISE pick the grid.
+[ "${SWEEP:-0}" = 1 ] && stage ${SWEEP_LIMIT:-240} sweep_act_cube python -m experiments.sweep --policy=$W/act_transfer_cube \
+  --decoders=${SWEEP_DECODERS:-open_loop,open_loop@50,open_loop@10,temporal_ensemble,ema} --noise=${SWEEP_NOISE:-0} \
+  --episodes=1000 --batch_size=1000 --workdir=$OUT/act_transfer_cube
+[ "${THROUGHPUT:-1}" = 1 ] && stage 120 train_throughput python -m benchmarks.train_throughput --models=act_image,act_state,dp_state --peak_tflops=$PEAK
 echo "### done t=$(( $(date +%s) - T0 ))s" | tee -a "$LOG"
