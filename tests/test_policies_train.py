@@ -203,5 +203,5 @@ assert abs(l1 - l8) < 1e-4 * max(1, abs(l1)), (l1, l8)
 print("STEP OK", l1, l8)
 """
 # The check runs in a subprocess with 8 virtual CPU devices, shared with the sharded-rollout
-# check (tests/test_train_scripts.py::test_sharded_step_equals_single_device_step): one
+# check (tests/test_rollout_sharding.py::test_sharded_step_equals_single_device_step): one
 # interpreter start and one set of compiles for both.

@@ -1,0 +1,88 @@
+"""ALOHA insertion and transport-and-place: reward stages on hand-built states and the scripted
+experts on a small batch (transfer cube and the model itself: tests/test_aloha.py)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from conftest import jitted
+
+
+@pytest.fixture(scope="module")
+def insertion():
+    return jitted("aloha_insertion")
+
+
+def test_insertion_stages_on_hand_built_states(insertion):
+    env, reset, _ = insertion
+    m = env.mj_model
+    stage = jax.jit(lambda q: env.stage(mjx.forward(env.mjx_model, mjx.make_data(env.mjx_model).replace(qpos=q))))
+    state = reset(jax.random.PRNGKey(0))
+    q0 = np.asarray(state.data.qpos).copy()
+    peg, sock = m.joint("red_peg_joint").qposadr[0], m.joint("blue_socket_joint").qposadr[0]
+
+    def at(peg_xyz, socket_xyz):
+        q = q0.copy()
+        q[peg:peg + 7] = [*peg_xyz, 1, 0, 0, 0]
+        q[sock:sock + 7] = [*socket_xyz, 1, 0, 0, 0]
+        return int(stage(jnp.asarray(q, jnp.float32)))
+
+    assert at([0.15, 0.5, 0.0099], [-0.15, 0.5, 0.0219]) == 0  # both resting apart on the table
+    # Peg 1 cm into the socket's mouth and 9 mm off its axis, so it rubs the side wall.
+    assert at([0.0, 0.5, 0.2], [-0.1095, 0.5, 0.2]) == 0  # centred: it touches no wall yet
+    assert at([0.0, 0.509, 0.2], [-0.1095, 0.5, 0.2]) == 3  # in the air
+    assert at([0.0, 0.509, 0.0119], [-0.1095, 0.5, 0.0219]) == 0  # the same on the table
+    assert at([-0.07, 0.5, 0.2], [-0.12, 0.5, 0.2]) == 4  # peg reaches the pin
+
+
+def test_insertion_expert_solves_two_episodes(insertion):
+    from aloha_jax.data import demos
+    from aloha_jax.experts import InsertionExpert
+
+    env, _, _ = insertion
+    rollout = demos.make_rollout(env, InsertionExpert(env), max_steps=400)
+    traj = jax.device_get(rollout(jnp.asarray(demos.episode_seeds(0, 2))))
+    # Measured 985/1000 on the GPU (benchmarks/RESULTS.md); both of two is the floor here.
+    assert np.all(traj["succeeded"]) and np.all(traj["length"] == 400)
+    assert np.all(np.diff(traj["phase"], axis=1) >= 0)
+
+
+@pytest.fixture(scope="module")
+def transport():
+    return jitted("aloha_transport_place")
+
+
+def test_transport_place_stages_and_goal_observation(transport):
+    env, reset, _ = transport
+    reset_to = jax.jit(env.reset_to)
+    goal = [0.02, 0.34]
+
+    def at(bar_xyz, yaw=0.0):  # the stage of the state reset_to builds (arms at the start pose)
+        q = [*bar_xyz, np.cos(yaw / 2), 0, 0, np.sin(yaw / 2), *goal]
+        state = reset_to(jax.random.PRNGKey(0), jnp.asarray(q, jnp.float32))
+        return int(state.metrics["stage"]), state
+
+    s, state = at([0.02, 0.34, 0.0149])
+    assert s == 4  # at rest on the table, wholly inside, no gripper: placed
+    np.testing.assert_allclose(np.asarray(state.obs[-2:]), goal, atol=1e-6)  # the policy sees the goal
+    assert env.observation_size == 37
+    assert at([0.02, 0.50, 0.0149])[0] == 0  # outside the region
+    assert at([0.09, 0.34, 0.0149])[0] == 0  # sticks out of the region's end (0.19 > 0.17)
+    assert at([0.02, 0.34, 0.0149], yaw=0.6)[0] == 0  # turned: corners leave the 8 cm strip
+    assert at([0.02, 0.34, 0.2])[0] == 0  # above the region but nobody holds it
+    with pytest.raises(ValueError, match=r"expects object qpos of shape \(9,\)"):
+        env.reset_to(jax.random.PRNGKey(0), jnp.zeros(7))
+
+
+def test_transport_place_expert_solves_two_episodes(transport):
+    from aloha_jax.data import demos
+    from aloha_jax.experts import TransportPlaceExpert
+
+    env, _, _ = transport
+    rollout = demos.make_rollout(env, TransportPlaceExpert(env), max_steps=400)
+    traj = jax.device_get(rollout(jnp.asarray(demos.episode_seeds(0, 2))))
+    assert np.all(traj["succeeded"])
+    start, end = traj["initial_state"][:, :2], traj["state"][:, -1, -7:-5]  # bar xy at the end
+    assert np.all(np.linalg.norm(end - start, axis=1) > 0.25)  # carried at least 25 cm

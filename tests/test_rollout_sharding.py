@@ -1,0 +1,99 @@
+"""The fused rollout's contract: it equals a host loop, and sharding its episodes (or the
+trainer's batch) over 8 virtual CPU devices changes no number. Runs on the small shipped Push-T
+policy, so that it needs no training of its own and pytest-xdist can run it beside the script tests."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SMALL = os.path.join(ROOT, "experiments", "policies", "pusht_small")
+
+
+def test_fused_rollout_equals_a_step_by_step_python_loop():
+    """The one-jit rollout against a host loop: jitted policy call per replan, env.step per step."""
+    from aloha_jax import decoding, rollout, runs
+    from aloha_jax.evaluate import episode_keys
+
+    _, env, policy, params, _ = runs.load(SMALL)
+    dec = decoding.make("open_loop", policy)
+    steps, keys = 10, episode_keys(1, 2)
+    fn = jax.jit(rollout.make_rollout(env, policy, dec, steps, record=True))
+    fused, again = jax.device_get(fn(params, keys)), jax.device_get(fn(params, keys))
+    for k in fused:  # a function of the keys
+        np.testing.assert_array_equal(fused[k], again[k])
+    assert fused["action"].shape == (2, steps, 2) and fused["state"].shape == (2, steps, 5)
+    assert fused["success"].shape == (2,) and fused["max_coverage"].shape == (2,)
+    sample = jax.jit(policy.sample_chunk, static_argnums=3)
+    from conftest import jitted
+
+    _, reset, step = jitted("pusht")  # the run's env (Push-T, state), compiled once per session
+    for e in range(2):
+        k_reset, _, _, k_loop = (jax.random.fold_in(keys[e], i) for i in range(4))
+        state = reset(k_reset)
+        hist = jax.tree.map(lambda o: jnp.repeat(o[None], policy.obs_horizon, 0), state.obs)
+        chunk, i = None, 0
+        for t in range(steps):
+            if t % dec.replan_every == 0:
+                chunk, i = sample(params, hist, jax.random.fold_in(k_loop, t), 1)[0], 0
+            action = chunk[i]
+            i += 1
+            if state.done < 0.5:
+                state = step(state, action)
+            hist = jax.tree.map(lambda h, o: jnp.concatenate([h[1:], o[None]]), hist, state.obs)
+            np.testing.assert_allclose(np.asarray(action), fused["action"][e, t], rtol=1e-4, atol=1e-3)
+            np.testing.assert_allclose(np.asarray(env.state_vector(state.data)), fused["state"][e, t],
+                                       rtol=1e-4, atol=1e-3)
+    # A finished episode stops changing: the rollout's per-episode select keeps a done state.
+    s0 = reset(keys[0])
+    pair = jax.tree.map(lambda x: jnp.stack([x, x]), s0)
+    pair = pair.replace(done=jnp.array([1.0, 0.0]))
+    new = jax.tree.map(lambda x: jnp.stack([x, x]), step(s0, jnp.array([400.0, 400.0])))
+    frozen = rollout._where(pair.done < 0.5, new, pair)
+    np.testing.assert_array_equal(np.asarray(frozen.data.qpos[0]), np.asarray(s0.data.qpos))
+    assert not np.array_equal(np.asarray(frozen.data.qpos[1]), np.asarray(s0.data.qpos))
+
+
+SHARDED_ROLLOUT = r"""
+import sys, jax, numpy as np
+from aloha_jax import decoding, evaluate, runs
+_, env, policy, params, _ = runs.load(sys.argv[1])
+dec = decoding.make("open_loop", policy)
+keys = evaluate.episode_keys(0, 8)
+out = [evaluate.Evaluator(env, policy, dec, 8, devices=d, batch_size=8).episodes(params, keys)[0]
+       for d in (jax.devices()[:1], jax.devices())]
+for k in out[0]:
+    np.testing.assert_allclose(out[0][k], out[1][k], rtol=1e-4, atol=1e-4)
+print("ROLLOUT OK", len(jax.devices()))
+"""
+
+
+@pytest.fixture(scope="module")
+def sharded_checks():
+    """One subprocess with 8 virtual CPU devices runs the trainer's and the rollout's sharding
+    checks, each reporting on its own (a failure in one still lets the other run)."""
+    from tests.test_policies_train import SHARDED
+
+    script = ("import traceback, sys\n"
+              f"for name, code in (('step', {SHARDED!r}), ('rollout', {SHARDED_ROLLOUT!r})):\n"
+              "    try:\n        exec(compile(code, name, 'exec'), {'__name__': name})\n"
+              "    except Exception:\n        print(name.upper(), 'FAILED'); traceback.print_exc()\n")
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=8", JAX_PLATFORMS="cpu")
+    return subprocess.run([sys.executable, "-c", script, SMALL], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=900)
+
+
+def test_sharded_step_equals_single_device_step(sharded_checks):
+    """Params replicated, batch sharded over 8 devices: the same update as on one device."""
+    assert "STEP OK" in sharded_checks.stdout, sharded_checks.stdout[-2000:] + sharded_checks.stderr[-3000:]
+
+
+def test_sharded_rollout_equals_unsharded(sharded_checks):
+    assert "ROLLOUT OK 8" in sharded_checks.stdout, sharded_checks.stdout[-2000:] + sharded_checks.stderr[-3000:]
