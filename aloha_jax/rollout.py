@@ -12,7 +12,8 @@ state is frozen by a select, so their outcome is the one they reached.
 
 Outputs per episode: success (ever solved), max_reward, max of every env metric (e.g. coverage,
 stage), steps_to_success (T when never), nan (physics blew up: a failure, counted), and with
-`record=True` the executed actions [T, A] and the env's `state_vector` [T, S].
+`record=True` the executed actions [T, A], the env's `state_vector` [T, S], the reward [T] and,
+for decoders that keep a chunk size `k` (the adaptive gate), the K_t in force at each step [T].
 """
 
 from __future__ import annotations
@@ -107,7 +108,9 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
             }
             out = None
             if record:
-                out = {"action": executed, "state": jax.vmap(env.state_vector)(state.data)}
+                out = {"action": executed, "state": jax.vmap(env.state_vector)(state.data), "reward": state.reward}
+                if isinstance(dec, dict) and "k" in dec:
+                    out["chunk_size"] = dec["k"]
             return (state, hist, dec, ns, acc), out
 
         (state, _, _, _, acc), traj = jax.lax.scan(body, (state, hist, dec, ns, acc), jnp.arange(num_steps))

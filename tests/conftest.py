@@ -54,3 +54,27 @@ def pusht_demo_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("pusht_demos")
     demos.write(str(out), arrays, {"env": "pusht"}, demos.summary("pusht", counts))
     return str(out)
+
+
+# pytest-xdist (pyproject's addopts: --dist loadgroup) sends each group to one worker. A test
+# that compiles an ALOHA task's reset / step (an MJX compile costs 10-30 s on the CPU) joins that
+# task's group, wherever its file, so that `jitted` compiles each task once; every other test
+# stays with its file, whose module fixtures are then built once.
+_ALOHA_FIXTURES = {"cube": "aloha_transfer_cube", "insertion": "aloha_insertion", "transport": "aloha_transport_place"}
+
+
+def _aloha_task(item) -> str | None:
+    for name in item.fixturenames:
+        if name in _ALOHA_FIXTURES:
+            return _ALOHA_FIXTURES[name]
+    for value in getattr(getattr(item, "callspec", None), "params", {}).values():
+        value = value[0] if isinstance(value, tuple) else value
+        if isinstance(value, str) and value.startswith("aloha_"):
+            return value
+    return None
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(_aloha_task(item) or item.nodeid.split("::")[0]))

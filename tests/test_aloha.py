@@ -81,7 +81,8 @@ def test_joint_limits_and_servo_gains_match_act(act_scene, cube):
 
 def test_reset_starts_at_act_start_pose_with_cube_in_range(cube):
     env, reset, _ = cube
-    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 64))
+    # The session's jitted reset, called per key: a vmapped copy would cost a compile of its own.
+    states = jax.tree.map(lambda *x: jnp.stack(x), *[reset(k) for k in jax.random.split(jax.random.PRNGKey(0), 64)])
     qpos = np.asarray(states.obs[:, :14]).reshape(64, 2, 7)
     np.testing.assert_allclose(qpos[:, :, :6], np.broadcast_to(START_ARM_POSE.reshape(2, 8)[:, :6], (64, 2, 6)), atol=1e-6)
     np.testing.assert_allclose(qpos[:, :, 6], (0.02239 - 0.01844) / (0.058 - 0.01844), atol=1e-5)

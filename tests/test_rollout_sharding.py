@@ -1,6 +1,7 @@
 """The fused rollout's contract: it equals a host loop, and sharding its episodes (or the
-trainer's batch) over 8 virtual CPU devices changes no number. Runs on the small shipped Push-T
-policy, so that it needs no training of its own and pytest-xdist can run it beside the script tests."""
+trainer's batch) over 8 virtual CPU devices changes no number. The policy is a tiny Diffusion
+Policy with random weights (the contract needs no trained one, and a small U-Net compiles fast),
+so this file trains nothing and pytest-xdist can run it beside the script tests."""
 
 from __future__ import annotations
 
@@ -14,15 +15,32 @@ import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SMALL = os.path.join(ROOT, "experiments", "policies", "pusht_small")
+
+
+def tiny_pusht_policy(env):
+    """-> (policy, params): a 2-level U-Net of 16/32 channels, DDIM 2, random weights, its
+    normaliser fitted to Push-T-sized random data (state obs [5], actions [2] in pixels)."""
+    from aloha_jax import policies
+    from aloha_jax.data import dataset, normalize
+
+    cfg = policies.default_config("diffusion")
+    cfg.update(dict(down_dims=(16, 32), step_embed_dim=16, groups=4, num_inference_steps=2))
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(0, 512, (32, 5)).astype(np.float32)
+    action = rng.uniform(0, 512, (32, env.action_size)).astype(np.float32)
+    policy = policies.make(cfg, normalize.fit(obs, action, cfg.norm_mode), env.action_size)
+    batch = dataset.from_arrays(obs, action, np.asarray([32]), policy.obs_horizon, policy.horizon).gather(jnp.arange(2))
+    return policy, policy.init(jax.random.PRNGKey(0), batch)
 
 
 def test_fused_rollout_equals_a_step_by_step_python_loop():
     """The one-jit rollout against a host loop: jitted policy call per replan, env.step per step."""
-    from aloha_jax import decoding, rollout, runs
+    from aloha_jax import decoding, rollout
     from aloha_jax.evaluate import episode_keys
+    from conftest import jitted
 
-    _, env, policy, params, _ = runs.load(SMALL)
+    env, reset, step = jitted("pusht")  # Push-T, state: compiled once per session
+    policy, params = tiny_pusht_policy(env)
     dec = decoding.make("open_loop", policy)
     steps, keys = 10, episode_keys(1, 2)
     fn = jax.jit(rollout.make_rollout(env, policy, dec, steps, record=True))
@@ -32,9 +50,6 @@ def test_fused_rollout_equals_a_step_by_step_python_loop():
     assert fused["action"].shape == (2, steps, 2) and fused["state"].shape == (2, steps, 5)
     assert fused["success"].shape == (2,) and fused["max_coverage"].shape == (2,)
     sample = jax.jit(policy.sample_chunk, static_argnums=3)
-    from conftest import jitted
-
-    _, reset, step = jitted("pusht")  # the run's env (Push-T, state), compiled once per session
     for e in range(2):
         k_reset, _, _, k_loop = (jax.random.fold_in(keys[e], i) for i in range(4))
         state = reset(k_reset)
@@ -62,9 +77,12 @@ def test_fused_rollout_equals_a_step_by_step_python_loop():
 
 
 SHARDED_ROLLOUT = r"""
-import sys, jax, numpy as np
-from aloha_jax import decoding, evaluate, runs
-_, env, policy, params, _ = runs.load(sys.argv[1])
+import jax, numpy as np
+import envs
+from aloha_jax import decoding, evaluate
+from tests.test_rollout_sharding import tiny_pusht_policy
+env = envs.load("pusht")
+policy, params = tiny_pusht_policy(env)
 dec = decoding.make("open_loop", policy)
 keys = evaluate.episode_keys(0, 8)
 out = [evaluate.Evaluator(env, policy, dec, 8, devices=d, batch_size=8).episodes(params, keys)[0]
@@ -86,7 +104,7 @@ def sharded_checks():
               "    try:\n        exec(compile(code, name, 'exec'), {'__name__': name})\n"
               "    except Exception:\n        print(name.upper(), 'FAILED'); traceback.print_exc()\n")
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=8", JAX_PLATFORMS="cpu")
-    return subprocess.run([sys.executable, "-c", script, SMALL], cwd=ROOT, env=env, capture_output=True,
+    return subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=env, capture_output=True,
                           text=True, timeout=900)
 
 

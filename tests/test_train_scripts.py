@@ -50,11 +50,13 @@ def test_train_script_writes_a_run_and_evaluates_it(trained_run):
 
 def test_evaluate_script_reports_the_run(trained_run, tmp_path):
     run, _ = trained_run
-    res = _run("experiments.evaluate", f"--workdir={run}", "--episodes=3", "--batch_size=3", "--seed=3",
+    # The shapes of the training run's own evaluation (4 episodes, 30 steps): its compiled rollout
+    # comes from the session's compilation cache.
+    res = _run("experiments.evaluate", f"--workdir={run}", "--episodes=4", "--batch_size=4", "--seed=3",
                "--weights=params")
     assert res.returncode == 0, res.stderr[-3000:]
     ev = json.load(open(os.path.join(run, "eval.json")))["summary"]
-    assert ev["episodes"] == 3 and ev["weights"] == "params" and ev["checkpoint_step"] == 20
+    assert ev["episodes"] == 4 and ev["weights"] == "params" and ev["checkpoint_step"] == 20
     assert "pusht [open_loop, step 20]: success" in res.stdout and "mean_max_coverage" in res.stdout
 
 

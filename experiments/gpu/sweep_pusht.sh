@@ -8,6 +8,6 @@
 JOB=${JOB:-sweep_pusht}; . experiments/gpu/common.sh
 W=${W:-workdir/gpu}; LIMIT=${LIMIT:-560}
 stage $LIMIT sweep python -m experiments.sweep --env=pusht --policy=$W/dp_final --weak_policy=$W/dp_weak \
-  --decoders=open_loop,closed_loop,ema,warmstart,lowvar,temporal_ensemble,bid --noise=0,1.0,1.5 \
-  --episodes=1000 --seeds=1 --batch_size=1000 --workdir=$OUT/bid_pusht
+  --decoders=${DECODERS:-open_loop,closed_loop,ema,warmstart,lowvar,temporal_ensemble,bid} --noise=0,1.0,1.5 \
+  --episodes=${EPISODES:-1000} --seeds=1 --batch_size=1000 --workdir=$OUT/bid_pusht
 echo "### done t=$(( $(date +%s) - T0 ))s" | tee -a "$LOG"
