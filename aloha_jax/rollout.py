@@ -92,7 +92,7 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
             action, dec = jax.vmap(decoder.act)(dec)
             executed = action
             if noise is not None:
-                executed, ns = jax.vmap(lambda s, a: noise.apply(s, a, noise_level))(ns, action)
+                executed, ns = jax.vmap(lambda s, a, r: noise.apply(s, a, noise_level, r))(ns, action, need)
             new = jax.vmap(env.step)(state, executed)
             live = state.done < 0.5  # finished episodes keep their final state
             state = _where(live, new, state)

@@ -1,14 +1,18 @@
 """Noise models for the decoding experiments: pure, jittable, usable inside a rollout scan.
 
-ActionNoise (BID's environment noise): the executed action is the commanded one plus an
-accumulated perturbation. Each step the perturbation grows by `factor * (a_t - a_{t-1})`, the
-step-to-step change of the commanded actions times a per-dimension factor drawn from
-U[0.5, 1.5] with a random sign, redrawn every `redraw_every` steps, and the sum is scaled by the
-noise level. Level 0 leaves actions untouched, so one compiled rollout serves every level.
+ActionNoise (BID's environment noise): the executed action is the commanded one plus a
+perturbation that accumulates *within the current chunk*. Each step the perturbation grows by
+`factor * (a_t - a_{t-1})`, the step-to-step change of the commanded actions times a
+per-dimension factor drawn from U[0.5, 1.5] with a random sign, redrawn every `redraw_every`
+steps; it restarts from that one step's change when the decoder replans (`replanned=True`),
+and is scaled by the noise level. So, as in the BID reference (`noise_cum` over the predicted
+chunk, reset with each new prediction), a closed-loop decoder meets a one-step perturbation
+and an open-loop one a drift that grows until its next replan. Level 0 leaves actions
+untouched, so one compiled rollout serves every level.
 
     noise = ActionNoise(level=1.0)
     ns = noise.init(rng, action_size)
-    executed, ns = noise.apply(ns, action)
+    executed, ns = noise.apply(ns, action, replanned=did_the_decoder_just_plan)
 
 BlockDrift (BID's "dynamic" setting): after every env step the pushed object is displaced by
 (p, p) px: `state = BlockDrift(p).apply(env, state)`.
@@ -27,7 +31,7 @@ from flax import struct
 class ActionNoiseState:
     rng: jax.Array
     factor: jax.Array  # [action_size], |factor| in [0.5, 1.5], random sign
-    offset: jax.Array  # [action_size], accumulated perturbation (before the level scale)
+    offset: jax.Array  # [action_size], perturbation accumulated since the last replan (before the level scale)
     prev_action: jax.Array  # [action_size], last commanded action
     step: jax.Array  # scalar int32
     started: jax.Array  # scalar bool: prev_action is meaningful
@@ -58,17 +62,20 @@ class ActionNoise:
             started=jnp.zeros((), bool),
         )
 
-    def apply(self, ns: ActionNoiseState, action: jax.Array, level: jax.Array | float | None = None):
+    def apply(self, ns: ActionNoiseState, action: jax.Array, level: jax.Array | float | None = None,
+              replanned: jax.Array | bool = True):
         """action: [action_size] commanded -> (executed [action_size], new state).
 
         `level` (traced) overrides `self.level`, so one jitted rollout can sweep noise levels.
+        `replanned` (traced bool): the decoder drew a new chunk this step, so the accumulated
+        perturbation restarts (the default suits a decoder that replans every step).
         """
         level = self.level if level is None else level
         rng, k = jax.random.split(ns.rng)
         redraw = (ns.step % self.redraw_every == 0) & (ns.step > 0)
         factor = jnp.where(redraw, _draw_factor(k, action.shape[-1]), ns.factor)
         delta = jnp.where(ns.started, action - ns.prev_action, 0.0)
-        offset = ns.offset + factor * delta
+        offset = jnp.where(replanned, 0.0, ns.offset) + factor * delta
         executed = action + level * offset
         if self.low is not None or self.high is not None:
             executed = jnp.clip(executed, self.low, self.high)

@@ -44,9 +44,10 @@ def test_action_noise_level_zero_is_identity_and_formula_holds():
     apply = jax.jit(noise.apply)
     out0, out1, factors = [], [], []
     ns0 = ns1 = ns
-    for a in actions:
-        e0, ns0 = apply(ns0, a, 0.0)
-        e1, ns1 = apply(ns1, a, 1.5)
+    replans = [t % 4 == 0 for t in range(12)]  # an open-loop decoder replanning every 4 steps
+    for a, r in zip(actions, replans):
+        e0, ns0 = apply(ns0, a, 0.0, r)
+        e1, ns1 = apply(ns1, a, 1.5, r)
         out0.append(e0), out1.append(e1), factors.append(ns1.factor)
     np.testing.assert_array_equal(np.array(out0), np.asarray(actions))
     factors = np.array(factors)
@@ -55,9 +56,14 @@ def test_action_noise_level_zero_is_identity_and_formula_holds():
     for t in range(12):
         same = np.array_equal(factors[t], factors[t - 1]) if t else True
         assert same == (t % 5 != 0 or t == 0)
-    # executed_t = a_t + level * sum_{s<=t} factor_s * (a_s - a_{s-1})
-    expected_offset = np.cumsum(factors[1:] * np.diff(np.asarray(actions), axis=0), axis=0)
-    np.testing.assert_allclose(np.array(out1)[1:], np.asarray(actions)[1:] + 1.5 * expected_offset, rtol=1e-5, atol=1e-3)
+    # executed_t = a_t + level * sum_{p<=s<=t} factor_s * (a_s - a_{s-1}), p = the last replan
+    # (BID's noise_cum over the current chunk): the drift restarts with every new chunk.
+    steps = np.concatenate([np.zeros((1, 2)), factors[1:] * np.diff(np.asarray(actions), axis=0)])
+    expected = np.zeros_like(steps)
+    for t in range(12):
+        expected[t] = steps[t] + (0 if replans[t] else expected[t - 1])
+    np.testing.assert_allclose(np.array(out1), np.asarray(actions) + 1.5 * expected, rtol=1e-5, atol=1e-3)
+    assert not np.allclose(expected[4], expected[3] + steps[4])  # it did restart at step 4
 
 
 def test_block_drift_displaces_the_block(pusht):
