@@ -1,9 +1,10 @@
 # Issue "Decoding strategies and BID": every decoder x noise level on Push-T with the Diffusion
-# Policy of train_pusht.sh (run it first on the same warm machine, or carry its two exports:
-# `carry: [".whl_lite", "workdir/gpu/dp_final", "workdir/gpu/dp_weak"]` with WHL=.whl_lite, the
-# wheels less mujoco-studio and pyopengl (never imported by a sweep) and with mujoco-mjx's 6.5 MB
-# test_data/ cut out of its wheel, so that the 64 MiB carry limit holds), 1000 episodes per cell; results.json is rewritten after each cell, so a cut
-# run keeps what it finished. BID last: it costs ~30x a closed-loop decoder.
+# Policy of train_pusht.sh, 1000 episodes per cell. Run train_pusht.sh first on the same warm
+# machine, or carry its two exports: `carry: [".whl_lite", "workdir/gpu/dp_final",
+# "workdir/gpu/dp_weak"]` with WHL=.whl_lite, made by `python experiments/gpu/lite_wheels.py`
+# (the wheels less those a sweep never imports, so that the 64 MiB carry limit holds).
+# results.json is rewritten after each cell, so a cut run keeps what it finished; DECODERS sets
+# the order (BID costs ~10x a closed-loop decoder: put it early when the lease is short).
 #   JOB=sweep_pusht bash experiments/gpu/sweep_pusht.sh
 JOB=${JOB:-sweep_pusht}; . experiments/gpu/common.sh
 W=${W:-workdir/gpu}; LIMIT=${LIMIT:-560}
