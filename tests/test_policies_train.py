@@ -65,6 +65,15 @@ def test_chunk_shapes_and_sampling(name):
     # Several samples differ (prior latents / fresh noise); the same key repeats them exactly.
     assert float(jnp.std(chunks, axis=0).mean()) > 1e-4
     np.testing.assert_array_equal(np.asarray(chunks), np.asarray(sample(params, hist, jax.random.PRNGKey(2), 5)))
+    if name == "diffusion":  # warmstart's start: the chunk diffused to the first timestep, not the clean chunk
+        warm, noise = policy.init_noise_from(chunks[0], jax.random.PRNGKey(3))
+        x0 = policy.normalizer.normalize("action", chunks[0])
+        a = float(policy.ac[policy.timesteps()[0]])
+        assert warm.shape == noise.shape == (policy.horizon, 2) and 0 < a < 0.5
+        np.testing.assert_allclose(warm[policy.obs_horizon - 1:], np.sqrt(a) * x0 + np.sqrt(1 - a) * noise[policy.obs_horizon - 1:],
+                                   rtol=1e-5, atol=1e-5)
+        clean = jnp.concatenate([jnp.repeat(x0[:1], policy.obs_horizon - 1, axis=0), x0])
+        assert float(jnp.std(warm - clean)) > 0.3  # far from the clean chunk
     if name == "act":  # one chunk: z = 0 (the prior mean) whatever the key
         np.testing.assert_array_equal(np.asarray(sample(params, hist, jax.random.PRNGKey(1), 1)),
                                       np.asarray(sample(params, hist, jax.random.PRNGKey(7), 1)))

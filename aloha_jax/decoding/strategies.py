@@ -66,18 +66,18 @@ class EMA(ChunkDecoder):
 class Sampled(ChunkDecoder):
     """Closed/open-loop sampling with the diffusion sampler's knobs: `warmstart` starts the reverse
     process from the previous chunk advanced by `action_horizon` steps (padded by its last action)
-    instead of noise; `noise_scale` < 1 is low-variance sampling."""
+    and diffused forward to the sampler's first timestep, instead of pure noise; `noise_scale`
+    < 1 is low-variance sampling."""
 
     warmstart: bool = False
     noise_scale: float = 1.0
-    to_init: object = None  # policy.init_noise_from: [chunk, A] raw -> [horizon, A] sampler units
+    to_init: object = None  # policy.init_noise_from: ([chunk, A] raw, rng, scale) -> (warm, noise) [horizon, A]
 
     def plan(self, s, sample_fn, rng, weak_fn=None):
         kw = {"noise_scale": self.noise_scale}
         if self.warmstart:
             k_noise, rng = jax.random.split(rng)
-            warm = self.to_init(shift(s["chunk"], self.action_horizon))
-            noise = self.noise_scale * jax.random.normal(k_noise, warm.shape)
+            warm, noise = self.to_init(shift(s["chunk"], self.action_horizon), k_noise, self.noise_scale)
             kw["init_noise"] = jnp.where(s["started"], warm, noise)[None]
         return self._hold(sample_fn(rng, 1, **kw)[0])
 

@@ -114,11 +114,17 @@ class DiffusionPolicy(Policy):
             return jnp.arange(n - 1, -1, -1)
         return jnp.arange(k - 1, -1, -1) * (n // k)
 
-    def init_noise_from(self, chunk: jax.Array) -> jax.Array:
-        """A chunk [chunk_size, A] in env units -> a starting sample [horizon, A] for `init_noise`
-        (normalised; the obs_horizon - 1 past steps repeat the chunk's first action)."""
+    def init_noise_from(self, chunk: jax.Array, rng: jax.Array, noise_scale: float = 1.0):
+        """A chunk [chunk_size, A] in env units -> (warm, noise), both [horizon, A] starting
+        samples for `init_noise`: noise = noise_scale * N(0, I), and warm = the chunk
+        (normalised; the obs_horizon - 1 past steps repeat its first action) diffused forward
+        with that noise to the sampler's first timestep, q(x_t0 | x0). The reverse process
+        expects a sample at that noise level; a clean chunk there is far off its distribution
+        (warmstart scored 0.18 on Push-T that way, against 0.80 for vanilla closed loop)."""
         x = self.normalizer.normalize("action", chunk)
-        return jnp.concatenate([jnp.repeat(x[:1], self.obs_horizon - 1, axis=0), x], axis=0)
+        x = jnp.concatenate([jnp.repeat(x[:1], self.obs_horizon - 1, axis=0), x], axis=0)
+        noise = noise_scale * jax.random.normal(rng, x.shape)
+        return schedule.add_noise(self.ac, x[None], noise[None], self.timesteps()[:1])[0], noise
 
     def sample_chunk(self, params, obs_history, rng, num_samples: int, init_noise=None, noise_scale=1.0):
         """obs_history leaves [obs_horizon, ...] -> actions [num_samples, chunk_size, A].
