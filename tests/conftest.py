@@ -56,11 +56,27 @@ def pusht_demo_dir(tmp_path_factory):
     return str(out)
 
 
-# pytest-xdist (pyproject's addopts: --dist loadgroup) sends each group to one worker. A test
-# that compiles an ALOHA task's reset / step (an MJX compile costs 10-30 s on the CPU) joins that
-# task's group, wherever its file, so that `jitted` compiles each task once; every other test
-# stays with its file, whose module fixtures are then built once.
+# The ALOHA tasks' (env, reset, step), one fixture each. pytest-xdist (pyproject's addopts:
+# --dist loadgroup) sends each group to one worker: a test that uses one of these fixtures (or
+# is parametrised by an ALOHA task name, and so calls `jitted` for it) joins that task's group,
+# wherever its file, so each task's reset / step compiles once (an MJX compile costs 10-30 s on
+# the CPU); every other test stays with its file, whose module fixtures are then built once.
 _ALOHA_FIXTURES = {"cube": "aloha_transfer_cube", "insertion": "aloha_insertion", "transport": "aloha_transport_place"}
+
+
+@pytest.fixture(scope="session")
+def cube():
+    return jitted(_ALOHA_FIXTURES["cube"])
+
+
+@pytest.fixture(scope="session")
+def insertion():
+    return jitted(_ALOHA_FIXTURES["insertion"])
+
+
+@pytest.fixture(scope="session")
+def transport():
+    return jitted(_ALOHA_FIXTURES["transport"])
 
 
 def _aloha_task(item) -> str | None:

@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from conftest import jitted
 from envs.aloha import START_ARM_POSE
 from envs.aloha.base import ARM_JOINTS, SIDES
 
@@ -36,11 +35,6 @@ def act_scene(tmp_path_factory):
     with zipfile.ZipFile(wheel) as z:
         z.extractall(out, [n for n in z.namelist() if n.startswith("gym_aloha/assets/")])
     return mujoco.MjModel.from_xml_path(str(out / "gym_aloha" / "assets" / "bimanual_viperx_transfer_cube.xml"))
-
-
-@pytest.fixture(scope="module")
-def cube():
-    return jitted("aloha_transfer_cube")
 
 
 def test_gripper_links_match_act_for_random_joint_configurations(act_scene, cube):

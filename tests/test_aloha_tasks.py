@@ -7,12 +7,6 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from conftest import jitted
-
-
-@pytest.fixture(scope="module")
-def insertion():
-    return jitted("aloha_insertion")
 
 
 def test_insertion_stages_on_hand_built_states(insertion):
@@ -47,11 +41,6 @@ def test_insertion_expert_solves_two_episodes(insertion):
     # Measured 985/1000 on the GPU (benchmarks/RESULTS.md); both of two is the floor here.
     assert np.all(traj["succeeded"]) and np.all(traj["length"] == 400)
     assert np.all(np.diff(traj["phase"], axis=1) >= 0)
-
-
-@pytest.fixture(scope="module")
-def transport():
-    return jitted("aloha_transport_place")
 
 
 def test_transport_place_stages_and_goal_observation(transport):

@@ -50,8 +50,6 @@ def test_train_script_writes_a_run_and_evaluates_it(trained_run):
 
 def test_evaluate_script_reports_the_run(trained_run, tmp_path):
     run, _ = trained_run
-    # The shapes of the training run's own evaluation (4 episodes, 30 steps): its compiled rollout
-    # comes from the session's compilation cache.
     res = _run("experiments.evaluate", f"--workdir={run}", "--episodes=4", "--batch_size=4", "--seed=3",
                "--weights=params")
     assert res.returncode == 0, res.stderr[-3000:]
