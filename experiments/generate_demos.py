@@ -20,7 +20,7 @@ flags.DEFINE_integer("seed", 0, "run seed; episode seeds derive from it")
 flags.DEFINE_integer("batch_size", 64, "episodes simulated at once")
 flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_length)")
 flags.DEFINE_string("env_config", "", "env config overrides 'key=value;key=value' (e.g. 'n_substeps=5;timestep=0.004')")
-flags.DEFINE_string("obs_type", "state", "observation stored with each step (Push-T: state, keypoints, pixels, pixels_agent_pos; ALOHA: state)")
+flags.DEFINE_string("obs_type", "state", "observation stored with each step (Push-T: state, keypoints, pixels, pixels_agent_pos; ALOHA: state, qpos_object)")
 
 
 def main(argv):

@@ -84,6 +84,14 @@ def test_reset_starts_at_act_start_pose_with_cube_in_range(cube):
     assert np.all((box[:, 0] >= 0) & (box[:, 0] <= 0.2) & (box[:, 1] >= 0.4) & (box[:, 1] <= 0.6))
     assert box[:, 0].std() > 0.03 and np.all(box[:, 2] == np.float32(0.05))
     assert env.observation_size == 35 and env.action_size == 14 and abs(env.dt - 0.02) < 1e-9
+    # obs_type qpos_object: the same observation less the 14 velocities (evaluated eagerly on one
+    # reset's data, so no second compile)
+    import envs
+
+    one = jax.tree.map(lambda x: x[0], states)
+    lean = np.asarray(envs.load("aloha_transfer_cube", obs_type="qpos_object")._obs(one.data))
+    full = np.asarray(one.obs)
+    np.testing.assert_allclose(lean, np.concatenate([full[:14], full[28:]]), atol=1e-6)
 
 
 def test_cube_falls_to_the_table_and_rests(cube):
@@ -161,7 +169,7 @@ def test_aloha_bad_input_errors(cube):
         env.step(reset(jax.random.PRNGKey(0)), jnp.zeros(7))
     with pytest.raises(ValueError, match=r"expects object qpos of shape \(7,\), got \(3,\)"):
         env.reset_to(jax.random.PRNGKey(0), jnp.zeros(3))
-    with pytest.raises(ValueError, match=r"unknown obs_type 'pixels'.*\['state'\]"):
+    with pytest.raises(ValueError, match=r"unknown obs_type 'pixels'.*\['state', 'qpos_object'\]"):
         envs.load("aloha_transfer_cube", obs_type="pixels")
 
 

@@ -59,20 +59,26 @@ def obs_arrays(arrays: dict[str, np.ndarray]):
 
 
 def load_normalizer(workdir: str, arrays: dict[str, np.ndarray], mode: str) -> normalize.Normalizer:
-    """The statistics stored beside demos.npz (`norm_stats_<mode>.npz`); fitted (and stored,
-    atomically) on first use, so every run on a dataset normalises it the same way."""
+    """Statistics fitted to the dataset and stored beside demos.npz (`norm_stats_<mode>.npz`, a
+    record of what runs on it use; each run also keeps its own copy). The fit is deterministic and
+    cheap, so it is redone on every load: a stored file that an older fit wrote (e.g. before the
+    meanstd std floor) is replaced (atomically) rather than silently reused."""
     from aloha_jax import io
 
     path = os.path.join(workdir, f"norm_stats_{mode}.npz")
+    norm = normalize.fit(obs_arrays(arrays), arrays["action"], mode)
+    fresh = norm.to_arrays()
     if os.path.exists(path):
         try:
             with np.load(path, allow_pickle=False) as f:
-                return normalize.Normalizer.from_arrays({k: f[k] for k in f.files})
-        except Exception as e:
-            raise ValueError(f"cannot read normalisation statistics {path}: {type(e).__name__}: {e}") from None
-    norm = normalize.fit(obs_arrays(arrays), arrays["action"], mode)
+                stored = {k: f[k] for k in f.files}
+        except Exception:
+            stored = None  # unreadable: rewritten below
+        if stored is not None and stored.keys() == fresh.keys() and all(
+                np.array_equal(stored[k], fresh[k]) for k in fresh):
+            return norm
     try:
-        io.write_npz(path, norm.to_arrays())
+        io.write_npz(path, fresh)
     except OSError:  # a read-only dataset folder: use the fitted statistics without storing them
         pass
     return norm

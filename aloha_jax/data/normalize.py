@@ -3,7 +3,10 @@
 Float arrays are mapped to [-1, 1] by their per-dimension min and max (Diffusion Policy's
 `LinearNormalizer`, mode "limits") or standardised by mean and std ("meanstd", ACT's choice);
 uint8 images always map [0, 255] to [-1, 1]. Dimensions that never change (range or std below
-1e-4) are only shifted, so a constant input cannot blow up to inf.
+1e-4) are only shifted, so a constant input cannot blow up to inf. In "meanstd" a nearly constant
+dimension's std is floored at `MIN_STD` (1e-2, as ACT's code clips it): a demo set in which the
+carried bar stays level to 0.1 degrees would otherwise scale its tilt by ~500, and the few degrees
+a policy's own rollout adds become inputs far outside anything it was trained on.
 
 A `Normalizer` is a frozen object (not a pytree) holding numpy statistics: jitted code closes over
 them as constants. Its statistics round-trip through a flat dict of arrays
@@ -21,6 +24,7 @@ import numpy as np
 
 MODES = ("minmax", "meanstd")
 _EPS = 1e-4
+MIN_STD = 1e-2  # meanstd: ACT clips std to >= 1e-2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,7 +87,7 @@ def _affine(x: np.ndarray, mode: str) -> dict[str, np.ndarray]:
         offset = np.where(flat, -(lo + hi) / 2, -1.0 - lo * scale)
     elif mode == "meanstd":
         mean, std = x.mean(0), x.std(0)
-        std = np.where(std < _EPS, 1.0, std)
+        std = np.where(std < _EPS, 1.0, np.maximum(std, MIN_STD))
         scale, offset = 1.0 / std, -mean / std
     else:
         raise ValueError(f"unknown normalisation mode {mode!r}; valid: {list(MODES)}")

@@ -4,7 +4,11 @@ Action [14]: per arm (left, then right) 6 absolute joint targets and one gripper
 normalised 0 = closed .. 1 = open (finger position 0.01844 .. 0.05800 m, both fingers
 mirrored), as in ACT's `sim_env.py`. Observation (`obs_type="state"`) [14 + 14 + object]:
 qpos (6 joints + normalised gripper position per arm), qvel (6 joints + normalised gripper
-velocity per arm) and the task's object pose(s). 50 Hz control: 10 physics steps of 2 ms.
+velocity per arm) and the task's object pose(s); `obs_type="qpos_object"` [14 + object] drops
+the velocities, as ACT's policies see only joint positions: a state policy fed qvel learns a
+high feedback gain on it (the light wrist and finger joints swing by ~1 rad/s from a 0.05 rad
+target error), and its closed loop goes unstable within a few steps of leaving the demos.
+50 Hz control: 10 physics steps of 2 ms.
 """
 
 from __future__ import annotations
@@ -54,6 +58,7 @@ class AlohaEnv(Env):
 
     xml: str = ""
     object_joints: tuple[str, ...] = ()
+    obs_types = ("state", "qpos_object")
     max_reward: int = 4
 
     def __init__(self, **overrides):
@@ -127,6 +132,8 @@ class AlohaEnv(Env):
         return data.qpos
 
     def _obs(self, data: mjx.Data) -> jax.Array:
+        if self.config.obs_type == "qpos_object":
+            return jnp.concatenate([self.robot_qpos(data), self.object_state(data)])
         return jnp.concatenate([self.robot_qpos(data), self.robot_qvel(data), self.object_state(data)])
 
     # ---- contacts -------------------------------------------------------------------------

@@ -1,4 +1,5 @@
-"""ACT on the ALOHA tasks (state observations: qpos, qvel, object pose).
+"""ACT on the ALOHA tasks, observations `qpos_object` (joint positions and object pose, no
+velocities: ACT's proprioception; see envs/aloha/base.py for why qvel is left out).
 
     --config=experiments/configs/act_aloha.py:transfer_cube     (or insertion, transport_place)
     --config=experiments/configs/act_aloha.py:transfer_cube,runlocal
@@ -17,7 +18,7 @@ def get_config(arg: str = "transfer_cube"):
     if len(tasks) != 1:
         raise ValueError(f"name exactly one task of {sorted(TASKS)}, got {sorted(tasks)}")
     task = tasks.pop()
-    c = common.base(f"aloha_{task}", "state", f"workdir/demos/aloha_{task}", "act")
+    c = common.base(f"aloha_{task}", "qpos_object", f"workdir/demos/aloha_{task}_qpos_object", "act")
     t = c.train
     t.batch_size = 64  # the paper's 8 under-uses a GPU; lr scaled with it (1e-5 x 8)
     t.lr = 8e-5
@@ -32,7 +33,7 @@ def get_config(arg: str = "transfer_cube"):
     c.eval.weights = "params"
     c.eval.episodes = 100
     if "runlocal" in opts:
-        c.dataset = f"workdir/demos/aloha_{task}_small"
+        c.dataset = f"workdir/demos/aloha_{task}_qpos_object_small"
         p = c.policy
         p.d_model, p.ff_dim, p.heads = 64, 128, 4
         p.enc_layers, p.dec_layers, p.cvae_layers = 1, 1, 1

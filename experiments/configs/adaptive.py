@@ -24,7 +24,9 @@ def get_config(arg: str = "transport_place"):
     env = task if task == "pusht" else f"aloha_{task}"
     if "image" in opts and task != "pusht":
         raise ValueError("option 'image': the ALOHA tasks have state observations only; images work with pusht")
-    obs_type = "pixels_agent_pos" if "image" in opts else "state"
+    # ALOHA: joint positions + object pose, no velocities (a state policy fed qvel goes unstable
+    # in closed loop: envs/aloha/base.py); Push-T: the agent and block pose, or pixels
+    obs_type = "pixels_agent_pos" if "image" in opts else ("state" if task == "pusht" else "qpos_object")
     c = common.base(env, obs_type, f"workdir/demos/{env}" + ("" if obs_type == "state" else f"_{obs_type}"),
                     "act" if "act" in opts else "adaptive")
     p = c.policy
