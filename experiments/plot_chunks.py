@@ -28,13 +28,22 @@ flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_l
 flags.DEFINE_string("out", None, "output folder", required=True)
 
 
-def by_stage(chunk_size, reward, success_step, sizes, pusht: bool) -> dict:
-    """chunk_size, reward [E, T]; success_step [E] (T when never) -> {stage: {"steps", K: fraction}}."""
+def staged(reward) -> bool:
+    """Whether a reward takes whole-number stages (ALOHA's 0..4) rather than a continuous value
+    (Push-T's coverage), judged from the rewards themselves so that no task is named."""
+    import numpy as np
+
+    return bool(np.all(reward == np.round(reward)))
+
+
+def by_stage(chunk_size, reward, success_step, sizes) -> dict:
+    """chunk_size, reward [E, T]; success_step [E] (T when never) -> {stage: {"steps", K: fraction}};
+    a staged reward is its own stage, a continuous one is binned by tenths (0.8 = [0.8, 0.9))."""
     import numpy as np
 
     e, t = chunk_size.shape
     live = np.arange(t)[None, :] < success_step[:, None]
-    stage = np.floor(reward * 10) / 10 if pusht else np.round(reward)
+    stage = np.round(reward) if staged(reward) else np.floor(reward * 10) / 10
     out = {}
     for s in np.unique(stage[live]):
         k = chunk_size[live & (stage == s)]
@@ -69,7 +78,7 @@ def main(argv):
     k, reward = np.asarray(res["chunk_size"]), np.asarray(res["reward"])
     success = np.asarray(res["success"]) > 0.5
     rep = int(np.argmax(success)) if success.any() else 0
-    stages = by_stage(k, reward, np.asarray(res["steps_to_success"]), sizes, config.env == "pusht")
+    stages = by_stage(k, reward, np.asarray(res["steps_to_success"]), sizes)
 
     import matplotlib
 
@@ -84,7 +93,7 @@ def main(argv):
     ax.set_yticks(sizes)
     ax2 = ax.twinx()
     ax2.plot(np.arange(end), reward[rep, :end], color="tab:orange", alpha=0.7, label="reward")
-    ax2.set_ylabel("reward (stage)" if config.env != "pusht" else "coverage reward")
+    ax2.set_ylabel("reward (stage)" if staged(reward) else "reward")
     ax.set_title(f"{config.env}: episode {rep} ({'solved' if success[rep] else 'not solved'}), {FLAGS.decoder}")
     fig.legend(loc="lower left", fontsize=8)
     fig.tight_layout()

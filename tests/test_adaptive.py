@@ -181,9 +181,9 @@ def test_chosen_k_per_stage_counts_steps_before_success_only():
 
     k = np.array([[30, 30, 10, 5, 5, 30], [30, 10, 10, 10, 10, 10]])
     reward = np.array([[0, 0, 1, 1, 4, 4], [0, 1, 1, 2, 2, 2]], np.float32)
-    out = by_stage(k, reward, np.array([5, 6]), (5, 10, 30), pusht=False)
+    out = by_stage(k, reward, np.array([5, 6]), (5, 10, 30))
     # Episode 0 stops at its success (step 5): its last step is not counted.
     assert out["0"] == {"steps": 3, "5": 0.0, "10": 0.0, "30": 1.0}
     assert out["1"] == {"steps": 4, "5": 0.25, "10": 0.75, "30": 0.0}
     assert out["2"]["steps"] == 3 and out["4"] == {"steps": 1, "5": 1.0, "10": 0.0, "30": 0.0}
-    assert by_stage(k[:1], np.full((1, 6), 0.87, np.float32), np.array([6]), (5, 10, 30), pusht=True).keys() == {"0.8"}
+    assert by_stage(k[:1], np.full((1, 6), 0.87, np.float32), np.array([6]), (5, 10, 30)).keys() == {"0.8"}
