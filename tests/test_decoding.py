@@ -51,6 +51,12 @@ def test_temporal_ensemble_weights_the_oldest_most():
     assert acts[0] == pytest.approx(0.0)
     # Step 3: only the three newest chunks (planned at 1, 2, 3) still cover it.
     assert acts[3] == pytest.approx(float(np.dot(w, [12, 21, 30]) / w.sum()), rel=1e-5)
+    # noise_scale reaches the sampler only when set (ACT's sample_chunk takes no such argument).
+    seen = []
+    record = lambda rng, n, **kw: seen.append(kw) or jnp.zeros((n, 3, 1))
+    decoding.TemporalEnsemble().plan(dec.init(1, 3), record, jax.random.PRNGKey(0))
+    decoding.TemporalEnsemble(noise_scale=0.0).plan(dec.init(1, 3), record, jax.random.PRNGKey(0))
+    assert seen == [{}, {"noise_scale": 0.0}]
 
 
 def test_ema_blends_the_overlap_recursively():
@@ -119,3 +125,6 @@ def test_make_checks_names_arguments_and_policy_kind():
         decoding.make("bid", FakeACT(), N=3)
     with pytest.raises(ValueError, match="needs a diffusion policy"):
         decoding.make("warmstart", FakeACT())
+    with pytest.raises(ValueError, match="noise_scale needs a diffusion policy"):
+        decoding.make("temporal_ensemble", FakeACT(), noise_scale=0.0)
+    assert decoding.make("temporal_ensemble", FakeACT()).noise_scale == 1.0

@@ -55,7 +55,10 @@ def make(name: str, policy, **kw) -> Decoder:
     if name == "closed_loop":
         return OpenLoop(**take(action_horizon=1))
     if name == "temporal_ensemble":
-        return TemporalEnsemble(**take(m=0.01))
+        args = take(m=0.01, noise_scale=1.0)
+        if args["noise_scale"] != 1.0 and not hasattr(policy, "init_noise_from"):
+            raise ValueError(f"temporal_ensemble noise_scale needs a diffusion policy; got {type(policy).__name__}")
+        return TemporalEnsemble(**args)
     if name == "ema":
         return EMA(**take(beta=0.5, action_horizon=1))
     if name == "warmstart":

@@ -24,17 +24,23 @@ def shift(chunk: jax.Array, k: int = 1) -> jax.Array:
 @dataclasses.dataclass(frozen=True)
 class TemporalEnsemble(Decoder):
     """ACT's temporal ensembling: a new chunk every step; the action for step t averages every
-    stored chunk's prediction for t with weights exp(-m * i), i = 0 the oldest."""
+    stored chunk's prediction for t with weights exp(-m * i), i = 0 the oldest. `noise_scale`
+    (diffusion policies only) scales the sampler's initial noise: ACT ensembles deterministic
+    predictions (z = 0), and independent diffusion samples averaged across modes cancel out
+    (Push-T: 0.013 success at scale 1; scale 0 samples DDIM from x_T = 0, one prediction per
+    observation, as ACT's)."""
 
     m: float = 0.01
     replan_every: int = 1
+    noise_scale: float = 1.0
 
     def init(self, action_size, chunk_size):
         return {"buf": jnp.zeros((chunk_size, chunk_size, action_size)),  # buf[j]: chunk planned j steps ago
                 "valid": jnp.zeros((chunk_size,), bool)}
 
     def plan(self, s, sample_fn, rng, weak_fn=None):
-        buf = jnp.roll(s["buf"], 1, axis=0).at[0].set(sample_fn(rng, 1)[0])
+        kw = {} if self.noise_scale == 1.0 else {"noise_scale": self.noise_scale}
+        buf = jnp.roll(s["buf"], 1, axis=0).at[0].set(sample_fn(rng, 1, **kw)[0])
         return {"buf": buf, "valid": jnp.roll(s["valid"], 1).at[0].set(True)}
 
     def act(self, s):
