@@ -54,8 +54,7 @@ def test_normalizer_ranges_and_round_trip():
     with pytest.raises(KeyError, match="no normalisation statistics"):
         norm.normalize("nope", action)
     # meanstd floors a nearly constant dim's std at MIN_STD: a 0.05 deviation maps to 5, not 5000
-    tiny = np.stack([np.full(100, 1.0), rng.normal(0, 1e-5, 100) + 1.0], 1).astype(np.float32)
-    tiny[:, 1] += rng.normal(0, 1e-3, 100).astype(np.float32)
+    tiny = np.stack([np.full(100, 1.0), 1.0 + rng.normal(0, 1e-3, 100)], 1).astype(np.float32)
     near = normalize.fit(obs, tiny, "meanstd")
     off = np.asarray(near.normalize("action", np.array([[1.0, 1.05]], np.float32)))
     assert off[0, 0] == pytest.approx(0.0, abs=1e-6)
