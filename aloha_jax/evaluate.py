@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
-from aloha_jax import rollout
+from aloha_jax import decoding, rollout
 from aloha_jax.data.demos import episode_seeds
 
 
@@ -90,12 +90,13 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
     cells = []
     keys = [episode_keys(seed + s, episodes) for s in range(seeds)]
     for name, dec in decoders.items():
-        ev = Evaluator(env, policy, dec, max_steps, ActionNoise(), weak_policy if name == "bid" else None,
+        bid = isinstance(dec, decoding.BID)  # the one decoder that samples the weak policy too
+        ev = Evaluator(env, policy, dec, max_steps, ActionNoise(), weak_policy if bid else None,
                        devices, min(batch_size, episodes), **perturb)
         for level in noise_levels:
             results, wall = [], 0.0
             for k in keys:
-                r, w = ev.episodes(params, k, level, weak_params if name == "bid" else None)
+                r, w = ev.episodes(params, k, level, weak_params if bid else None)
                 results.append(r)
                 wall += w
             merged = {key: np.concatenate([r[key] for r in results]) for key in results[0]}
@@ -124,7 +125,7 @@ def evaluate_run(workdir, episodes=0, batch_size=0, seed=-1, decoder="", weights
     DIR/eval.json atomically; -> the summary."""
     import os
 
-    from aloha_jax import decoding, io, runs
+    from aloha_jax import io, runs
 
     cfg = runs.read_config(workdir).eval
     config, env, policy, params, step = runs.load(workdir, weights or cfg.weights, None if step < 0 else step)

@@ -47,6 +47,7 @@ def default_config() -> ml_collections.ConfigDict:
     c.log_every = 100
     c.ckpt_every = 1000
     c.keep = 3  # most recent checkpoints kept, besides the best by `best_metric`
+    c.keep_steps = ()  # and these steps for good, e.g. an early checkpoint as BID's weak policy
     c.best_metric = "loss"  # minimised; a metric the policy's loss returns
     c.async_checkpoints = True
     c.max_seconds = 0.0  # > 0: stop (with a checkpoint) after this much training wall time, e.g. a lease
@@ -148,6 +149,7 @@ class Trainer:
         policy = preservation_policy.AnyPreservationPolicy([
             preservation_policy.LatestN(c.keep),
             preservation_policy.BestN(get_metric_fn=lambda m: m[c.best_metric], reverse=True, n=1),
+            preservation_policy.CustomSteps(tuple(int(s) for s in c.keep_steps)),
         ])
         options = ocp.CheckpointManagerOptions(
             preservation_policy=policy, best_fn=lambda m: m[c.best_metric], best_mode="min",

@@ -71,7 +71,8 @@ def main(argv):
             policy, weak = fewer(policy), fewer(weak)
         decoders = {}
         for name in FLAGS.decoders:
-            kw = {"num_samples": FLAGS.bid_samples} if name == "bid" else {}
+            # --bid_samples unless the name sets num_samples itself (bid:num_samples=8)
+            kw = {"num_samples": FLAGS.bid_samples} if name.split(":")[0] == "bid" and "num_samples=" not in name else {}
             decoders[name] = decoding.make(name, policy, **kw)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -128,3 +128,14 @@ def test_make_checks_names_arguments_and_policy_kind():
     with pytest.raises(ValueError, match="noise_scale needs a diffusion policy"):
         decoding.make("temporal_ensemble", FakeACT(), noise_scale=0.0)
     assert decoding.make("temporal_ensemble", FakeACT()).noise_scale == 1.0
+    # `:key=value` suffixes: the sweep's way to pass arguments
+    bid = decoding.make("bid:rho=0.9:num_samples=8", FakeACT())
+    assert (bid.rho, bid.num_samples, bid.num_mode) == (0.9, 8, 3)
+    with pytest.raises(ValueError, match="given twice"):
+        decoding.make("open_loop@2:action_horizon=3", FakeACT())
+    with pytest.raises(ValueError, match="noise_scale needs a diffusion policy"):
+        decoding.make("temporal_ensemble:noise_scale=0", FakeACT())
+    for bad, msg in [("bid:rho", "key=value"), ("bid:rho=high", "must be a number"), ("bid:rho=1:rho=2", "each key once"),
+                     ("bid:beta=0.5", "unknown argument")]:
+        with pytest.raises(ValueError, match=msg):
+            decoding.make(bad, FakeACT())

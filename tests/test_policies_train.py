@@ -141,13 +141,14 @@ def test_checkpoints_round_trip_and_bad_ones_fail_clearly(tmp_path):
     # A run folder as experiments.train writes it, with a policy sized for Push-T (5-D obs, 2-D actions).
     obs, action, ends = synthetic(obs_dim=5)
     policy, data = make("diffusion", obs, action, ends)
-    trainer = train.Trainer(tconfig(num_steps=12, keep=2), policy, data)
+    trainer = train.Trainer(tconfig(num_steps=12, keep=2, keep_steps=(4,)), policy, data)
     run = str(tmp_path / "run")
     os.makedirs(run)
     train.write_run_files(run, cfg, policy.normalizer)
     state = trainer.run(run, {"x": 1}, progress=False)
     kept = sorted(int(d) for d in os.listdir(os.path.join(run, "checkpoints")) if d.isdigit())
-    assert kept[-2:] == [8, 12] and len(kept) <= 3  # the last two plus the best by loss
+    # the last two, the best by loss, and step 4 for good (keep_steps: BID's early checkpoint)
+    assert kept[-2:] == [8, 12] and kept[0] == 4 and len(kept) <= 4
     _, _, loaded_policy, params, step = runs.load(run, "ema")
     assert step == 12
     for a, b in zip(jax.tree.leaves(state.ema_params), jax.tree.leaves(params)):

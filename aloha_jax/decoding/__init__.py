@@ -29,8 +29,19 @@ def make(name: str, policy, **kw) -> Decoder:
     """A decoder by name, with the reference defaults (closed loop for the resampling decoders;
     BID: N 15, num_mode 3, rho 0.5; EMA beta 0.5; low-variance noise scale 0.5; temporal
     ensembling m 0.01; adaptive: the policy's K_t; frozen: K = 25); keyword arguments override
-    them. `name@K` sets the action horizon (`open_loop@10`: execute 10 actions per chunk), and
-    `frozenK` the frozen gate's K (`frozen25`). Unknown names or arguments raise."""
+    them. `name@K` sets the action horizon (`open_loop@10`: execute 10 actions per chunk),
+    `frozenK` the frozen gate's K (`frozen25`), and `:key=value` suffixes any other argument
+    (`temporal_ensemble:noise_scale=0`, `bid:rho=0.9:num_samples=8`), so that a sweep's decoder
+    list can name them. Unknown names or arguments raise."""
+    name, *pairs = name.split(":")
+    for pair in pairs:
+        key, eq, value = pair.partition("=")
+        if not eq or not key or key in kw:
+            raise ValueError(f"decoder argument {pair!r}: expected key=value, each key once")
+        try:
+            kw = {**kw, key: int(value) if re.fullmatch(r"-?\d+", value) else float(value)}
+        except ValueError:
+            raise ValueError(f"decoder argument {pair!r}: the value must be a number") from None
     m = re.fullmatch(r"([a-z_]+?)(?:@(\d+)|(?<=frozen)(\d+))?", name)
     if m is None or m.group(1) not in NAMES:
         raise ValueError(f"unknown decoder {name!r}; valid: {list(NAMES)} (open_loop@K, frozenK)")
@@ -48,17 +59,17 @@ def make(name: str, policy, **kw) -> Decoder:
             raise ValueError(f"unknown argument(s) {unknown} for decoder {name!r}; valid: {sorted(defaults)}")
         return {**defaults, **kw}
 
-    if name in DIFFUSION_ONLY and not hasattr(policy, "init_noise_from"):
-        raise ValueError(f"decoder {name!r} needs a diffusion policy; got {type(policy).__name__}")
+    # warm starts and scaled initial noise act on a diffusion sampler's noise (ACT's prior draws
+    # have no such knob): one rule for the decoders built on them and for any noise_scale given
+    if (name in DIFFUSION_ONLY or kw.get("noise_scale", 1.0) != 1.0) and not hasattr(policy, "init_noise_from"):
+        what = f"decoder {name!r}" if name in DIFFUSION_ONLY else f"{name} noise_scale"
+        raise ValueError(f"{what} needs a diffusion policy; got {type(policy).__name__}")
     if name == "open_loop":
         return OpenLoop(**take(action_horizon=policy.action_horizon))
     if name == "closed_loop":
         return OpenLoop(**take(action_horizon=1))
     if name == "temporal_ensemble":
-        args = take(m=0.01, noise_scale=1.0)
-        if args["noise_scale"] != 1.0 and not hasattr(policy, "init_noise_from"):
-            raise ValueError(f"temporal_ensemble noise_scale needs a diffusion policy; got {type(policy).__name__}")
-        return TemporalEnsemble(**args)
+        return TemporalEnsemble(**take(m=0.01, noise_scale=1.0))
     if name == "ema":
         return EMA(**take(beta=0.5, action_horizon=1))
     if name == "warmstart":

@@ -2,34 +2,39 @@
 # encoder, paper's heads, K_max 50 so that one network serves every row) -> the sweep of fixed
 # chunks 10 / 30 / 50, Frozen K = 25 and the adaptive gate, 1000 episodes each, and the K_t plot;
 # ROBUST=1 adds the robustness rows (object moved up to 5 cm / 10 degrees; Gaussian observation
-# noise, std 0.01 rad / m). results.json of each sweep is rewritten after every cell, so a cut run
+# noise, std OBS_NOISE = 0.002 rad / m: on the CPU 0.01 failed every decoder). results.json of
+# each sweep is rewritten after every cell, so a cut run
 # keeps what it finished. TRAIN=0 reuses the run of an earlier call on the same warm machine.
 #   JOB=adaptive bash experiments/gpu/adaptive.sh
 #   JOB=adaptive_robust TRAIN=0 SWEEP=0 PLOT=0 ROBUST=1 bash experiments/gpu/adaptive.sh
 # DEMOS (200), SECONDS_TRAIN (150), DECODERS, CONFIG (transport_place; transport_place,act for
-# the chunk-size head on ACT), KMAX (50).
+# the chunk-size head on ACT), KMAX (50); GEN=0 WAIT_DEMOS=1: use the demos another job is writing
+# (bundle.sh), waiting for their summary.json (written last).
 JOB=${JOB:-adaptive}; . experiments/gpu/common.sh
 W=${W:-workdir/gpu}; SECONDS_TRAIN=${SECONDS_TRAIN:-150}; CONFIG=${CONFIG:-transport_place}; KMAX=${KMAX:-50}
-RUN=$W/adaptive_${CONFIG//,/_}
+RUN=$W/adaptive_${CONFIG//,/_}; N=$JOB  # names what this job brings back under $OUT
 DECODERS=${DECODERS:-adaptive,frozen25,open_loop@10,open_loop@30,open_loop@50}
 if [ "${TRAIN:-1}" = 1 ]; then
-  stage 100 demos python -m experiments.generate_demos --env=aloha_transport_place --num_episodes=${DEMOS:-200} \
+  [ "${GEN:-1}" = 1 ] && stage 100 demos python -m experiments.generate_demos --env=aloha_transport_place --num_episodes=${DEMOS:-200} \
     --batch_size=${DEMOS:-200} --seed=0 --obs_type=qpos_object --workdir=$W/demos_transport
+  if [ "${WAIT_DEMOS:-0}" = 1 ]; then
+    for _ in $(seq 40); do [ -f $W/demos_transport/summary.json ] && break; sleep 5; done
+  fi
   stage $((SECONDS_TRAIN + 90)) train python -m experiments.train --config=experiments/configs/adaptive.py:$CONFIG \
     --config.dataset=$W/demos_transport --workdir=$RUN --progress=false --config.train.num_steps=${STEPS:-30000} \
     --config.policy.horizon=$KMAX --config.policy.action_horizon=$KMAX \
     --config.train.max_seconds=$SECONDS_TRAIN --config.train.steps_per_call=50 --config.train.log_every=500 \
     --config.train.ckpt_every=5000 --config.eval.episodes=0
-  cp $RUN/metrics.jsonl $OUT/metrics_adaptive.jsonl; cp $W/demos_transport/chunk_labels.json $OUT/ 2>/dev/null
+  cp $RUN/metrics.jsonl $OUT/metrics_$N.jsonl; cp $W/demos_transport/chunk_labels.json $OUT/ 2>/dev/null
 fi
 [ "${SWEEP:-1}" = 1 ] && stage ${SWEEP_LIMIT:-270} sweep python -m experiments.sweep --policy=$RUN --decoders=$DECODERS \
-  --noise=0 --episodes=1000 --batch_size=1000 --workdir=$OUT/adaptive
-[ "${PLOT:-1}" = 1 ] && stage 60 plot python -m experiments.plot_chunks --policy=$RUN --episodes=100 --out=$OUT/adaptive_plot
+  --noise=0 --episodes=1000 --batch_size=1000 --workdir=$OUT/$N
+[ "${PLOT:-1}" = 1 ] && stage 60 plot python -m experiments.plot_chunks --policy=$RUN --episodes=100 --out=$OUT/${N}_plot
 if [ "${ROBUST:-0}" = 1 ]; then
-  for spec in "pose --init_shift=0.05 --init_yaw_deg=10" "obs --obs_noise=0.01"; do
+  for spec in "pose --init_shift=0.05 --init_yaw_deg=10" "obs --obs_noise=${OBS_NOISE:-0.002}"; do
     set -- $spec
-    stage ${ROBUST_LIMIT:-250} robust_$1 python -m experiments.sweep --policy=$RUN --decoders=${ROBUST_DECODERS:-adaptive,open_loop@10} \
-      --noise=0 --episodes=1000 --batch_size=1000 $2 $3 --workdir=$OUT/adaptive_$1
+    stage ${ROBUST_LIMIT:-250} robust_$1 python -m experiments.sweep --policy=$RUN --decoders=${ROBUST_DECODERS:-adaptive,frozen25,open_loop@10,open_loop@30} \
+      --noise=0 --episodes=1000 --batch_size=1000 $2 $3 --workdir=$OUT/${N}_$1
   done
 fi
 echo "### done t=$(( $(date +%s) - T0 ))s" | tee -a "$LOG"

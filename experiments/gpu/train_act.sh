@@ -3,7 +3,9 @@
 # training throughput (fp32 vs bf16) of the ACT image, ACT state and Diffusion models.
 #   JOB=train_act bash experiments/gpu/train_act.sh
 # TASKS="transfer_cube" SECONDS_TRAIN=240 THROUGHPUT=0 SWEEP=1: one task with more training, then
-# its decoder sweep instead of the throughput table.
+# its decoder sweep instead of the throughput table (ACT's chunk 1 / 10 / 50 / 100 open loop,
+# temporal ensembling, EMA on 1000 episodes). The run keeps its step-WEAK_STEP checkpoint as BID's
+# weak policy: measure.sh runs BID on it (z from the prior, 30 ACT samples per step).
 JOB=${JOB:-train_act}; . experiments/gpu/common.sh
 W=${W:-workdir/gpu}; SECONDS_TRAIN=${SECONDS_TRAIN:-130}; PEAK=${PEAK:-790}
 for t in ${TASKS:-transfer_cube insertion}; do
@@ -11,12 +13,12 @@ for t in ${TASKS:-transfer_cube insertion}; do
   stage $((SECONDS_TRAIN + 120)) train_act_$t python -m experiments.train --config=experiments/configs/act_aloha.py:$t \
     --config.dataset=$W/demos_$t --workdir=$W/act_$t --progress=false \
     --config.train.num_steps=20000 --config.train.max_seconds=$SECONDS_TRAIN --config.train.steps_per_call=50 \
-    --config.train.log_every=500 --config.train.ckpt_every=1000 --config.eval.episodes=1000 --config.eval.batch_size=1000
+    --config.train.log_every=500 --config.train.ckpt_every=1000 --config.train.keep_steps="(${WEAK_STEP:-2000},)" --config.eval.episodes=1000 --config.eval.batch_size=1000
   cp $W/act_$t/metrics.jsonl $OUT/metrics_act_$t.jsonl; cp $W/act_$t/eval.json $OUT/eval_act_$t.json
 done
 # ACT decoders on transfer cube (issue "Decoding strategies"); SWEEP_DECODERS / SWEEP_NOISE pick the grid.
 [ "${SWEEP:-0}" = 1 ] && stage ${SWEEP_LIMIT:-240} sweep_act_cube python -m experiments.sweep --policy=$W/act_transfer_cube \
-  --decoders=${SWEEP_DECODERS:-open_loop,open_loop@50,open_loop@10,temporal_ensemble,ema} --noise=${SWEEP_NOISE:-0} \
+  --decoders=${SWEEP_DECODERS:-open_loop,temporal_ensemble,open_loop@10,open_loop@50,open_loop@1,ema} --noise=${SWEEP_NOISE:-0} \
   --episodes=1000 --batch_size=1000 --workdir=$OUT/act_transfer_cube
 [ "${THROUGHPUT:-1}" = 1 ] && stage 120 train_throughput python -m benchmarks.train_throughput --models=act_image,act_state,dp_state --peak_tflops=$PEAK
 echo "### done t=$(( $(date +%s) - T0 ))s" | tee -a "$LOG"
