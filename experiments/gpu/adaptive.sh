@@ -29,7 +29,6 @@ if [ "${TRAIN:-1}" = 1 ]; then
 fi
 [ "${SWEEP:-1}" = 1 ] && stage ${SWEEP_LIMIT:-270} sweep python -m experiments.sweep --policy=$RUN --decoders=$DECODERS \
   --noise=0 --episodes=1000 --batch_size=1000 --workdir=$OUT/$N
-[ "${PLOT:-1}" = 1 ] && stage 60 plot python -m experiments.plot_chunks --policy=$RUN --episodes=100 --out=$OUT/${N}_plot
 if [ "${ROBUST:-0}" = 1 ]; then
   for spec in "pose --init_shift=0.05 --init_yaw_deg=10" "obs --obs_noise=${OBS_NOISE:-0.002}"; do
     set -- $spec
@@ -37,4 +36,5 @@ if [ "${ROBUST:-0}" = 1 ]; then
       --noise=0 --episodes=1000 --batch_size=1000 $2 $3 --workdir=$OUT/${N}_$1
   done
 fi
+[ "${PLOT:-1}" = 1 ] && stage 60 plot python -m experiments.plot_chunks --policy=$RUN --episodes=100 --out=$OUT/${N}_plot
 echo "### done t=$(( $(date +%s) - T0 ))s" | tee -a "$LOG"

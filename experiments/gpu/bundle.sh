@@ -1,15 +1,17 @@
 # Several accuracy jobs side by side on one GPU, so that one device call (and one machine start)
 # serves them all: the small models leave most of the card idle. Timings measured this way share
-# the card and are NOT published; throughput jobs (aloha_throughput.sh, benchmarks) run alone.
-# Each job keeps its own log ($OUT/<job>.log) and stage limits; this script waits for all.
+# the card and are NOT published; throughput jobs (measure.sh) run alone.
+# Each job keeps its own log (<job>.log) and stage limits; this script waits for all and packs
+# what they wrote into $OUT/bundle.tgz (common.sh, PACK).
 #   JOB=bundle bash experiments/gpu/bundle.sh
-# JOBS: which of act_cube, act_insertion, adaptive, adaptive_act (default all four).
-JOB=${JOB:-bundle}; . experiments/gpu/common.sh
+# JOBS: which of act_cube, act_insertion, adaptive, adaptive_act (default all four); LIMIT: seconds
+# for each job (570, so that the device call of 600 s ends with the logs written).
+JOB=${JOB:-bundle}; PACK=${PACK:-1}; . experiments/gpu/common.sh
 export SKIP_INSTALL=1 XLA_PYTHON_CLIENT_MEM_FRACTION=${MEM_FRACTION:-0.2}
 W=${W:-workdir/gpu}; export W
 run_job() {  # NAME ENV=VALUE... SCRIPT: one job in the background with its own environment
   local name=$1; shift
-  ( export JOB=$name; env "${@:1:$#-1}" bash "${@: -1}" > "$OUT/$name.stdout" 2>&1 ) &
+  ( export JOB=$name; timeout ${LIMIT:-570} env "${@:1:$#-1}" bash "${@: -1}" > "$OUT/$name.stdout" 2>&1 ) &
 }
 for j in ${JOBS:-act_cube act_insertion adaptive adaptive_act}; do
   case $j in
@@ -23,4 +25,8 @@ for j in ${JOBS:-act_cube act_insertion adaptive adaptive_act}; do
   esac
 done
 wait
+# the stage lines and results of every job, for the device call's reply
+for j in ${JOBS:-act_cube act_insertion adaptive adaptive_act}; do
+  echo "=== $j"; grep -E "^### \[|success [0-9]|: success|^\| " "$OUT/$j.log" | grep -v "limit=" | cut -c1-200
+done
 echo "### done t=$(( $(date +%s) - T0 ))s" | tee -a "$LOG"

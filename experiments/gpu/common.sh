@@ -9,6 +9,13 @@ export XLA_FLAGS="--xla_gpu_triton_gemm_any=true --xla_gpu_deterministic_ops=tru
 export PYTHONUNBUFFERED=1
 export ALOHA_JAX_GIT_COMMIT=${ALOHA_JAX_GIT_COMMIT:-unknown}
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+# The device brings back at most 8 files: PACK=1 writes into a staging folder and packs it, on
+# exit, into $OUT/$JOB.tgz (beside a copy of the log). Jobs started by a packing job inherit its
+# staging folder as their OUT.
+if [ "${PACK:-0}" = 1 ]; then
+  REAL_OUT=$OUT; OUT=/tmp/stage_${JOB:-job}; mkdir -p "$OUT"; export PACK=0
+  trap 'tar czf "$REAL_OUT/${JOB:-job}.tgz" -C "$OUT" . ; cp "$OUT/${JOB:-job}.log" "$REAL_OUT/"' EXIT
+fi
 LOG="$OUT/${JOB:-job}.log"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee -a "$LOG"
 T0=$(date +%s)
