@@ -15,7 +15,7 @@ W=${W:-workdir/gpu}; SECONDS_TRAIN=${SECONDS_TRAIN:-150}; CONFIG=${CONFIG:-trans
 RUN=$W/adaptive_${CONFIG//,/_}; N=$JOB  # names what this job brings back under $OUT
 DECODERS=${DECODERS:-adaptive,frozen25,open_loop@10,open_loop@30,open_loop@50}
 if [ "${TRAIN:-1}" = 1 ]; then
-  [ "${GEN:-1}" = 1 ] && stage 100 demos python -m experiments.generate_demos --env=aloha_transport_place --num_episodes=${DEMOS:-200} \
+  [ "${GEN:-1}" = 1 ] && stage 150 demos python -m experiments.generate_demos --env=aloha_transport_place --num_episodes=${DEMOS:-200} \
     --batch_size=${DEMOS:-200} --seed=0 --obs_type=qpos_object --workdir=$W/demos_transport
   if [ "${WAIT_DEMOS:-0}" = 1 ]; then
     for _ in $(seq 40); do [ -f $W/demos_transport/summary.json ] && break; sleep 5; done

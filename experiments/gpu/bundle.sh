@@ -15,11 +15,11 @@ run_job() {  # NAME ENV=VALUE... SCRIPT: one job in the background with its own 
 }
 for j in ${JOBS:-act_cube act_insertion adaptive adaptive_act}; do
   case $j in
-    act_cube) run_job act_cube TASKS=transfer_cube SWEEP=1 THROUGHPUT=0 SECONDS_TRAIN=${ACT_SECONDS:-180} experiments/gpu/train_act.sh ;;
-    act_insertion) run_job act_insertion TASKS=insertion THROUGHPUT=0 SECONDS_TRAIN=${ACT_SECONDS:-180} experiments/gpu/train_act.sh ;;
-    adaptive) run_job adaptive ROBUST=1 SECONDS_TRAIN=${ADAPTIVE_SECONDS:-120} experiments/gpu/adaptive.sh ;;
+    act_cube) run_job act_cube TASKS=transfer_cube SWEEP=1 THROUGHPUT=0 SECONDS_TRAIN=${ACT_SECONDS:-150} experiments/gpu/train_act.sh ;;
+    act_insertion) run_job act_insertion TASKS=insertion THROUGHPUT=0 SECONDS_TRAIN=${ACT_SECONDS:-150} experiments/gpu/train_act.sh ;;
+    adaptive) run_job adaptive ROBUST=1 SECONDS_TRAIN=${ADAPTIVE_SECONDS:-110} experiments/gpu/adaptive.sh ;;
     # the chunk-size head on ACT: waits for the adaptive job's demos instead of writing them too
-    adaptive_act) run_job adaptive_act GEN=0 WAIT_DEMOS=1 CONFIG=transport_place,act SECONDS_TRAIN=${ADAPTIVE_SECONDS:-120} \
+    adaptive_act) run_job adaptive_act GEN=0 WAIT_DEMOS=1 CONFIG=transport_place,act SECONDS_TRAIN=${ADAPTIVE_SECONDS:-110} \
       DECODERS=adaptive,frozen25,open_loop@10,open_loop@30,open_loop@50 PLOT=0 experiments/gpu/adaptive.sh ;;
     *) echo "unknown job '$j': valid are act_cube, act_insertion, adaptive, adaptive_act" | tee -a "$LOG"; exit 2 ;;
   esac

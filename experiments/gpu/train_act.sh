@@ -9,7 +9,7 @@
 JOB=${JOB:-train_act}; . experiments/gpu/common.sh
 W=${W:-workdir/gpu}; SECONDS_TRAIN=${SECONDS_TRAIN:-130}; PEAK=${PEAK:-790}
 for t in ${TASKS:-transfer_cube insertion}; do
-  stage 80 demos_$t python -m experiments.generate_demos --env=aloha_$t --num_episodes=50 --batch_size=50 --seed=0 --obs_type=qpos_object --workdir=$W/demos_$t
+  stage 120 demos_$t python -m experiments.generate_demos --env=aloha_$t --num_episodes=50 --batch_size=50 --seed=0 --obs_type=qpos_object --workdir=$W/demos_$t
   stage $((SECONDS_TRAIN + 120)) train_act_$t python -m experiments.train --config=experiments/configs/act_aloha.py:$t \
     --config.dataset=$W/demos_$t --workdir=$W/act_$t --progress=false \
     --config.train.num_steps=20000 --config.train.max_seconds=$SECONDS_TRAIN --config.train.steps_per_call=50 \
