@@ -33,20 +33,9 @@ def load(name: str, **overrides) -> Env:
 def parse_overrides(name: str, text: str) -> dict:
     """Parses "key=value;key=value" into overrides for task `name`, each value cast to the type of
     the default config's entry; unknown keys or unparsable values raise ValueError."""
-    defaults = get_default_config(name)
-    out = {}
-    for item in filter(None, (t.strip() for t in text.replace(",", ";").split(";"))):
-        if "=" not in item:
-            raise ValueError(f"bad override {item!r}: expected key=value")
-        key, value = (t.strip() for t in item.split("=", 1))
-        if key not in defaults:
-            raise ValueError(f"unknown config key {key!r} for {name}; valid keys: {sorted(defaults.keys())}")
-        kind = type(defaults[key])
-        try:
-            out[key] = (value.lower() in ("1", "true")) if kind is bool else kind(value)
-        except ValueError:
-            raise ValueError(f"bad value {value!r} for {name} config key {key!r} ({kind.__name__})") from None
-    return out
+    from aloha_jax import overrides
+
+    return overrides.parse(get_default_config(name), text, name)
 
 
 def get_default_config(name: str):

@@ -24,7 +24,7 @@ flags.DEFINE_string("overrides", "", "heuristic overrides 'key=value;key=value' 
 
 def main(argv):
     del argv
-    from aloha_jax import io
+    from aloha_jax import io, overrides
     from aloha_jax.data import chunk_labels, dataset, demos
 
     try:
@@ -33,11 +33,7 @@ def main(argv):
         config = chunk_labels.default_config(meta.get("env", ""))
         if FLAGS.sizes:
             config.sizes = tuple(int(s) for s in FLAGS.sizes)
-        for item in filter(None, FLAGS.overrides.split(";")):
-            key, _, value = item.partition("=")
-            if key not in config:
-                raise ValueError(f"unknown heuristic key {key!r}; valid: {sorted(config.keys())}")
-            config[key] = type(config[key])(eval_literal(value))
+        config.update(overrides.parse(config, FLAGS.overrides, "the chunk-label heuristic"))
         phases = meta.get("phase_names", ())
         labels = chunk_labels.load_or_compute(FLAGS.workdir, arrays, config, phases)
     except (ValueError, OSError) as e:
@@ -53,15 +49,6 @@ def main(argv):
         mean_k = sum(k * d[str(k)] for k in sizes)
         print(f"| {name} | {d['steps']} | " + " | ".join(f"{d[str(k)]:.2f}" for k in sizes) + f" | {mean_k:.1f} |")
     return 0
-
-
-def eval_literal(text: str):
-    import ast
-
-    try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        return text
 
 
 if __name__ == "__main__":
