@@ -9,20 +9,22 @@
 #              temporal ensembling over deterministic predictions when the Push-T export is
 #              carried (workdir/gpu/dp_final)
 #   JOB=measure bash experiments/gpu/measure.sh        (everything packed into $OUT/measure.tgz)
+#   JOB=measure PACK=0 ACCURACY=0 ...: timings only, all in $OUT/measure.log, which a device call cut
+#   at its limit still brings back (the archive is made on exit)
 JOB=${JOB:-measure}; PACK=${PACK:-1}; . experiments/gpu/common.sh
 W=${W:-workdir/gpu}; PEAK=${PEAK:-790}
 if [ "${ENV_THR:-1}" = 1 ]; then
-  stage 170 thr_cube python -m benchmarks.env_throughput --env=aloha_transfer_cube --batches=1024,4096 --obs_types=state \
+  stage 150 thr_cube python -m benchmarks.env_throughput --env=aloha_transfer_cube --batches=1024,4096 --obs_types=state \
     --steps=30 --c_batch=4096 --c_steps=10 --variants="n_substeps=5;timestep=0.004"
   for t in insertion transport_place; do
-    stage 110 thr_$t python -m benchmarks.env_throughput --env=aloha_$t --batches=1024,4096 --obs_types=state --steps=30 --c_batch=4096 --c_steps=10
+    stage 100 thr_$t python -m benchmarks.env_throughput --env=aloha_$t --batches=1024,4096 --obs_types=state --steps=30 --c_batch=4096 --c_steps=10
   done
 fi
-[ "${TRAIN_THR:-1}" = 1 ] && stage 170 train_throughput python -m benchmarks.train_throughput --models=act_state,dp_state,act_image --peak_tflops=$PEAK --calls=5
 if [ "${EVAL_THR:-1}" = 1 ]; then
-  stage 100 eval_closed python -m benchmarks.eval_throughput --decoders=closed_loop --episodes=1024,4096 --samplers=ddim10 --steps=10 --peak_tflops=$PEAK
-  stage 100 eval_bid python -m benchmarks.eval_throughput --decoders=bid --episodes=256,1024 --samplers=ddim10 --steps=5 --host_steps=3 --peak_tflops=$PEAK
+  stage 150 eval_closed python -m benchmarks.eval_throughput --decoders=closed_loop --episodes=1024,4096 --samplers=ddim10 --steps=10 --peak_tflops=$PEAK
+  stage 100 eval_bid python -m benchmarks.eval_throughput --decoders=bid --episodes=256 --samplers=ddim10 --steps=5 --host_steps=3 --peak_tflops=$PEAK
 fi
+[ "${TRAIN_THR:-1}" = 1 ] && stage 170 train_throughput python -m benchmarks.train_throughput --models=act_state,dp_state,act_image --peak_tflops=$PEAK --calls=5
 if [ "${ACCURACY:-1}" = 1 ]; then
   [ -d $W/act_transfer_cube ] && stage ${BID_LIMIT:-200} sweep_act_cube_bid python -m experiments.sweep --policy=$W/act_transfer_cube \
     --weak_step=${WEAK_STEP:-2000} --decoders=bid --noise=0 --episodes=${BID_EPISODES:-200} --batch_size=${BID_EPISODES:-200} \
