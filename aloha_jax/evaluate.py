@@ -5,7 +5,6 @@ reused for every batch."""
 from __future__ import annotations
 
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import jax
 import jax.numpy as jnp
@@ -37,17 +36,6 @@ class Evaluator:
                                                 **perturb))
         self.sharding = NamedSharding(self.mesh, P("batch"))
         self.replicated = NamedSharding(self.mesh, P())
-        self.compiled = {}  # batch size -> ahead-of-time compiled rollout (see `compile`)
-
-    def compile(self, params, weak_params=None) -> None:
-        """Compiles the rollout for a full batch now instead of at the first call, so that a
-        sweep can compile all its decoders at once in threads (XLA compiles without the GIL):
-        with a compile of 20-60 s per decoder that is most of a sweep's wall time."""
-        keys = jax.ShapeDtypeStruct((self.batch_size, 2), jnp.uint32, sharding=self.sharding)
-        level = jax.ShapeDtypeStruct((), jnp.float32, sharding=self.replicated)
-        self.compiled[self.batch_size] = self.run.lower(
-            jax.device_put(params, self.replicated), keys, level,
-            None if weak_params is None else jax.device_put(weak_params, self.replicated)).compile()
 
     def episodes(self, params, keys: jax.Array, noise_level: float = 0.0, weak_params=None,
                  progress=None) -> tuple[dict, float]:
@@ -55,7 +43,7 @@ class Evaluator:
         params = jax.device_put(params, self.replicated)
         if weak_params is not None:
             weak_params = jax.device_put(weak_params, self.replicated)
-        level = jax.device_put(jnp.asarray(noise_level, jnp.float32), self.replicated)
+        level = jnp.asarray(noise_level, jnp.float32)
         e, b = keys.shape[0], min(self.batch_size, keys.shape[0] + (-keys.shape[0]) % self.mesh.size)
         parts, t0 = [], time.perf_counter()
         for start in range(0, e, b):
@@ -63,8 +51,7 @@ class Evaluator:
             n = k.shape[0]
             if n < b:  # the last batch: pad with repeats (same compiled shape), drop after
                 k = jnp.concatenate([k, jnp.repeat(k[-1:], b - n, axis=0)])
-            run = self.compiled.get(b, self.run)
-            out = jax.device_get(run(params, jax.device_put(k, self.sharding), level, weak_params))
+            out = jax.device_get(self.run(params, jax.device_put(k, self.sharding), level, weak_params))
             parts.append({key: v[:n] for key, v in out.items()})
             if progress is not None:
                 progress(start + n)
@@ -90,29 +77,22 @@ def evaluate(env, policy, params, decoder, episodes: int, batch_size: int, seed:
 
 def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seeds: int, seed: int = 0,
           batch_size: int = 1000, max_steps: int = 0, weak_policy=None, weak_params=None, devices=None,
-          log=print, on_cell=None, compile_threads: int = 8, **perturb) -> list[dict]:
+          log=print, on_cell=None, **perturb) -> list[dict]:
     """Every decoder x noise level, `episodes` per seed for `seeds` seeds (episode seeds of seed
     `seed + s`, so the same episodes meet every decoder). decoders: {name: Decoder}. Action noise:
     `envs.noise.ActionNoise` with the level traced, one compile per decoder; `perturb`: the
     robustness settings of `rollout.make_rollout` (init_perturbation, obs_noise), for every cell;
-    `on_cell(cells)` is called after each finished cell (e.g. to save partial results). All
-    decoders' rollouts are compiled first, `compile_threads` at a time.
+    `on_cell(cells)` is called after each finished cell (e.g. to save partial results).
     -> cells [{"decoder", "noise", "episodes", "success_rate", "success_ci95", "mean_max_reward",
     "seed_success_rates", ..., "wall_s"}]."""
     from envs.noise import ActionNoise
 
     cells = []
     keys = [episode_keys(seed + s, episodes) for s in range(seeds)]
-    evaluators = {}
     for name, dec in decoders.items():
         bid = isinstance(dec, decoding.BID)  # the one decoder that samples the weak policy too
-        evaluators[name] = (Evaluator(env, policy, dec, max_steps, ActionNoise(), weak_policy if bid else None,
-                                      devices, min(batch_size, episodes), **perturb), bid)
-    t0 = time.perf_counter()
-    with ThreadPoolExecutor(max(1, min(len(evaluators), compile_threads))) as pool:
-        list(pool.map(lambda e: e[0].compile(params, weak_params if e[1] else None), evaluators.values()))
-    log(f"  compiled {len(evaluators)} rollouts in {time.perf_counter() - t0:.1f} s ({compile_threads} threads)")
-    for name, (ev, bid) in evaluators.items():
+        ev = Evaluator(env, policy, dec, max_steps, ActionNoise(), weak_policy if bid else None,
+                       devices, min(batch_size, episodes), **perturb)
         for level in noise_levels:
             results, wall = [], 0.0
             for k in keys:

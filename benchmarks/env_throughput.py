@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import os
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 from absl import app, flags
 
@@ -33,7 +32,6 @@ flags.DEFINE_integer("pixel_batch_limit", 16384, "largest batch timed for pixel 
 flags.DEFINE_bool("gym", True, "also time gym-pusht where it is importable")
 flags.DEFINE_string("env_config", "", "env overrides for every row, MuJoCo C included: "
                     "'key=value;key=value', e.g. 'solver_iterations=2;ls_iterations=4'")
-flags.DEFINE_integer("compile_threads", 8, "MJX rows compiled at once")
 flags.DEFINE_list("variants", [], "extra MJX rows at the largest batch, state obs: env overrides "
                   "as key=value;key=value (e.g. substep_unroll=10)")
 
@@ -54,8 +52,7 @@ def action_range(env):
     return low, high
 
 
-def build_mjx(obs_type: str, batch: int, steps: int, **overrides):
-    """-> a compiled `run(rng)`: reset `batch` envs, then `steps` control steps of random actions."""
+def time_mjx(obs_type: str, batch: int, steps: int, **overrides) -> float:
     import jax
     import jax.numpy as jnp
 
@@ -79,14 +76,8 @@ def build_mjx(obs_type: str, batch: int, steps: int, **overrides):
         (state, _), rewards = jax.lax.scan(body, (state, rng), jnp.arange(steps))
         return rewards.sum() + jnp.sum(state.done)
 
-    return jax.jit(run).lower(jax.random.PRNGKey(0)).compile()
-
-
-def time_compiled(fn, batch: int, steps: int) -> float:
-    """Control steps/s of one call after a warm-up call (the warm-up is not timed)."""
-    import jax
-
-    jax.block_until_ready(fn(jax.random.PRNGKey(0)))
+    fn = jax.jit(run)
+    jax.block_until_ready(fn(jax.random.PRNGKey(0)))  # compile + warm up
     t0 = time.perf_counter()
     jax.block_until_ready(fn(jax.random.PRNGKey(1)))
     return batch * steps / (time.perf_counter() - t0)
@@ -170,34 +161,22 @@ def main(argv):
           f"{os.cpu_count()} CPU threads, jax {jax.__version__}, env_config {FLAGS.env_config or 'default'}")
     c_rate, nthread = time_mujoco_c(FLAGS.c_batch, FLAGS.c_steps)
     rows = [("mujoco_c", "state(bare)", FLAGS.c_batch, f"{nthread} threads", c_rate)]
-    # Every MJX row is compiled first, in threads (XLA compiles without the GIL; each ALOHA row
-    # takes ~35 s), then timed one after the other so that the timings do not overlap.
-    specs = [(obs_type, b, obs_type, {}) for obs_type in FLAGS.obs_types for b in map(int, FLAGS.batches)
-             if not (obs_type.startswith("pixels") and b > FLAGS.pixel_batch_limit)]
-    specs += [("state", max(map(int, FLAGS.batches)), f"state {v}", envs.parse_overrides(FLAGS.env, v))
-              for v in FLAGS.variants]
-
-    def build(spec):
-        obs_type, b, _, over = spec
-        try:
-            return build_mjx(obs_type, b, FLAGS.steps, **over)
-        except Exception as e:  # e.g. out of device memory for big pixel batches
-            return e
-
-    t0 = time.perf_counter()
-    with ThreadPoolExecutor(max(1, min(len(specs), FLAGS.compile_threads))) as pool:
-        built = list(pool.map(build, specs))
-    print(f"  ... compiled {len(specs)} MJX rows in {time.perf_counter() - t0:.0f} s", flush=True)
-    for (obs_type, b, label, _), fn in zip(specs, built):
-        try:
-            if isinstance(fn, Exception):
-                raise fn
-            rate = time_compiled(fn, b, FLAGS.steps)
-        except Exception as e:
-            print(f"  ... mjx {label} batch {b}: failed ({type(e).__name__}: {str(e)[:120]})")
-            continue
-        rows.append(("mjx", label, b, device.platform, rate))
-        print(f"  ... mjx {label} batch {b}: {rate:,.0f} control steps/s", flush=True)
+    for obs_type in FLAGS.obs_types:
+        for b in map(int, FLAGS.batches):
+            if obs_type.startswith("pixels") and b > FLAGS.pixel_batch_limit:
+                continue
+            try:
+                rate = time_mjx(obs_type, b, FLAGS.steps)
+            except Exception as e:  # e.g. out of device memory for big pixel batches
+                print(f"  ... mjx {obs_type} batch {b}: failed ({type(e).__name__}: {str(e)[:120]})")
+                continue
+            rows.append(("mjx", obs_type, b, device.platform, rate))
+            print(f"  ... mjx {obs_type} batch {b}: {rows[-1][-1]:,.0f} control steps/s", flush=True)
+    for variant in FLAGS.variants:
+        b = max(map(int, FLAGS.batches))
+        rows.append(("mjx", f"state {variant}", b, device.platform,
+                     time_mjx("state", b, FLAGS.steps, **envs.parse_overrides(FLAGS.env, variant))))
+        print(f"  ... mjx {variant} batch {b}: {rows[-1][-1]:,.0f} control steps/s", flush=True)
     if FLAGS.gym and FLAGS.env == "pusht":
         g = time_gym_pusht(FLAGS.gym_steps)
         if g is not None:
