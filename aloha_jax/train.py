@@ -50,7 +50,8 @@ def default_config() -> ml_collections.ConfigDict:
     c.keep_steps = ()  # and these steps for good, e.g. an early checkpoint as BID's weak policy
     c.best_metric = "loss"  # minimised; a metric the policy's loss returns
     c.async_checkpoints = True
-    c.max_seconds = 0.0  # > 0: stop (with a checkpoint) after this much training wall time, e.g. a lease
+    c.max_seconds = 0.0  # > 0: stop (with a checkpoint) after this much training wall time, e.g. a
+    # lease; counted from the end of the first call, which compiles (its time: `first_call_s`)
     return c
 
 
@@ -176,14 +177,23 @@ class Trainer:
 
             bar = tqdm(total=c.num_steps, initial=start, unit="step", desc="train")
         t0, last = time.perf_counter(), start
-        t_start = t0
+        t_start, compile_s = None, None
         try:
             while int(state.step) < c.num_steps:
                 state, metrics = self.update(state)
                 step = int(state.step)
+                if t_start is None:
+                    # The first call compiles the update (a minute for ACT on a GPU host): keep it
+                    # out of the rates and of max_seconds, which budget training, and log it once.
+                    jax.block_until_ready(metrics)
+                    compile_s = time.perf_counter() - t0
+                    t0 = t_start = time.perf_counter()
+                    last = step
                 if step % c.log_every == 0 or step == c.num_steps:
                     metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
-                    dt = time.perf_counter() - t0
+                    if compile_s is not None:
+                        metrics["first_call_s"], compile_s = compile_s, None
+                    dt = max(time.perf_counter() - t0, 1e-9)
                     metrics["steps_per_s"] = (step - last) / dt
                     metrics["samples_per_s"] = metrics["steps_per_s"] * c.batch_size
                     t0, last = time.perf_counter(), step

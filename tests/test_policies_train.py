@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 
 import jax
@@ -132,6 +133,16 @@ def test_resume_matches_an_uninterrupted_run(tmp_path):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     lines = (tmp_path / "b" / "metrics.jsonl").read_text().splitlines()
     assert len(lines) == 6 and '"loss"' in lines[0]
+
+
+def test_max_seconds_stops_with_a_checkpoint_and_the_compile_is_logged(tmp_path):
+    t, _ = _tiny_trainer(num_steps=400, max_seconds=1e-6)
+    state = t.run(str(tmp_path / "r"), {"x": 1}, progress=False)
+    stopped = int(state.step)
+    assert stopped < 400  # the budget, counted after the first (compiling) call, ran out early
+    assert str(stopped) in os.listdir(tmp_path / "r" / "checkpoints")
+    first = json.loads((tmp_path / "r" / "metrics.jsonl").read_text().splitlines()[0])
+    assert first["first_call_s"] > 0 and "steps_per_s" in first
 
 
 def test_checkpoints_round_trip_and_bad_ones_fail_clearly(tmp_path):

@@ -20,7 +20,7 @@ if [ "${TRAIN:-1}" = 1 ]; then
   if [ "${WAIT_DEMOS:-0}" = 1 ]; then
     for _ in $(seq 40); do [ -f $W/demos_transport/summary.json ] && break; sleep 5; done
   fi
-  stage $((SECONDS_TRAIN + 90)) train python -m experiments.train --config=experiments/configs/adaptive.py:$CONFIG \
+  stage $((SECONDS_TRAIN + 150)) train python -m experiments.train --config=experiments/configs/adaptive.py:$CONFIG \
     --config.dataset=$W/demos_transport --workdir=$RUN --progress=false --config.train.num_steps=${STEPS:-30000} \
     --config.policy.horizon=$KMAX --config.policy.action_horizon=$KMAX \
     --config.train.max_seconds=$SECONDS_TRAIN --config.train.steps_per_call=50 --config.train.log_every=500 \

@@ -4,6 +4,9 @@
 # Each job keeps its own log (<job>.log) and stage limits; this script waits for all and packs
 # what they wrote into $OUT/bundle.tgz (common.sh, PACK).
 #   JOB=bundle bash experiments/gpu/bundle.sh
+# Measured (H100, 2026-12-13): 50 ALOHA demos take ~70 s, ACT's update compiles for ~100 s when
+# two jobs compile at once; so one 600 s call gives ACT ~120 s of training plus its evaluation, and
+# the decoder sweeps need the next call on the warm machine (train_act.sh SWEEP=1 with TASKS="").
 # JOBS: which of act_cube, act_insertion, adaptive, adaptive_act (default all four); LIMIT: seconds
 # for each job (570, so that the device call of 600 s ends with the logs written).
 JOB=${JOB:-bundle}; PACK=${PACK:-1}; . experiments/gpu/common.sh
@@ -15,8 +18,8 @@ run_job() {  # NAME ENV=VALUE... SCRIPT: one job in the background with its own 
 }
 for j in ${JOBS:-act_cube act_insertion adaptive adaptive_act}; do
   case $j in
-    act_cube) run_job act_cube TASKS=transfer_cube SWEEP=1 THROUGHPUT=0 SECONDS_TRAIN=${ACT_SECONDS:-150} experiments/gpu/train_act.sh ;;
-    act_insertion) run_job act_insertion TASKS=insertion THROUGHPUT=0 SECONDS_TRAIN=${ACT_SECONDS:-150} experiments/gpu/train_act.sh ;;
+    act_cube) run_job act_cube TASKS=transfer_cube SWEEP=1 THROUGHPUT=0 SECONDS_TRAIN=${ACT_SECONDS:-120} experiments/gpu/train_act.sh ;;
+    act_insertion) run_job act_insertion TASKS=insertion THROUGHPUT=0 SECONDS_TRAIN=${ACT_SECONDS:-120} experiments/gpu/train_act.sh ;;
     adaptive) run_job adaptive ROBUST=1 SECONDS_TRAIN=${ADAPTIVE_SECONDS:-110} experiments/gpu/adaptive.sh ;;
     # the chunk-size head on ACT: waits for the adaptive job's demos instead of writing them too
     adaptive_act) run_job adaptive_act GEN=0 WAIT_DEMOS=1 CONFIG=transport_place,act SECONDS_TRAIN=${ADAPTIVE_SECONDS:-110} \

@@ -8,9 +8,11 @@
 # weak policy: measure.sh runs BID on it (z from the prior, 30 ACT samples per step).
 JOB=${JOB:-train_act}; . experiments/gpu/common.sh
 W=${W:-workdir/gpu}; SECONDS_TRAIN=${SECONDS_TRAIN:-130}; PEAK=${PEAK:-790}
-for t in ${TASKS:-transfer_cube insertion}; do
+for t in ${TASKS-transfer_cube insertion}; do  # TASKS="" trains nothing (a sweep of an earlier call's run)
   stage 120 demos_$t python -m experiments.generate_demos --env=aloha_$t --num_episodes=50 --batch_size=50 --seed=0 --obs_type=qpos_object --workdir=$W/demos_$t
-  stage $((SECONDS_TRAIN + 120)) train_act_$t python -m experiments.train --config=experiments/configs/act_aloha.py:$t \
+  # + 300 s: the update's compile (~100 s with two such jobs on one H100 host, not counted in
+  # max_seconds) and the 1000-episode evaluation (its compile + 400 steps)
+  stage $((SECONDS_TRAIN + 300)) train_act_$t python -m experiments.train --config=experiments/configs/act_aloha.py:$t \
     --config.dataset=$W/demos_$t --workdir=$W/act_$t --progress=false \
     --config.train.num_steps=20000 --config.train.max_seconds=$SECONDS_TRAIN --config.train.steps_per_call=50 \
     --config.train.log_every=500 --config.train.ckpt_every=1000 --config.train.keep_steps="(${WEAK_STEP:-2000},)" --config.eval.episodes=1000 --config.eval.batch_size=1000
