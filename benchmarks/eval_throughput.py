@@ -138,7 +138,10 @@ def main(argv):
                                  host=e * FLAGS.steps / t_host, pol=t_pol / fused, phys=t_phys / fused,
                                  tflops=fl / fused / 1e12))
                 r = rows[-1]
-                print(f"  ... {name} {sampler} E={e}: fused {r['fused']:,.0f} steps/s, host loop {r['host']:,.0f}", flush=True)
+                # every column now, so that a run cut before the table keeps this row whole
+                print(f"  ... {name} {sampler} E={e}: fused {r['fused']:,.0f} steps/s, host loop {r['host']:,.0f} "
+                      f"({r['fused'] / r['host']:.2f}x), policy share {r['pol']:.2f}, physics share {r['phys']:.2f}, "
+                      f"{r['tflops']:.1f} TFLOP/s", flush=True)
     print()
     print("| decoder | sampler | E | fused episode-steps/s | episodes/s (300 steps) | host loop steps/s | fused / host | policy share | physics share | TFLOP/s | % peak |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
