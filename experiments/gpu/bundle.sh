@@ -12,24 +12,25 @@
 JOB=${JOB:-bundle}; PACK=${PACK:-1}; . experiments/gpu/common.sh
 export SKIP_INSTALL=1 XLA_PYTHON_CLIENT_MEM_FRACTION=${MEM_FRACTION:-0.2}
 W=${W:-workdir/gpu}; export W
+JOBS=${JOBS:-act_cube act_insertion adaptive adaptive_act}
 run_job() {  # NAME ENV=VALUE... SCRIPT: one job in the background with its own environment
   local name=$1; shift
   ( export JOB=$name; timeout ${LIMIT:-570} env "${@:1:$#-1}" bash "${@: -1}" > "$OUT/$name.stdout" 2>&1 ) &
 }
-for j in ${JOBS:-act_cube act_insertion adaptive adaptive_act}; do
+for j in $JOBS; do
   case $j in
     act_cube) run_job act_cube TASKS=transfer_cube SWEEP=1 THROUGHPUT=0 SECONDS_TRAIN=${ACT_SECONDS:-120} experiments/gpu/train_act.sh ;;
     act_insertion) run_job act_insertion TASKS=insertion THROUGHPUT=0 SECONDS_TRAIN=${ACT_SECONDS:-120} experiments/gpu/train_act.sh ;;
     adaptive) run_job adaptive ROBUST=1 SECONDS_TRAIN=${ADAPTIVE_SECONDS:-110} experiments/gpu/adaptive.sh ;;
     # the chunk-size head on ACT: waits for the adaptive job's demos instead of writing them too
     adaptive_act) run_job adaptive_act GEN=0 WAIT_DEMOS=1 CONFIG=transport_place,act SECONDS_TRAIN=${ADAPTIVE_SECONDS:-110} \
-      DECODERS=adaptive,frozen25,open_loop@10,open_loop@30,open_loop@50 PLOT=0 experiments/gpu/adaptive.sh ;;
+      PLOT=0 experiments/gpu/adaptive.sh ;;
     *) echo "unknown job '$j': valid are act_cube, act_insertion, adaptive, adaptive_act" | tee -a "$LOG"; exit 2 ;;
   esac
 done
 wait
 # the stage lines and results of every job, for the device call's reply
-for j in ${JOBS:-act_cube act_insertion adaptive adaptive_act}; do
+for j in $JOBS; do
   echo "=== $j"; grep -E "^### \[|success [0-9]|: success|^\| " "$OUT/$j.log" | grep -v "limit=" | cut -c1-200
 done
 echo "### done t=$(( $(date +%s) - T0 ))s" | tee -a "$LOG"
