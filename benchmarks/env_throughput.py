@@ -10,11 +10,23 @@ Rows:
              counted as one control step (bare physics: no reward, no observation; Push-T: no PD agent update).
   gym_pusht  gym-pusht 0.1.8 (pymunk) in a gymnasium AsyncVectorEnv, one process per core,
              random actions (only where gym-pusht is installed, i.e. on CPU machines).
-The ratio column is each row's throughput over the MuJoCo C row's of the same run.
+The ratio column is each row's throughput over the MuJoCo C row's of the same env and physics
+config (`--variants` get their own MuJoCo C row).
+
+Compiling an MJX row takes 35-45 s on the GPU box's CPU and timing it a second, so rows can be
+spread over processes that compile side by side and then time one at a time, none while any
+other still compiles (all CPU threads are free for MuJoCo C):
+
+    for b in 1024 4096; do python -m benchmarks.env_throughput --env=aloha_insertion --batches=$b \
+        --c=$([ $b = 1024 ] && echo true || echo false) --barrier=/tmp/thr:2 --rows_out=/tmp/thr & done; wait
+    python -m benchmarks.env_throughput --collect=/tmp/thr      # one table of every row
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import json
 import os
 import time
 
@@ -32,8 +44,14 @@ flags.DEFINE_integer("pixel_batch_limit", 16384, "largest batch timed for pixel 
 flags.DEFINE_bool("gym", True, "also time gym-pusht where it is importable")
 flags.DEFINE_string("env_config", "", "env overrides for every row, MuJoCo C included: "
                     "'key=value;key=value', e.g. 'solver_iterations=2;ls_iterations=4'")
-flags.DEFINE_list("variants", [], "extra MJX rows at the largest batch, state obs: env overrides "
-                  "as key=value;key=value (e.g. substep_unroll=10)")
+flags.DEFINE_list("variants", [], "extra rows (MJX at --variant_batch, state obs, and MuJoCo C) with "
+                  "env overrides as key=value;key=value (e.g. 'n_substeps=10;timestep=0.002')")
+flags.DEFINE_integer("variant_batch", 0, "MJX batch of the --variants rows (0: the largest of --batches)")
+flags.DEFINE_bool("c", True, "time the MuJoCo C reference rows")
+flags.DEFINE_string("barrier", "", "DIR:N: after compiling, wait until N processes given the same DIR "
+                    "have compiled, then time under a lock in DIR (one process on the machine at a time)")
+flags.DEFINE_string("rows_out", "", "folder to append this run's rows to (JSON lines, for --collect)")
+flags.DEFINE_string("collect", "", "print one table of the rows in this folder (written by --rows_out) and exit")
 
 
 def action_range(env):
@@ -52,7 +70,9 @@ def action_range(env):
     return low, high
 
 
-def time_mjx(obs_type: str, batch: int, steps: int, **overrides) -> float:
+def compile_mjx(obs_type: str, batch: int, steps: int, **overrides):
+    """Compiles `steps` control steps of `batch` envs (one jit) and returns a function that runs
+    it once to warm up, then times one run: () -> control steps/s."""
     import jax
     import jax.numpy as jnp
 
@@ -76,14 +96,18 @@ def time_mjx(obs_type: str, batch: int, steps: int, **overrides) -> float:
         (state, _), rewards = jax.lax.scan(body, (state, rng), jnp.arange(steps))
         return rewards.sum() + jnp.sum(state.done)
 
-    fn = jax.jit(run)
-    jax.block_until_ready(fn(jax.random.PRNGKey(0)))  # compile + warm up
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(jax.random.PRNGKey(1)))
-    return batch * steps / (time.perf_counter() - t0)
+    fn = jax.jit(run).lower(jax.random.PRNGKey(0)).compile()
+
+    def timed() -> float:
+        jax.block_until_ready(fn(jax.random.PRNGKey(0)))  # warm up
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(jax.random.PRNGKey(1)))
+        return batch * steps / (time.perf_counter() - t0)
+
+    return timed
 
 
-def time_mujoco_c(batch: int, control_steps: int) -> tuple[float, int]:
+def time_mujoco_c(batch: int, control_steps: int, **overrides) -> tuple[float, int]:
     import mujoco
     import numpy as np
     from mujoco import rollout
@@ -92,7 +116,7 @@ def time_mujoco_c(batch: int, control_steps: int) -> tuple[float, int]:
 
     import jax
 
-    env = envs.load(FLAGS.env, **envs.parse_overrides(FLAGS.env, FLAGS.env_config))
+    env = envs.load(FLAGS.env, **{**envs.parse_overrides(FLAGS.env, FLAGS.env_config), **overrides})
     model = env.mj_model
     nthread = os.cpu_count() or 1
     datas = [mujoco.MjData(model) for _ in range(nthread)]
@@ -146,51 +170,119 @@ def time_gym_pusht(steps: int) -> tuple[float, int] | None:
     return rate, n
 
 
+@contextlib.contextmanager
+def timing_slot():
+    """--barrier DIR:N: wait until N processes have compiled, then hold DIR's lock while timing."""
+    if not FLAGS.barrier:
+        yield
+        return
+    folder, _, n = FLAGS.barrier.rpartition(":")
+    if not folder or not n.isdigit():
+        raise app.UsageError(f"--barrier must be DIR:N, got {FLAGS.barrier!r}")
+    os.makedirs(folder, exist_ok=True)
+    open(os.path.join(folder, f"ready.{os.getpid()}"), "w").close()
+    while sum(f.startswith("ready.") for f in os.listdir(folder)) < int(n):
+        time.sleep(0.5)
+    with open(os.path.join(folder, "lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def print_table(rows: list[dict]) -> None:
+    """Rows of every env, each with its ratio to the MuJoCo C row of the same env and config."""
+    c_rate = {(r["env"], r["config"]): r["rate"] for r in rows if r["impl"] == "mujoco_c"}
+    print("| env | impl | obs | physics | batch | where | control steps/s | x MuJoCo C |")
+    print("|---|---|---|---|---:|---|---:|---:|")
+    order = {"mujoco_c": 0, "mjx": 1, "gym_pusht": 2}
+    for r in sorted(rows, key=lambda r: (r["env"], not r["config"].startswith("default"), r["config"], order[r["impl"]], r["batch"])):
+        ref = c_rate.get((r["env"], r["config"]))
+        ratio = f"{r['rate'] / ref:.2f}" if ref else "-"
+        print(f"| {r['env']} | {r['impl']} | {r['obs']} | {r['config']} | {r['batch']} | {r['where']} | {r['rate']:,.0f} | {ratio} |")
+
+
+def collect(folder: str) -> list[dict]:
+    if not os.path.isdir(folder):
+        raise app.UsageError(f"--collect: no folder {folder}")
+    rows = []
+    for name in sorted(os.listdir(folder)):
+        if name.endswith(".jsonl"):
+            with open(os.path.join(folder, name)) as f:
+                rows += [json.loads(line) for line in f if line.strip()]
+    if not rows:
+        raise app.UsageError(f"--collect: no rows (*.jsonl) in {folder}")
+    return rows
+
+
 def main(argv):
     del argv
+    if FLAGS.collect:
+        print_table(collect(FLAGS.collect))
+        return
     import jax
 
     import envs
 
     try:
         envs.parse_overrides(FLAGS.env, FLAGS.env_config)
+        variants = [(v, envs.parse_overrides(FLAGS.env, v)) for v in FLAGS.variants]
     except ValueError as e:
         raise app.UsageError(str(e))
     device = jax.devices()[0]
+    env = envs.load(FLAGS.env, **envs.parse_overrides(FLAGS.env, FLAGS.env_config))
+    step = f"{env.mj_model.opt.timestep * 1000:g} ms x {env.n_substeps}"
+    config = f"{FLAGS.env_config or 'default'} ({step})"
     print(f"# {FLAGS.env} env throughput on {device.platform}: {getattr(device, 'device_kind', '')}, "
-          f"{os.cpu_count()} CPU threads, jax {jax.__version__}, env_config {FLAGS.env_config or 'default'}")
-    c_rate, nthread = time_mujoco_c(FLAGS.c_batch, FLAGS.c_steps)
-    rows = [("mujoco_c", "state(bare)", FLAGS.c_batch, f"{nthread} threads", c_rate)]
+          f"{os.cpu_count()} CPU threads, jax {jax.__version__}, env_config {config}")
+    row = lambda impl, obs, b, where, cfg, rate: dict(env=FLAGS.env, impl=impl, obs=obs, batch=b, where=where,
+                                                        config=cfg, rate=rate, device=getattr(device, "device_kind", ""))
+    # Compile every MJX row first: nothing is timed while this process (or, with --barrier,
+    # any other) still compiles.
+    mjx_rows = []
     for obs_type in FLAGS.obs_types:
         for b in map(int, FLAGS.batches):
             if obs_type.startswith("pixels") and b > FLAGS.pixel_batch_limit:
                 continue
+            mjx_rows.append((obs_type, b, config, {}))
+    vb = FLAGS.variant_batch or max(map(int, FLAGS.batches or ["4096"]))
+    mjx_rows += [("state", vb, name, overrides) for name, overrides in variants]
+    compiled = []
+    for obs_type, b, cfg, overrides in mjx_rows:
+        try:
+            compiled.append((obs_type, b, cfg, compile_mjx(obs_type, b, FLAGS.steps, **overrides)))
+        except Exception as e:  # e.g. out of device memory for big pixel batches
+            print(f"  ... mjx {obs_type} {cfg} batch {b}: failed ({type(e).__name__}: {str(e)[:120]})")
+    rows = []
+    with timing_slot():
+        if FLAGS.c:
+            for cfg, overrides in [(config, {})] + variants:
+                rate, nthread = time_mujoco_c(FLAGS.c_batch, FLAGS.c_steps, **overrides)
+                rows.append(row("mujoco_c", "state(bare)", FLAGS.c_batch, f"{nthread} threads", cfg, rate))
+                print(f"  ... mujoco_c {cfg} batch {FLAGS.c_batch}: {rate:,.0f} control steps/s", flush=True)
+        for obs_type, b, cfg, timed in compiled:
             try:
-                rate = time_mjx(obs_type, b, FLAGS.steps)
-            except Exception as e:  # e.g. out of device memory for big pixel batches
-                print(f"  ... mjx {obs_type} batch {b}: failed ({type(e).__name__}: {str(e)[:120]})")
+                rate = timed()
+            except Exception as e:
+                print(f"  ... mjx {obs_type} {cfg} batch {b}: failed ({type(e).__name__}: {str(e)[:120]})")
                 continue
-            rows.append(("mjx", obs_type, b, device.platform, rate))
-            print(f"  ... mjx {obs_type} batch {b}: {rows[-1][-1]:,.0f} control steps/s", flush=True)
-    for variant in FLAGS.variants:
-        b = max(map(int, FLAGS.batches))
-        rows.append(("mjx", f"state {variant}", b, device.platform,
-                     time_mjx("state", b, FLAGS.steps, **envs.parse_overrides(FLAGS.env, variant))))
-        print(f"  ... mjx {variant} batch {b}: {rows[-1][-1]:,.0f} control steps/s", flush=True)
-    if FLAGS.gym and FLAGS.env == "pusht":
-        g = time_gym_pusht(FLAGS.gym_steps)
-        if g is not None:
-            rows.append(("gym_pusht", "state", g[1], f"{g[1]} processes", g[0]))
+            rows.append(row("mjx", obs_type, b, device.platform, cfg, rate))
+            print(f"  ... mjx {obs_type} {cfg} batch {b}: {rate:,.0f} control steps/s", flush=True)
+        if FLAGS.gym and FLAGS.env == "pusht":
+            g = time_gym_pusht(FLAGS.gym_steps)
+            if g is not None:
+                rows.append(row("gym_pusht", "state", g[1], f"{g[1]} processes", config, g[0]))
+    if FLAGS.rows_out:
+        os.makedirs(FLAGS.rows_out, exist_ok=True)
+        with open(os.path.join(FLAGS.rows_out, f"{FLAGS.env}.{os.getpid()}.jsonl"), "a") as f:
+            f.writelines(json.dumps(r) + "\n" for r in rows)
     print()
-    print(f"| impl | obs | batch | where | control steps/s | x MuJoCo C |")
-    print(f"|---|---|---:|---|---:|---:|")
-    for impl, obs, b, where, rate in rows:
-        print(f"| {impl} | {obs} | {b} | {where} | {rate:,.0f} | {rate / c_rate:.2f} |")
-    gym_rows = [r for r in rows if r[0] == "gym_pusht"]
-    if gym_rows:
-        g = gym_rows[0][-1]
-        best = max(r[-1] for r in rows if r[0] == "mjx" and r[1] == "state")
-        print(f"\nbest MJX state / gym-pusht: {best / g:.2f}x")
+    print_table(rows)
+    gym_rows = [r for r in rows if r["impl"] == "gym_pusht"]
+    mjx_state = [r["rate"] for r in rows if r["impl"] == "mjx" and r["obs"] == "state"]
+    if gym_rows and mjx_state:
+        print(f"\nbest MJX state / gym-pusht: {max(mjx_state) / gym_rows[0]['rate']:.2f}x")
 
 
 if __name__ == "__main__":

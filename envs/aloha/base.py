@@ -40,11 +40,13 @@ def unnormalize_gripper(command):
     return GRIPPER_CLOSED + command * (GRIPPER_OPEN - GRIPPER_CLOSED)
 
 
-def default_config() -> ml_collections.ConfigDict:
+def default_config(timestep: float = 0.002, n_substeps: int = 10) -> ml_collections.ConfigDict:
+    """A task's physics step: `timestep` s x `n_substeps` per 20 ms control step (ACT's 2 ms x 10
+    unless the task's class sets a coarser `physics`, measured as stable and as successful)."""
     config = ml_collections.ConfigDict()
     config.obs_type = "state"
-    config.timestep = 0.002  # physics step, s (ACT's)
-    config.n_substeps = 10  # 2 ms physics steps per 20 ms control step
+    config.timestep = timestep  # physics step, s
+    config.n_substeps = n_substeps  # physics steps per control step
     config.episode_length = 400  # applied by envs.wrappers.EpisodeWrapper
     config.solver_iterations = 4
     config.ls_iterations = 8
@@ -60,6 +62,10 @@ class AlohaEnv(Env):
     object_joints: tuple[str, ...] = ()
     obs_types = ("state", "qpos_object")
     max_reward: int = 4
+    # (timestep s, substeps) per 20 ms control step: ACT's 2 ms x 10 by default. A task may set
+    # a coarser step only where the experts were measured as successful with it on 1000 resets
+    # (benchmarks/RESULTS.md, "ALOHA experts with a coarser physics step").
+    physics: tuple[float, int] = (0.002, 10)
 
     def __init__(self, **overrides):
         config = apply_overrides(self.default_config(), overrides, type(self).__name__)
@@ -88,7 +94,7 @@ class AlohaEnv(Env):
 
     @classmethod
     def default_config(cls) -> ml_collections.ConfigDict:
-        return default_config()
+        return default_config(*cls.physics)
 
     @property
     def action_size(self) -> int:

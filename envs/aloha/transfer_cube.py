@@ -16,6 +16,9 @@ class TransferCube(AlohaEnv):
 
     xml = "transfer_cube.xml"
     object_joints = ("red_box_joint",)
+    # 4 ms x 5: the expert succeeds as often as with 2 ms x 10 (1000 resets, RESULTS.md) at
+    # half the physics cost per control step.
+    physics = (0.004, 5)
 
     def sample_object_qpos(self, rng: jax.Array) -> jax.Array:
         xy = jax.random.uniform(rng, (2,), minval=jnp.array([0.0, 0.4]), maxval=jnp.array([0.2, 0.6]))

@@ -14,17 +14,36 @@
 JOB=${JOB:-measure}; PACK=${PACK:-1}; . experiments/gpu/common.sh
 W=${W:-workdir/gpu}; PEAK=${PEAK:-790}
 if [ "${ENV_THR:-1}" = 1 ]; then
-  stage 150 thr_cube python -m benchmarks.env_throughput --env=aloha_transfer_cube --batches=1024,4096 --obs_types=state \
-    --steps=30 --c_batch=4096 --c_steps=10 --variants="n_substeps=5;timestep=0.004"
-  for t in insertion transport_place; do
-    stage 100 thr_$t python -m benchmarks.env_throughput --env=aloha_$t --batches=1024,4096 --obs_types=state --steps=30 --c_batch=4096 --c_steps=10
-  done
+  # One process per MJX row, all compiling side by side (~40 s each), then timed one at a time
+  # (--barrier); MuJoCo C rows beside the batch-1024 rows and each variant. ACT's 2 ms x 10 as a
+  # variant where a task's default is coarser; fewer solver iterations as a variant of the cube.
+  # Their logs and rows stay in /tmp (the device brings back 8 files); the log gets them all.
+  ACT_STEP="n_substeps=10;timestep=0.002"; THR=/tmp/env_thr; rm -rf $THR; mkdir -p $THR
+  echo "### [env_thr] t=$(( $(date +%s) - T0 ))s: 10 processes, one MJX row each" | tee -a "$LOG"
+  thr() {  # NAME ARGS...: one row's process in the background
+    local name=$1; shift
+    XLA_PYTHON_CLIENT_PREALLOCATE=false timeout ${THR_LIMIT:-300} python -m benchmarks.env_throughput --obs_types=state \
+      --steps=30 --c_batch=4096 --c_steps=10 --barrier=$THR/barrier:10 --rows_out=$THR/rows "$@" > $THR/$name.txt 2>&1 &
+  }
+  thr cube1k --env=aloha_transfer_cube --batches=1024
+  thr cube4k --env=aloha_transfer_cube --batches=4096 --c=false
+  thr cube16k --env=aloha_transfer_cube --batches=16384 --c=false
+  thr cube_act --env=aloha_transfer_cube --batches= --variants=$ACT_STEP --variant_batch=4096
+  thr cube_iter --env=aloha_transfer_cube --batches= --variants="solver_iterations=2;ls_iterations=4" --variant_batch=4096
+  thr ins1k --env=aloha_insertion --batches=1024
+  thr ins4k --env=aloha_insertion --batches=4096 --c=false
+  thr ins_act --env=aloha_insertion --batches= --variants=$ACT_STEP --variant_batch=4096
+  thr tp1k --env=aloha_transport_place --batches=1024
+  thr tp4k --env=aloha_transport_place --batches=4096 --c=false
+  wait
+  for f in $THR/*.txt; do echo "## $f"; grep -E "^  \.\.\.|^# |Error|rror:" $f; done | tee -a "$LOG"
+  stage 30 env_thr_table python -m benchmarks.env_throughput --collect=$THR/rows
 fi
 if [ "${EVAL_THR:-1}" = 1 ]; then
   stage 150 eval_closed python -m benchmarks.eval_throughput --decoders=closed_loop --episodes=1024,4096 --samplers=ddim10 --steps=10 --peak_tflops=$PEAK
   stage 100 eval_bid python -m benchmarks.eval_throughput --decoders=bid --episodes=256 --samplers=ddim10 --steps=5 --host_steps=3 --peak_tflops=$PEAK
 fi
-[ "${TRAIN_THR:-1}" = 1 ] && stage 170 train_throughput python -m benchmarks.train_throughput --models=act_state,dp_state,act_image --peak_tflops=$PEAK --calls=5
+[ "${TRAIN_THR:-1}" = 1 ] && stage ${TRAIN_LIMIT:-170} train_throughput python -m benchmarks.train_throughput --models=${TRAIN_MODELS:-act_state,dp_state,act_image} --peak_tflops=$PEAK --calls=5
 if [ "${ACCURACY:-1}" = 1 ]; then
   [ -d $W/act_transfer_cube ] && stage ${BID_LIMIT:-200} sweep_act_cube_bid python -m experiments.sweep --policy=$W/act_transfer_cube \
     --weak_step=${WEAK_STEP:-2000} --decoders=bid --noise=0 --episodes=${BID_EPISODES:-200} --batch_size=${BID_EPISODES:-200} \
