@@ -31,6 +31,7 @@ def get_config(arg: str = "transfer_cube"):
     t.log_every = 200
     t.steps_per_call = 20
     c.eval.weights = "params"
+    c.eval.decoder = "temporal_ensemble"  # how ACT's paper evaluates (its 80-90% on transfer cube)
     c.eval.episodes = 100
     if "runlocal" in opts:
         c.dataset = f"workdir/demos/aloha_{task}_qpos_object_small"
