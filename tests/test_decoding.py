@@ -135,7 +135,7 @@ def test_make_checks_names_arguments_and_policy_kind():
         decoding.make("open_loop@2:action_horizon=3", FakeACT())
     with pytest.raises(ValueError, match="noise_scale needs a diffusion policy"):
         decoding.make("temporal_ensemble:noise_scale=0", FakeACT())
-    for bad, msg in [("bid:rho", "key=value"), ("bid:rho=high", "must be a number"), ("bid:rho=1:rho=2", "each key once"),
-                     ("bid:beta=0.5", "unknown argument")]:
+    for bad, msg in [("bid:rho", "key=value"), ("bid:rho=high", "bad value 'high'"), ("bid:rho=1:rho=2", "each key once"),
+                     ("bid:beta=0.5", "unknown config key 'beta'")]:
         with pytest.raises(ValueError, match=msg):
             decoding.make(bad, FakeACT())

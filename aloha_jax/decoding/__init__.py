@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import re
 
+from aloha_jax import overrides
 from aloha_jax.decoding.base import Decoder, Gate, OpenLoop
 from aloha_jax.decoding.strategies import BID, EMA, Sampled, TemporalEnsemble, shift
 
@@ -33,15 +34,7 @@ def make(name: str, policy, **kw) -> Decoder:
     `frozenK` the frozen gate's K (`frozen25`), and `:key=value` suffixes any other argument
     (`temporal_ensemble:noise_scale=0`, `bid:rho=0.9:num_samples=8`), so that a sweep's decoder
     list can name them. Unknown names or arguments raise."""
-    name, *pairs = name.split(":")
-    for pair in pairs:
-        key, eq, value = pair.partition("=")
-        if not eq or not key or key in kw:
-            raise ValueError(f"decoder argument {pair!r}: expected key=value, each key once")
-        try:
-            kw = {**kw, key: int(value) if re.fullmatch(r"-?\d+", value) else float(value)}
-        except ValueError:
-            raise ValueError(f"decoder argument {pair!r}: the value must be a number") from None
+    name, _, suffix = name.partition(":")
     m = re.fullmatch(r"([a-z_]+?)(?:@(\d+)|(?<=frozen)(\d+))?", name)
     if m is None or m.group(1) not in NAMES:
         raise ValueError(f"unknown decoder {name!r}; valid: {list(NAMES)} (open_loop@K, frozenK)")
@@ -57,13 +50,21 @@ def make(name: str, policy, **kw) -> Decoder:
         unknown = sorted(set(kw) - set(defaults))
         if unknown:
             raise ValueError(f"unknown argument(s) {unknown} for decoder {name!r}; valid: {sorted(defaults)}")
-        return {**defaults, **kw}
+        # `:key=value` suffixes, cast to the type of the default they replace
+        keys = [pair.partition("=")[0] for pair in suffix.split(":") if suffix]
+        if len(set(keys)) < len(keys):
+            raise ValueError(f"decoder {name!r}: suffix {suffix!r} names a key twice; give each key once")
+        given = overrides.parse(defaults, suffix.replace(":", ";"), f"decoder {name!r}")
+        if set(given) & set(kw):
+            raise ValueError(f"decoder {name!r}: argument(s) {sorted(set(given) & set(kw))} given twice")
+        args = {**defaults, **kw, **given}
+        # warm starts and scaled initial noise act on a diffusion sampler's noise (ACT's prior
+        # draws have no such knob): one rule for the decoders built on them and any noise_scale
+        if (name in DIFFUSION_ONLY or args.get("noise_scale", 1.0) != 1.0) and not hasattr(policy, "init_noise_from"):
+            what = f"decoder {name!r}" if name in DIFFUSION_ONLY else f"{name} noise_scale"
+            raise ValueError(f"{what} needs a diffusion policy; got {type(policy).__name__}")
+        return args
 
-    # warm starts and scaled initial noise act on a diffusion sampler's noise (ACT's prior draws
-    # have no such knob): one rule for the decoders built on them and for any noise_scale given
-    if (name in DIFFUSION_ONLY or kw.get("noise_scale", 1.0) != 1.0) and not hasattr(policy, "init_noise_from"):
-        what = f"decoder {name!r}" if name in DIFFUSION_ONLY else f"{name} noise_scale"
-        raise ValueError(f"{what} needs a diffusion policy; got {type(policy).__name__}")
     if name == "open_loop":
         return OpenLoop(**take(action_horizon=policy.action_horizon))
     if name == "closed_loop":
