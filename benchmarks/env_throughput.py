@@ -170,18 +170,31 @@ def time_gym_pusht(steps: int) -> tuple[float, int] | None:
     return rate, n
 
 
+def barrier_folder() -> tuple[str, int]:
+    folder, _, n = FLAGS.barrier.rpartition(":")
+    if not folder or not n.isdigit():
+        raise app.UsageError(f"--barrier must be DIR:N, got {FLAGS.barrier!r}")
+    return folder, int(n)
+
+
+def mark_ready() -> None:
+    """Counts this process at the barrier (also when it failed before timing anything, so that
+    the others do not wait for it)."""
+    if FLAGS.barrier:
+        folder, _ = barrier_folder()
+        os.makedirs(folder, exist_ok=True)
+        open(os.path.join(folder, f"ready.{os.getpid()}"), "w").close()
+
+
 @contextlib.contextmanager
 def timing_slot():
     """--barrier DIR:N: wait until N processes have compiled, then hold DIR's lock while timing."""
     if not FLAGS.barrier:
         yield
         return
-    folder, _, n = FLAGS.barrier.rpartition(":")
-    if not folder or not n.isdigit():
-        raise app.UsageError(f"--barrier must be DIR:N, got {FLAGS.barrier!r}")
-    os.makedirs(folder, exist_ok=True)
-    open(os.path.join(folder, f"ready.{os.getpid()}"), "w").close()
-    while sum(f.startswith("ready.") for f in os.listdir(folder)) < int(n):
+    folder, n = barrier_folder()
+    mark_ready()
+    while sum(f.startswith("ready.") for f in os.listdir(folder)) < n:
         time.sleep(0.5)
     with open(os.path.join(folder, "lock"), "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -221,6 +234,14 @@ def main(argv):
     if FLAGS.collect:
         print_table(collect(FLAGS.collect))
         return
+    try:
+        measure()
+    except BaseException:
+        mark_ready()
+        raise
+
+
+def measure():
     import jax
 
     import envs
