@@ -278,7 +278,8 @@ def measure():
     rows = []
     with timing_slot():
         if FLAGS.c:
-            for cfg, overrides in [(config, {})] + variants:
+            # the default config's reference only beside default-config MJX rows
+            for cfg, overrides in ([(config, {})] if FLAGS.batches else []) + variants:
                 rate, nthread = time_mujoco_c(FLAGS.c_batch, FLAGS.c_steps, **overrides)
                 rows.append(row("mujoco_c", "state(bare)", FLAGS.c_batch, f"{nthread} threads", cfg, rate))
                 print(f"  ... mujoco_c {cfg} batch {FLAGS.c_batch}: {rate:,.0f} control steps/s", flush=True)

@@ -14,15 +14,17 @@
 JOB=${JOB:-measure}; PACK=${PACK:-1}; . experiments/gpu/common.sh
 W=${W:-workdir/gpu}; PEAK=${PEAK:-790}
 if [ "${ENV_THR:-1}" = 1 ]; then
-  # One process per MJX row, all compiling side by side (~40 s each), then timed one at a time
-  # (--barrier); MuJoCo C rows beside the batch-1024 rows and each variant. ACT's 2 ms x 10 as a
-  # variant where a task's default is coarser; fewer solver iterations as a variant of the cube.
+  # One process per MJX row, all compiling side by side, then timed one at a time (--barrier).
+  # Measured on an H100 host (2026-12-15): the 10 compiles side by side took ~200 s, and a limit
+  # of 260 s per process cut the last three in the lock's queue, so each now gets 420 s.
+  # MuJoCo C rows beside the batch-1024 rows and each variant; ACT's 2 ms x 10 as a variant
+  # where a task's default is coarser; fewer solver iterations as a variant of the cube.
   # Their logs and rows stay in /tmp (the device brings back 8 files); the log gets them all.
   ACT_STEP="n_substeps=10;timestep=0.002"; THR=/tmp/env_thr; rm -rf $THR; mkdir -p $THR
   echo "### [env_thr] t=$(( $(date +%s) - T0 ))s: 10 processes, one MJX row each" | tee -a "$LOG"
   thr() {  # NAME ARGS...: one row's process in the background
     local name=$1; shift
-    XLA_PYTHON_CLIENT_PREALLOCATE=false timeout ${THR_LIMIT:-300} python -m benchmarks.env_throughput --obs_types=state \
+    XLA_PYTHON_CLIENT_PREALLOCATE=false timeout ${THR_LIMIT:-420} python -m benchmarks.env_throughput --obs_types=state \
       --steps=30 --c_batch=4096 --c_steps=10 --barrier=$THR/barrier:10 --rows_out=$THR/rows "$@" > $THR/$name.txt 2>&1 &
   }
   thr cube1k --env=aloha_transfer_cube --batches=1024
