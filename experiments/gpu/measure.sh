@@ -20,23 +20,27 @@ if [ "${ENV_THR:-1}" = 1 ]; then
   # MuJoCo C rows beside the batch-1024 rows and each variant; ACT's 2 ms x 10 as a variant
   # where a task's default is coarser; fewer solver iterations as a variant of the cube.
   # Their logs and rows stay in /tmp (the device brings back 8 files); the log gets them all.
+  # THR_ONLY="cube1k tp1k": only those rows (names below).
   ACT_STEP="n_substeps=10;timestep=0.002"; THR=/tmp/env_thr; rm -rf $THR; mkdir -p $THR
-  echo "### [env_thr] t=$(( $(date +%s) - T0 ))s: 10 processes, one MJX row each" | tee -a "$LOG"
-  thr() {  # NAME ARGS...: one row's process in the background
-    local name=$1; shift
+  ROWS=(
+    "cube1k --env=aloha_transfer_cube --batches=1024"
+    "cube4k --env=aloha_transfer_cube --batches=4096 --c=false"
+    "cube16k --env=aloha_transfer_cube --batches=16384 --c=false"
+    "cube_act --env=aloha_transfer_cube --batches= --variants=$ACT_STEP --variant_batch=4096"
+    "cube_iter --env=aloha_transfer_cube --batches= --variants=solver_iterations=2;ls_iterations=4 --variant_batch=4096"
+    "ins1k --env=aloha_insertion --batches=1024"
+    "ins4k --env=aloha_insertion --batches=4096 --c=false"
+    "ins_act --env=aloha_insertion --batches= --variants=$ACT_STEP --variant_batch=4096"
+    "tp1k --env=aloha_transport_place --batches=1024"
+    "tp4k --env=aloha_transport_place --batches=4096 --c=false"
+  )
+  PICK=(); for r in "${ROWS[@]}"; do set -- $r; [ -z "${THR_ONLY:-}" ] || [[ " $THR_ONLY " == *" $1 "* ]] && PICK+=("$r"); done
+  echo "### [env_thr] t=$(( $(date +%s) - T0 ))s: ${#PICK[@]} processes, one MJX row each" | tee -a "$LOG"
+  for r in "${PICK[@]}"; do
+    set -- $r; name=$1; shift
     XLA_PYTHON_CLIENT_PREALLOCATE=false timeout ${THR_LIMIT:-420} python -m benchmarks.env_throughput --obs_types=state \
-      --steps=30 --c_batch=4096 --c_steps=10 --barrier=$THR/barrier:10 --rows_out=$THR/rows "$@" > $THR/$name.txt 2>&1 &
-  }
-  thr cube1k --env=aloha_transfer_cube --batches=1024
-  thr cube4k --env=aloha_transfer_cube --batches=4096 --c=false
-  thr cube16k --env=aloha_transfer_cube --batches=16384 --c=false
-  thr cube_act --env=aloha_transfer_cube --batches= --variants=$ACT_STEP --variant_batch=4096
-  thr cube_iter --env=aloha_transfer_cube --batches= --variants="solver_iterations=2;ls_iterations=4" --variant_batch=4096
-  thr ins1k --env=aloha_insertion --batches=1024
-  thr ins4k --env=aloha_insertion --batches=4096 --c=false
-  thr ins_act --env=aloha_insertion --batches= --variants=$ACT_STEP --variant_batch=4096
-  thr tp1k --env=aloha_transport_place --batches=1024
-  thr tp4k --env=aloha_transport_place --batches=4096 --c=false
+      --steps=30 --c_batch=4096 --c_steps=10 --barrier=$THR/barrier:${#PICK[@]} --rows_out=$THR/rows "$@" > $THR/$name.txt 2>&1 &
+  done
   wait
   for f in $THR/*.txt; do echo "## $f"; grep -E "^  \.\.\.|^# |Error|rror:" $f; done | tee -a "$LOG"
   stage 30 env_thr_table python -m benchmarks.env_throughput --collect=$THR/rows
