@@ -19,7 +19,7 @@ if [ "${ENV_THR:-1}" = 1 ]; then
   # of 260 s per process cut the last three in the lock's queue, so each now gets 420 s.
   # MuJoCo C rows beside the batch-1024 rows and each variant; ACT's 2 ms x 10 as a variant
   # where a task's default is coarser; fewer solver iterations as a variant of the cube.
-  # Their logs and rows stay in /tmp (the device brings back 8 files); the log gets them all.
+  # Their full output stays in /tmp (the device brings back 8 files); the log gets each row.
   # THR_ONLY="cube1k tp1k": only those rows (names below).
   ACT_STEP="n_substeps=10;timestep=0.002"; THR=/tmp/env_thr; rm -rf $THR; mkdir -p $THR
   ROWS=(
@@ -39,10 +39,10 @@ if [ "${ENV_THR:-1}" = 1 ]; then
   for r in "${PICK[@]}"; do
     set -- $r; name=$1; shift
     XLA_PYTHON_CLIENT_PREALLOCATE=false timeout ${THR_LIMIT:-420} python -m benchmarks.env_throughput --obs_types=state \
-      --steps=30 --c_batch=4096 --c_steps=10 --barrier=$THR/barrier:${#PICK[@]} --rows_out=$THR/rows "$@" > $THR/$name.txt 2>&1 &
+      --steps=30 --c_batch=4096 --c_steps=10 --barrier=$THR/barrier:${#PICK[@]} --rows_out=$THR/rows "$@" 2>&1 \
+      | tee $THR/$name.txt | grep --line-buffered -E "^  \.\.\.|rror:" | sed -u "s/^/[$name] /" >> "$LOG" &
   done
-  wait
-  for f in $THR/*.txt; do echo "## $f"; grep -E "^  \.\.\.|^# |Error|rror:" $f; done | tee -a "$LOG"
+  wait  # each row is in the log as soon as it is timed, so a cut call still brings it back
   stage 30 env_thr_table python -m benchmarks.env_throughput --collect=$THR/rows
 fi
 if [ "${EVAL_THR:-1}" = 1 ]; then
