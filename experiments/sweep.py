@@ -71,9 +71,8 @@ def main(argv):
             policy, weak = fewer(policy), fewer(weak)
         decoders = {}
         for name in FLAGS.decoders:
-            # --bid_samples unless the name sets num_samples itself (bid:num_samples=8)
-            kw = {"num_samples": FLAGS.bid_samples} if name.split(":")[0] == "bid" and "num_samples=" not in name else {}
-            decoders[name] = decoding.make(name, policy, **kw)
+            # --bid_samples as BID's default: a name's own suffix (bid:num_samples=8) overrides it
+            decoders[name] = decoding.make(name, policy, defaults={"num_samples": FLAGS.bid_samples})
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -26,14 +26,16 @@ NAMES = ("open_loop", "closed_loop", "temporal_ensemble", "ema", "warmstart", "l
 DIFFUSION_ONLY = ("warmstart", "lowvar")
 
 
-def make(name: str, policy, **kw) -> Decoder:
+def make(name: str, policy, defaults: dict | None = None, **kw) -> Decoder:
     """A decoder by name, with the reference defaults (closed loop for the resampling decoders;
     BID: N 15, num_mode 3, rho 0.5; EMA beta 0.5; low-variance noise scale 0.5; temporal
     ensembling m 0.01; adaptive: the policy's K_t; frozen: K = 25); keyword arguments override
     them. `name@K` sets the action horizon (`open_loop@10`: execute 10 actions per chunk),
     `frozenK` the frozen gate's K (`frozen25`), and `:key=value` suffixes any other argument
     (`temporal_ensemble:noise_scale=0`, `bid:rho=0.9:num_samples=8`), so that a sweep's decoder
-    list can name them. Unknown names or arguments raise."""
+    list can name them. `defaults` replaces reference defaults of whichever decoder takes those
+    keys (the sweep's `--bid_samples`), below `kw` and the suffixes; keys the decoder does not
+    take are ignored there. Unknown names or arguments raise."""
     name, _, suffix = name.partition(":")
     m = re.fullmatch(r"([a-z_]+?)(?:@(\d+)|(?<=frozen)(\d+))?", name)
     if m is None or m.group(1) not in NAMES:
@@ -46,18 +48,19 @@ def make(name: str, policy, **kw) -> Decoder:
     if frozen_k is not None:
         kw = {**kw, "fixed_k": int(frozen_k)}
 
-    def take(**defaults):
-        unknown = sorted(set(kw) - set(defaults))
+    def take(**reference):
+        base = {**reference, **{k: v for k, v in (defaults or {}).items() if k in reference}}
+        unknown = sorted(set(kw) - set(base))
         if unknown:
-            raise ValueError(f"unknown argument(s) {unknown} for decoder {name!r}; valid: {sorted(defaults)}")
+            raise ValueError(f"unknown argument(s) {unknown} for decoder {name!r}; valid: {sorted(base)}")
         # `:key=value` suffixes, cast to the type of the default they replace
         keys = [pair.partition("=")[0] for pair in suffix.split(":") if suffix]
         if len(set(keys)) < len(keys):
             raise ValueError(f"decoder {name!r}: suffix {suffix!r} names a key twice; give each key once")
-        given = overrides.parse(defaults, suffix.replace(":", ";"), f"decoder {name!r}")
+        given = overrides.parse(base, suffix.replace(":", ";"), f"decoder {name!r}")
         if set(given) & set(kw):
             raise ValueError(f"decoder {name!r}: argument(s) {sorted(set(given) & set(kw))} given twice")
-        args = {**defaults, **kw, **given}
+        args = {**base, **kw, **given}
         # warm starts and scaled initial noise act on a diffusion sampler's noise (ACT's prior
         # draws have no such knob): one rule for the decoders built on them and any noise_scale
         if (name in DIFFUSION_ONLY or args.get("noise_scale", 1.0) != 1.0) and not hasattr(policy, "init_noise_from"):
