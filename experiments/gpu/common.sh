@@ -7,6 +7,10 @@
 export PYTHONPATH=/tmp/site:$PWD
 export XLA_FLAGS="--xla_gpu_triton_gemm_any=true --xla_gpu_deterministic_ops=true"
 export PYTHONUNBUFFERED=1
+# XLA's compiled programs kept in an ignored folder of the working copy: the next call on the same
+# warm machine (a sweep after the training call, a rerun of cut throughput rows) loads instead of
+# compiling the programs it shares with the last (35-100 s each on this host).
+export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/workdir/jax_cache}
 export ALOHA_JAX_GIT_COMMIT=${ALOHA_JAX_GIT_COMMIT:-unknown}
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 # The device brings back at most 8 files: PACK=1 writes into a staging folder and packs it, on
