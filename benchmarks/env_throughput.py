@@ -247,12 +247,12 @@ def measure():
     import envs
 
     try:
-        envs.parse_overrides(FLAGS.env, FLAGS.env_config)
+        base = envs.parse_overrides(FLAGS.env, FLAGS.env_config)
         variants = [(v, envs.parse_overrides(FLAGS.env, v)) for v in FLAGS.variants]
     except ValueError as e:
         raise app.UsageError(str(e))
     device = jax.devices()[0]
-    env = envs.load(FLAGS.env, **envs.parse_overrides(FLAGS.env, FLAGS.env_config))
+    env = envs.load(FLAGS.env, **base)  # for the physics step named in every row's label
     step = f"{env.mj_model.opt.timestep * 1000:g} ms x {env.n_substeps}"
     config = f"{FLAGS.env_config or 'default'} ({step})"
     print(f"# {FLAGS.env} env throughput on {device.platform}: {getattr(device, 'device_kind', '')}, "
