@@ -71,7 +71,7 @@ class _Net(nn.Module):
         self.cls = self.param("cls", nn.initializers.normal(0.02), (1, d))
         self.cvae_state = nn.Dense(d, dtype=dt)
         self.cvae_action = nn.Dense(d, dtype=dt)
-        self.cvae_encoder = tf.Encoder(self.cvae_layers, d, self.heads, self.ff, self.dropout, dt)
+        self.cvae_encoder = tf.Encoder(d, self.heads, self.ff, self.dropout, dt, layers=self.cvae_layers)
         # PyTorch's default Linear init (uniform, variance 1/(3 fan_in)), as ACT's reference has:
         # with lecun-normal the initial posterior sits ~16 nats from the prior and the
         # kl_weight-10 term swamps the L1 term for the first thousands of steps.
@@ -81,8 +81,8 @@ class _Net(nn.Module):
         self.extra_pos = self.param("extra_pos", nn.initializers.normal(0.02), (2, d))
         self.backbone = ResNet18(dt)
         self.feat_proj = nn.Conv(d, (1, 1), dtype=dt)
-        self.encoder = tf.Encoder(self.enc_layers, d, self.heads, self.ff, self.dropout, dt)
-        self.decoder = tf.Decoder(self.dec_layers, d, self.heads, self.ff, self.dropout, dt)
+        self.encoder = tf.Encoder(d, self.heads, self.ff, self.dropout, dt, layers=self.enc_layers)
+        self.decoder = tf.Decoder(d, self.heads, self.ff, self.dropout, dt, layers=self.dec_layers)
         self.queries = self.param("queries", nn.initializers.normal(0.02), (self.chunk, d))
         self.head = nn.Dense(self.action_size)
         if self.num_sizes:

@@ -43,73 +43,67 @@ class _FF(nn.Module):
         return nn.Dense(self.dim, dtype=self.dtype)(y)
 
 
-class EncoderLayer(nn.Module):
+class _Sizes(nn.Module):
+    """The sizes every layer and stack here shares (all required, so that a stack's `layers`
+    can follow them)."""
+
     dim: int
     heads: int
     ff_dim: int
-    dropout: float = 0.1
-    dtype: jnp.dtype = jnp.float32
+    dropout: float
+    dtype: jnp.dtype
 
+    def _sizes(self) -> dict:
+        return dict(dim=self.dim, heads=self.heads, ff_dim=self.ff_dim, dropout=self.dropout, dtype=self.dtype)
+
+    def _attention(self, train: bool) -> nn.Module:
+        return nn.MultiHeadDotProductAttention(self.heads, dtype=self.dtype, dropout_rate=self.dropout,
+                                               deterministic=not train)
+
+    def _residual(self, x, y, drop: nn.Dropout):
+        """Post-norm residual: LayerNorm(x + drop(y)). One Dropout per layer, called for each of
+        its residuals, draws them different masks from the layer's own stream."""
+        return nn.LayerNorm(dtype=self.dtype)(x + drop(y))
+
+
+class EncoderLayer(_Sizes):
     @nn.compact
     def __call__(self, x, pos, train: bool = False, mask=None):
         drop = nn.Dropout(self.dropout, deterministic=not train)
         q = x + pos
-        y = nn.MultiHeadDotProductAttention(self.heads, dtype=self.dtype, dropout_rate=self.dropout,
-                                            deterministic=not train)(q, q, x, mask=mask)
-        x = nn.LayerNorm(dtype=self.dtype)(x + drop(y))
-        y = _FF(self.dim, self.ff_dim, self.dropout, self.dtype)(x, train)
-        return nn.LayerNorm(dtype=self.dtype)(x + drop(y))
+        x = self._residual(x, self._attention(train)(q, q, x, mask=mask), drop)
+        return self._residual(x, _FF(self.dim, self.ff_dim, self.dropout, self.dtype)(x, train), drop)
 
 
-class DecoderLayer(nn.Module):
-    dim: int
-    heads: int
-    ff_dim: int
-    dropout: float = 0.1
-    dtype: jnp.dtype = jnp.float32
-
+class DecoderLayer(_Sizes):
     @nn.compact
     def __call__(self, x, memory, query_pos, memory_pos, train: bool = False):
         drop = nn.Dropout(self.dropout, deterministic=not train)
-        attn = lambda: nn.MultiHeadDotProductAttention(self.heads, dtype=self.dtype, dropout_rate=self.dropout,
-                                                       deterministic=not train)
         q = x + query_pos
-        x = nn.LayerNorm(dtype=self.dtype)(x + drop(attn()(q, q, x)))
-        x = nn.LayerNorm(dtype=self.dtype)(x + drop(attn()(x + query_pos, memory + memory_pos, memory)))
-        y = _FF(self.dim, self.ff_dim, self.dropout, self.dtype)(x, train)
-        return nn.LayerNorm(dtype=self.dtype)(x + drop(y))
+        x = self._residual(x, self._attention(train)(q, q, x), drop)
+        x = self._residual(x, self._attention(train)(x + query_pos, memory + memory_pos, memory), drop)
+        return self._residual(x, _FF(self.dim, self.ff_dim, self.dropout, self.dtype)(x, train), drop)
 
 
-class Encoder(nn.Module):
+class Encoder(_Sizes):
     layers: int
-    dim: int
-    heads: int
-    ff_dim: int
-    dropout: float = 0.1
-    dtype: jnp.dtype = jnp.float32
 
     @nn.compact
     def __call__(self, x, pos, train: bool = False, key_valid=None):
         """key_valid: optional [B, L] bool, False for padding tokens no query may attend to."""
         mask = None if key_valid is None else key_valid[:, None, None, :]
         for _ in range(self.layers):
-            x = EncoderLayer(self.dim, self.heads, self.ff_dim, self.dropout, self.dtype)(x, pos, train, mask)
+            x = EncoderLayer(**self._sizes())(x, pos, train, mask)
         return x
 
 
-class Decoder(nn.Module):
+class Decoder(_Sizes):
     """DETR's decoder, which applies a final LayerNorm to its output."""
 
     layers: int
-    dim: int
-    heads: int
-    ff_dim: int
-    dropout: float = 0.1
-    dtype: jnp.dtype = jnp.float32
 
     @nn.compact
     def __call__(self, x, memory, query_pos, memory_pos, train: bool = False):
         for _ in range(self.layers):
-            x = DecoderLayer(self.dim, self.heads, self.ff_dim, self.dropout, self.dtype)(
-                x, memory, query_pos, memory_pos, train)
+            x = DecoderLayer(**self._sizes())(x, memory, query_pos, memory_pos, train)
         return nn.LayerNorm(dtype=self.dtype)(x)
