@@ -7,25 +7,31 @@
 # keeps what it finished. TRAIN=0 reuses the run of an earlier call on the same warm machine.
 #   JOB=adaptive bash experiments/gpu/adaptive.sh
 #   JOB=adaptive_robust TRAIN=0 SWEEP=0 PLOT=0 ROBUST=1 bash experiments/gpu/adaptive.sh
-# DEMOS (200), SECONDS_TRAIN (150), DECODERS, CONFIG (transport_place; transport_place,act for
-# the chunk-size head on ACT), KMAX (50); GEN=0 WAIT_DEMOS=1: use the demos another job is writing
-# (bundle.sh), waiting for their summary.json (written last).
+#   JOB=adaptive_pusht TASK=pusht DEMOS=1000 bash experiments/gpu/adaptive.sh   (the Push-T rows)
+# TASK (transport_place or pusht), DEMOS (200), SECONDS_TRAIN (150), DECODERS, CONFIG (TASK; TASK,act
+# for the chunk-size head on ACT), KMAX (50); GEN=0 WAIT_DEMOS=1: use the demos another job is
+# writing (bundle.sh), waiting for their summary.json (written last).
 JOB=${JOB:-adaptive}; . experiments/gpu/common.sh
-W=${W:-workdir/gpu}; SECONDS_TRAIN=${SECONDS_TRAIN:-150}; CONFIG=${CONFIG:-transport_place}; KMAX=${KMAX:-50}
+W=${W:-workdir/gpu}; SECONDS_TRAIN=${SECONDS_TRAIN:-150}; TASK=${TASK:-transport_place}; CONFIG=${CONFIG:-$TASK}; KMAX=${KMAX:-50}
+case $TASK in  # env name, demo folder, what the demos store (the config's obs_type)
+  transport_place) ENV=aloha_transport_place; DEMO_DIR=$W/demos_transport; OBS=qpos_object ;;
+  pusht) ENV=pusht; DEMO_DIR=$W/demos_pusht_adaptive; OBS=state ;;
+  *) echo "unknown TASK '$TASK': valid are transport_place, pusht" | tee -a "$LOG"; exit 2 ;;
+esac
 RUN=$W/adaptive_${CONFIG//,/_}; N=$JOB  # names what this job brings back under $OUT
 DECODERS=${DECODERS:-adaptive,frozen25,open_loop@10,open_loop@30,open_loop@50}
 if [ "${TRAIN:-1}" = 1 ]; then
-  [ "${GEN:-1}" = 1 ] && stage 150 demos python -m experiments.generate_demos --env=aloha_transport_place --num_episodes=${DEMOS:-200} \
-    --batch_size=${DEMOS:-200} --seed=0 --obs_type=qpos_object --workdir=$W/demos_transport
+  [ "${GEN:-1}" = 1 ] && stage 150 demos python -m experiments.generate_demos --env=$ENV --num_episodes=${DEMOS:-200} \
+    --batch_size=${DEMOS:-200} --seed=0 --obs_type=$OBS --workdir=$DEMO_DIR
   if [ "${WAIT_DEMOS:-0}" = 1 ]; then
-    for _ in $(seq 40); do [ -f $W/demos_transport/summary.json ] && break; sleep 5; done
+    for _ in $(seq 40); do [ -f $DEMO_DIR/summary.json ] && break; sleep 5; done
   fi
   stage $((SECONDS_TRAIN + 150)) train python -m experiments.train --config=experiments/configs/adaptive.py:$CONFIG \
-    --config.dataset=$W/demos_transport --workdir=$RUN --progress=false --config.train.num_steps=${STEPS:-30000} \
+    --config.dataset=$DEMO_DIR --workdir=$RUN --progress=false --config.train.num_steps=${STEPS:-30000} \
     --config.policy.horizon=$KMAX --config.policy.action_horizon=$KMAX \
     --config.train.max_seconds=$SECONDS_TRAIN --config.train.steps_per_call=50 --config.train.log_every=500 \
     --config.train.ckpt_every=5000 --config.eval.episodes=0
-  cp $RUN/metrics.jsonl $OUT/metrics_$N.jsonl; cp $W/demos_transport/chunk_labels.json $OUT/ 2>/dev/null
+  cp $RUN/metrics.jsonl $OUT/metrics_$N.jsonl; cp $DEMO_DIR/chunk_labels.npz $OUT/chunk_labels_$TASK.npz
 fi
 [ "${SWEEP:-1}" = 1 ] && stage ${SWEEP_LIMIT:-270} sweep python -m experiments.sweep --policy=$RUN --decoders=$DECODERS \
   --noise=0 --episodes=1000 --batch_size=1000 --workdir=$OUT/$N
