@@ -11,6 +11,7 @@ export PYTHONUNBUFFERED=1
 # warm machine (a sweep after the training call, a rerun of cut throughput rows) loads instead of
 # compiling the programs it shares with the last (35-100 s each on this host).
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/workdir/jax_cache}
+# the commit as written out on the calling machine: git on the device copy can answer a stale hash
 export ALOHA_JAX_GIT_COMMIT=${ALOHA_JAX_GIT_COMMIT:-unknown}
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 # The device brings back at most 8 files: PACK=1 writes into a staging folder and packs it, on
