@@ -75,3 +75,7 @@ def test_transport_place_expert_solves_two_episodes(transport):
     assert np.all(traj["succeeded"])
     start, end = traj["initial_state"][:, :2], traj["state"][:, -1, -7:-5]  # bar xy at the end
     assert np.all(np.linalg.norm(end - start, axis=1) > 0.25)  # carried at least 25 cm
+    # The wrist stays on the branch near the start pose (forearm roll and wrist rotate near 0),
+    # not the equivalent one at their +-3.14 joint limits (ik_posture_weight).
+    roll_rotate = traj["action"][..., [3, 5, 10, 12]]
+    assert np.abs(roll_rotate).max() < 1.5, np.abs(roll_rotate).max()

@@ -60,14 +60,22 @@ class ArmKinematics:
         return pos + rot @ jnp.asarray(TOOL_OFFSET), rot
 
     def ik(self, q0: jax.Array, target_pos: jax.Array, target_rot: jax.Array, iters: int = 8,
-           damping: float = 1e-3, rot_weight: float = 0.3) -> jax.Array:
-        """Damped least squares from q0 [6] towards the tool pose (target_pos [3], target_rot [3, 3])."""
+           damping: float = 1e-3, rot_weight: float = 0.3, posture=None, posture_weight=None) -> jax.Array:
+        """Damped least squares from q0 [6] towards the tool pose (target_pos [3], target_rot [3, 3]).
+
+        posture [6] and posture_weight [6] (optional): extra residual rows weight * (posture - q),
+        which keep the solution on the branch near `posture` where the pose alone has two (the
+        wrist's (roll, pitch, rotate) and (roll - pi, -pitch, rotate + pi) give the same
+        orientation, and the second sits at the roll / rotate joint limits)."""
 
         def residual(q):
             pos, rot = self.fk(q)
             # Rotation error as half the sum of column cross products (small-angle axis).
             rot_err = 0.5 * jnp.sum(jnp.cross(rot.T, target_rot.T), axis=0)
-            return jnp.concatenate([target_pos - pos, rot_weight * rot_err])
+            rows = [target_pos - pos, rot_weight * rot_err]
+            if posture_weight is not None:
+                rows.append(jnp.asarray(posture_weight) * (jnp.asarray(posture) - q))
+            return jnp.concatenate(rows)
 
         def step(q, _):
             r = residual(q)

@@ -86,6 +86,13 @@ class ScriptedAlohaExpert:
     STRATEGIES: tuple[str, ...] = ()
     PHASES: tuple[str, ...] = ()
     ik_rot_weight = 0.3  # orientation vs position in the IK residual (metres per radian)
+    # [6] per joint, pulling the IK towards START_ARM_POSE (None: off). Without it the IK reaches
+    # steep grasp pitches by rolling the forearm and the wrist half a turn each (roll +-3.14,
+    # pitch -p, rotate -+3.14: both at their joint limits) instead of pitching the wrist (0, +p,
+    # 0), the same orientation; measured in the demos of all three tasks. Policies trained on
+    # the transport demos commanded targets past those limits and, near contact, whipped the
+    # light wrist joints until the physics diverged (results/adaptive.md).
+    ik_posture_weight = (0.0, 0.0, 0.0, 0.02, 0.0, 0.02)
 
     def __init__(self, env, variation: float = 1.0, ik_iters: int = 5):
         self.env = env.unwrapped
@@ -120,7 +127,8 @@ class ScriptedAlohaExpert:
         actions, qs = [], []
         for side in range(2):
             pos, rot, grip = interpolate(plans[side], t)
-            q = self.kin[side].ik(es.q[side], pos, rot, iters=self.ik_iters, rot_weight=self.ik_rot_weight)
+            q = self.kin[side].ik(es.q[side], pos, rot, iters=self.ik_iters, rot_weight=self.ik_rot_weight,
+                                  posture=self.q_start[side], posture_weight=self.ik_posture_weight)
             qs.append(q)
             actions.append(jnp.concatenate([q, grip[None]]))
         new = es.replace(t=es.t + 1, q=jnp.stack(qs), phase_times=phase_times)
