@@ -13,11 +13,14 @@
 # writing (bundle.sh), waiting for their summary.json (written last).
 JOB=${JOB:-adaptive}; . experiments/gpu/common.sh
 W=${W:-workdir/gpu}; SECONDS_TRAIN=${SECONDS_TRAIN:-150}; TASK=${TASK:-transport_place}; CONFIG=${CONFIG:-$TASK}; KMAX=${KMAX:-50}
-case $TASK in  # env name, demo folder, what the demos store (the config's obs_type)
-  transport_place) ENV=aloha_transport_place; DEMO_DIR=$W/demos_transport; OBS=qpos_object ;;
-  pusht) ENV=pusht; DEMO_DIR=$W/demos_pusht_adaptive; OBS=state ;;
+case $TASK in  # where the demos go
+  transport_place) DEMO_DIR=$W/demos_transport ;;
+  pusht) DEMO_DIR=$W/demos_pusht_adaptive ;;
   *) echo "unknown TASK '$TASK': valid are transport_place, pusht" | tee -a "$LOG"; exit 2 ;;
 esac
+# the env and the observation the demos must store, as the training config has them
+read -r ENV OBS <<< "$(python -c "from experiments.configs import adaptive; c = adaptive.get_config('$CONFIG'); print(c.env, c.obs_type)")"
+[ -n "$OBS" ] || { echo "config '$CONFIG' did not load" | tee -a "$LOG"; exit 2; }
 RUN=$W/adaptive_${CONFIG//,/_}; N=$JOB  # names what this job brings back under $OUT
 DECODERS=${DECODERS:-adaptive,frozen25,open_loop@10,open_loop@30,open_loop@50}
 if [ "${TRAIN:-1}" = 1 ]; then
