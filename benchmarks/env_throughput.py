@@ -241,6 +241,15 @@ def main(argv):
         raise
 
 
+def progress(what: str, batch: int, result: str) -> None:
+    """One row's line as it is timed ('  ... ENV WHAT batch B: RESULT'; measure.sh greps for it)."""
+    print(f"  ... {FLAGS.env} {what} batch {batch}: {result}", flush=True)
+
+
+def failed(e: Exception) -> str:
+    return f"failed ({type(e).__name__}: {str(e)[:120]})"
+
+
 def measure():
     import jax
 
@@ -274,7 +283,7 @@ def measure():
         try:
             compiled.append((obs_type, b, cfg, compile_mjx(obs_type, b, FLAGS.steps, **overrides)))
         except Exception as e:  # e.g. out of device memory for big pixel batches
-            print(f"  ... {FLAGS.env} mjx {obs_type} {cfg} batch {b}: failed ({type(e).__name__}: {str(e)[:120]})")
+            progress(f"mjx {obs_type} {cfg}", b, failed(e))
     rows = []
     with timing_slot():
         if FLAGS.c:
@@ -282,15 +291,15 @@ def measure():
             for cfg, overrides in ([(config, {})] if FLAGS.batches else []) + variants:
                 rate, nthread = time_mujoco_c(FLAGS.c_batch, FLAGS.c_steps, **overrides)
                 rows.append(row("mujoco_c", "state(bare)", FLAGS.c_batch, f"{nthread} threads", cfg, rate))
-                print(f"  ... {FLAGS.env} mujoco_c {cfg} batch {FLAGS.c_batch}: {rate:,.0f} control steps/s", flush=True)
+                progress(f"mujoco_c {cfg}", FLAGS.c_batch, f"{rate:,.0f} control steps/s")
         for obs_type, b, cfg, timed in compiled:
             try:
                 rate = timed()
             except Exception as e:
-                print(f"  ... {FLAGS.env} mjx {obs_type} {cfg} batch {b}: failed ({type(e).__name__}: {str(e)[:120]})")
+                progress(f"mjx {obs_type} {cfg}", b, failed(e))
                 continue
             rows.append(row("mjx", obs_type, b, device.platform, cfg, rate))
-            print(f"  ... {FLAGS.env} mjx {obs_type} {cfg} batch {b}: {rate:,.0f} control steps/s", flush=True)
+            progress(f"mjx {obs_type} {cfg}", b, f"{rate:,.0f} control steps/s")
         if FLAGS.gym and FLAGS.env == "pusht":
             g = time_gym_pusht(FLAGS.gym_steps)
             if g is not None:
