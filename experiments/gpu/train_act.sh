@@ -2,6 +2,8 @@
 # scripted demos each, trained within one device call, evaluated on 1000 episodes each; then
 # training throughput (fp32 vs bf16) of the ACT image, ACT state and Diffusion models.
 #   JOB=train_act bash experiments/gpu/train_act.sh
+# NUM_STEPS: the cosine schedule's length (set it to what SECONDS_TRAIN reaches, so that the rate
+# decays within the call); DTYPE=bfloat16: bf16 compute (parameters stay fp32).
 # TASKS="transfer_cube" SECONDS_TRAIN=240 THROUGHPUT=0 SWEEP=1: one task with more training, then
 # its decoder sweep instead of the throughput table (ACT's chunk 1 / 10 / 50 / 100 open loop,
 # temporal ensembling, EMA on 1000 episodes). The run keeps its step-WEAK_STEP checkpoint as BID's
@@ -9,12 +11,14 @@
 JOB=${JOB:-train_act}; . experiments/gpu/common.sh
 W=${W:-workdir/gpu}; SECONDS_TRAIN=${SECONDS_TRAIN:-130}; PEAK=${PEAK:-790}
 for t in ${TASKS-transfer_cube insertion}; do  # TASKS="" trains nothing (a sweep of an earlier call's run)
+  # demos made on the calling machine and carried (workdir/gpu/demos_<task>) save the ~55 s
+  [ -f $W/demos_$t/demos.npz ] && echo "### [demos_$t] carried: $(cat $W/demos_$t/summary.json)" | tee -a "$LOG" ||
   stage 120 demos_$t python -m experiments.generate_demos --env=aloha_$t --num_episodes=50 --batch_size=50 --seed=0 --obs_type=qpos_object --workdir=$W/demos_$t
   # + 300 s: the update's compile (~100 s with two such jobs on one H100 host, not counted in
   # max_seconds) and the 1000-episode evaluation (its compile + 400 steps)
   stage $((SECONDS_TRAIN + 300)) train_act_$t python -m experiments.train --config=experiments/configs/act_aloha.py:$t \
     --config.dataset=$W/demos_$t --workdir=$W/act_$t --progress=false \
-    --config.train.num_steps=20000 --config.train.max_seconds=$SECONDS_TRAIN --config.train.steps_per_call=50 \
+    --config.train.num_steps=${NUM_STEPS:-20000} --config.train.max_seconds=$SECONDS_TRAIN ${DTYPE:+--config.policy.dtype=$DTYPE} --config.train.steps_per_call=50 \
     --config.train.log_every=500 --config.train.ckpt_every=1000 --config.train.keep_steps="(${WEAK_STEP:-2000},)" --config.eval.episodes=1000 --config.eval.batch_size=1000
   cp $W/act_$t/metrics.jsonl $OUT/metrics_act_$t.jsonl; cp $W/act_$t/eval.json $OUT/eval_act_$t.json
 done
