@@ -38,8 +38,9 @@ class Evaluator:
         self.replicated = NamedSharding(self.mesh, P())
 
     def episodes(self, params, keys: jax.Array, noise_level: float = 0.0, weak_params=None,
-                 progress=None) -> tuple[dict, float]:
-        """keys [E, 2] -> (per-episode result arrays [E] (numpy), wall seconds)."""
+                 progress=None, init=None) -> tuple[dict, float]:
+        """keys [E, 2], init (optional) [E, init_state_size] initial object states ->
+        (per-episode result arrays [E] (numpy), wall seconds)."""
         params = jax.device_put(params, self.replicated)
         if weak_params is not None:
             weak_params = jax.device_put(weak_params, self.replicated)
@@ -48,10 +49,13 @@ class Evaluator:
         parts, t0 = [], time.perf_counter()
         for start in range(0, e, b):
             k = keys[start:start + b]
+            i = None if init is None else jnp.asarray(init[start:start + b], jnp.float32)
             n = k.shape[0]
             if n < b:  # the last batch: pad with repeats (same compiled shape), drop after
                 k = jnp.concatenate([k, jnp.repeat(k[-1:], b - n, axis=0)])
-            out = jax.device_get(self.run(params, jax.device_put(k, self.sharding), level, weak_params))
+                i = None if i is None else jnp.concatenate([i, jnp.repeat(i[-1:], b - n, axis=0)])
+            i = None if i is None else jax.device_put(i, self.sharding)
+            out = jax.device_get(self.run(params, jax.device_put(k, self.sharding), level, weak_params, i))
             parts.append({key: v[:n] for key, v in out.items()})
             if progress is not None:
                 progress(start + n)
@@ -60,10 +64,11 @@ class Evaluator:
 
 def run_episodes(env, policy, params, decoder, episodes: int, batch_size: int, seed: int,
                  max_steps: int = 0, noise=None, noise_level: float = 0.0, devices=None,
-                 progress=None) -> tuple[dict, float]:
-    """-> (per-episode result arrays [episodes] (numpy), wall seconds)."""
+                 progress=None, init=None) -> tuple[dict, float]:
+    """init (optional): [episodes, init_state_size] initial object states.
+    -> (per-episode result arrays [episodes] (numpy), wall seconds)."""
     ev = Evaluator(env, policy, decoder, max_steps, noise, devices=devices, batch_size=min(batch_size, episodes))
-    return ev.episodes(params, episode_keys(seed, episodes), noise_level, progress=progress)
+    return ev.episodes(params, episode_keys(seed, episodes), noise_level, progress=progress, init=init)
 
 
 def evaluate(env, policy, params, decoder, episodes: int, batch_size: int, seed: int,
@@ -120,9 +125,25 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
     return cells
 
 
-def evaluate_run(workdir, episodes=0, batch_size=0, seed=-1, decoder="", weights="", step=-1) -> dict:
+def dataset_initial_states(path: str, env, episodes: int) -> np.ndarray:
+    """The first `episodes` initial object states stored by generate_demos in `path`:
+    [episodes, env.init_state_size]; a one-line error if they are missing or too few."""
+    from aloha_jax.data import demos
+
+    init = demos.load(path)["initial_state"]
+    size = getattr(env, "init_state_size", None)
+    if size is not None and init.shape[1:] != (size,):
+        raise ValueError(f"{path}: initial_state has shape {init.shape[1:]} per episode, this env starts from ({size},)")
+    if init.shape[0] < episodes:
+        raise ValueError(f"{path} holds {init.shape[0]} episodes' initial states, asked for {episodes}")
+    return init[:episodes]
+
+
+def evaluate_run(workdir, episodes=0, batch_size=0, seed=-1, decoder="", weights="", step=-1,
+                 init_from="") -> dict:
     """Evaluates the run in `workdir` (defaults from its config's `eval` section) and writes
-    DIR/eval.json atomically; -> the summary."""
+    DIR/eval.json atomically (DIR/eval_init_from.json when `init_from` names a dataset whose
+    episodes' initial states the rollouts start from, e.g. the training demos); -> the summary."""
     import os
 
     from aloha_jax import io, runs
@@ -131,10 +152,14 @@ def evaluate_run(workdir, episodes=0, batch_size=0, seed=-1, decoder="", weights
     config, env, policy, params, step = runs.load(workdir, weights or cfg.weights, None if step < 0 else step)
     dec_name = decoder or cfg.decoder
     dec = decoding.make(dec_name, policy)
-    summary = evaluate(env, policy, params, dec, episodes or cfg.episodes, batch_size or cfg.batch_size,
-                                cfg.seed if seed < 0 else seed, cfg.max_steps)
+    episodes = episodes or cfg.episodes
+    init = dataset_initial_states(init_from, env, episodes) if init_from else None
+    summary = evaluate(env, policy, params, dec, episodes, batch_size or cfg.batch_size,
+                       cfg.seed if seed < 0 else seed, cfg.max_steps, init=init)
     summary.update(checkpoint_step=int(step), decoder=dec_name, weights=weights or cfg.weights)
-    io.write_json(os.path.join(workdir, "eval.json"),
+    if init_from:
+        summary["init_from"] = init_from
+    io.write_json(os.path.join(workdir, "eval_init_from.json" if init_from else "eval.json"),
                   {"config": config.to_dict(), "git_commit": io.git_commit(), "summary": summary})
     return summary
 

@@ -34,8 +34,10 @@ def _where(mask, new, old):
 
 def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool = False,
                  weak_policy=None, init_perturbation=None, obs_noise=None) -> Callable:
-    """Returns `run(params, keys [E, 2], noise_level, weak_params) -> dict of [E] (and [E, T, ...])
-    arrays`.
+    """Returns `run(params, keys [E, 2], noise_level, weak_params, init) -> dict of [E] (and
+    [E, T, ...]) arrays`; `init` [E, env.init_state_size] (optional) starts episode e from that
+    initial object state (e.g. a dataset's `initial_state`, to compare train and fresh resets)
+    instead of the task's randomisation.
 
     env: an `envs` task (unbatched contract); policy: `aloha_jax.policies` Policy; decoder: an
     `aloha_jax.decoding` Decoder; noise: optional `envs.noise.ActionNoise` (its level is the
@@ -46,11 +48,11 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
     to = policy.obs_horizon
     a_size = env.action_size
 
-    def run(params, keys, noise_level=0.0, weak_params=None):
+    def run(params, keys, noise_level=0.0, weak_params=None, init=None):
         e = keys.shape[0]
         k_reset, k_dec, k_noise, k_loop = (jax.vmap(lambda k, i=i: jax.random.fold_in(k, i))(keys)
                                            for i in range(4))
-        state = jax.vmap(env.reset)(k_reset)
+        state = jax.vmap(env.reset)(k_reset) if init is None else jax.vmap(env.reset_to)(k_reset, init)
         if init_perturbation is not None:
             k_pert = jax.vmap(lambda k: jax.random.fold_in(k, 7))(k_reset)
             init = jax.vmap(lambda k, s: init_perturbation.apply(env, k, s))(k_pert, state.info["init_state"])

@@ -4,6 +4,7 @@
 
 Open-loop chunk execution by default (the run's eval.decoder); writes DIR/eval.json
 ({"config", "git_commit", "checkpoint_step", "decoder", "summary"}), atomically.
+`--init_from=DEMOS` starts the episodes from a dataset's stored initial states instead.
 """
 
 from __future__ import annotations
@@ -21,6 +22,9 @@ flags.DEFINE_integer("seed", -1, "episode seed (-1: the config's eval.seed)")
 flags.DEFINE_string("decoder", "", "decoder (default: the config's eval.decoder)")
 flags.DEFINE_string("weights", "", "ema or params (default: the config's eval.weights)")
 flags.DEFINE_integer("step", -1, "checkpoint step (-1: the latest)")
+flags.DEFINE_string("init_from", "", "a demos folder: start episode i from its episode i's initial object state "
+                    "(e.g. the training demos, against fresh resets: how much the policy generalises); "
+                    "writes DIR/eval_init_from.json")
 
 
 def main(argv):
@@ -32,7 +36,7 @@ def main(argv):
 
     try:
         s = evaluate_run(FLAGS.workdir, FLAGS.episodes, FLAGS.batch_size, FLAGS.seed, FLAGS.decoder,
-                         FLAGS.weights, FLAGS.step)
+                         FLAGS.weights, FLAGS.step, FLAGS.init_from)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

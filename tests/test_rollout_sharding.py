@@ -50,9 +50,28 @@ def test_fused_rollout_equals_a_step_by_step_python_loop():
     assert fused["action"].shape == (2, steps, 2) and fused["state"].shape == (2, steps, 5)
     assert fused["success"].shape == (2,) and fused["max_coverage"].shape == (2,)
     sample = jax.jit(policy.sample_chunk, static_argnums=3)
-    for e in range(2):
+    host_loop(env, reset, step, policy, params, dec, sample, keys, steps, fused)
+    # Episodes started from given initial states (evaluate --init_from): the host loop with reset_to.
+    init = jnp.asarray([[100.0, 400.0, 250.0, 260.0, 0.5], [300.0, 120.0, 200.0, 300.0, -1.0]])
+    given = jax.device_get(fn(params, keys, 0.0, None, init))
+    assert not np.allclose(given["state"], fused["state"])
+    host_loop(env, jax.jit(env.reset_to), step, policy, params, dec, sample, keys, steps, given, init)
+    # A finished episode stops changing: the rollout's per-episode select keeps a done state.
+    s0 = reset(keys[0])
+    pair = jax.tree.map(lambda x: jnp.stack([x, x]), s0)
+    pair = pair.replace(done=jnp.array([1.0, 0.0]))
+    new = jax.tree.map(lambda x: jnp.stack([x, x]), step(s0, jnp.array([400.0, 400.0])))
+    frozen = rollout._where(pair.done < 0.5, new, pair)
+    np.testing.assert_array_equal(np.asarray(frozen.data.qpos[0]), np.asarray(s0.data.qpos))
+    assert not np.array_equal(np.asarray(frozen.data.qpos[1]), np.asarray(s0.data.qpos))
+
+
+def host_loop(env, reset, step, policy, params, dec, sample, keys, steps, fused, init=None):
+    """Steps each episode on the host (reset(k) or reset(k, init[e])) and checks the fused
+    rollout's recorded actions and states against it."""
+    for e in range(keys.shape[0]):
         k_reset, _, _, k_loop = (jax.random.fold_in(keys[e], i) for i in range(4))
-        state = reset(k_reset)
+        state = reset(k_reset) if init is None else reset(k_reset, init[e])
         hist = jax.tree.map(lambda o: jnp.repeat(o[None], policy.obs_horizon, 0), state.obs)
         chunk, i = None, 0
         for t in range(steps):
@@ -66,14 +85,6 @@ def test_fused_rollout_equals_a_step_by_step_python_loop():
             np.testing.assert_allclose(np.asarray(action), fused["action"][e, t], rtol=1e-4, atol=1e-3)
             np.testing.assert_allclose(np.asarray(env.state_vector(state.data)), fused["state"][e, t],
                                        rtol=1e-4, atol=1e-3)
-    # A finished episode stops changing: the rollout's per-episode select keeps a done state.
-    s0 = reset(keys[0])
-    pair = jax.tree.map(lambda x: jnp.stack([x, x]), s0)
-    pair = pair.replace(done=jnp.array([1.0, 0.0]))
-    new = jax.tree.map(lambda x: jnp.stack([x, x]), step(s0, jnp.array([400.0, 400.0])))
-    frozen = rollout._where(pair.done < 0.5, new, pair)
-    np.testing.assert_array_equal(np.asarray(frozen.data.qpos[0]), np.asarray(s0.data.qpos))
-    assert not np.array_equal(np.asarray(frozen.data.qpos[1]), np.asarray(s0.data.qpos))
 
 
 SHARDED_ROLLOUT = r"""
