@@ -39,7 +39,8 @@ def default_config() -> ml_collections.ConfigDict:
     c.dec_layers = 7
     c.cvae_layers = 4
     c.latent_dim = 32
-    c.dropout = 0.1
+    c.dropout = 0.1  # residual branches and feed-forward layers, as ACT
+    c.attention_dropout = 0.1  # attention weights, as ACT (torch's MultiheadAttention dropout)
     c.kl_weight = 10.0
     c.dtype = "float32"
     c.norm_mode = "meanstd"
@@ -65,13 +66,14 @@ class _Net(nn.Module):
     dtype: jnp.dtype
     num_sizes: int = 0
     chunk_head: tuple = (256,)
+    attention_dropout: float = 0.0
 
     def setup(self):
         d, dt = self.d, self.dtype
         self.cls = self.param("cls", nn.initializers.normal(0.02), (1, d))
         self.cvae_state = nn.Dense(d, dtype=dt)
         self.cvae_action = nn.Dense(d, dtype=dt)
-        self.cvae_encoder = tf.Encoder(d, self.heads, self.ff, self.dropout, dt, layers=self.cvae_layers)
+        self.cvae_encoder = tf.Encoder(d, self.heads, self.ff, self.dropout, dt, self.attention_dropout, layers=self.cvae_layers)
         # PyTorch's default Linear init (uniform, variance 1/(3 fan_in)), as ACT's reference has:
         # with lecun-normal the initial posterior sits ~16 nats from the prior and the
         # kl_weight-10 term swamps the L1 term for the first thousands of steps.
@@ -81,8 +83,8 @@ class _Net(nn.Module):
         self.extra_pos = self.param("extra_pos", nn.initializers.normal(0.02), (2, d))
         self.backbone = ResNet18(dt)
         self.feat_proj = nn.Conv(d, (1, 1), dtype=dt)
-        self.encoder = tf.Encoder(d, self.heads, self.ff, self.dropout, dt, layers=self.enc_layers)
-        self.decoder = tf.Decoder(d, self.heads, self.ff, self.dropout, dt, layers=self.dec_layers)
+        self.encoder = tf.Encoder(d, self.heads, self.ff, self.dropout, dt, self.attention_dropout, layers=self.enc_layers)
+        self.decoder = tf.Decoder(d, self.heads, self.ff, self.dropout, dt, self.attention_dropout, layers=self.dec_layers)
         self.queries = self.param("queries", nn.initializers.normal(0.02), (self.chunk, d))
         self.head = nn.Dense(self.action_size)
         if self.num_sizes:
@@ -128,7 +130,8 @@ class ACTPolicy(Policy):
         self.sizes = chunking.check_sizes(config.chunk_sizes, self.chunk_size) if config.chunk_sizes else ()
         self.net = _Net(self.action_size, config.horizon, config.d_model, config.heads, config.ff_dim,
                         config.enc_layers, config.dec_layers, config.cvae_layers, config.latent_dim,
-                        config.dropout, dtype_of(config.dtype), len(self.sizes), tuple(config.chunk_head))
+                        config.dropout, dtype_of(config.dtype), len(self.sizes), tuple(config.chunk_head),
+                        config.attention_dropout)
 
     def _inputs(self, obs):
         images, state = split_obs(self.normalizer, obs)

@@ -30,6 +30,15 @@ def get_config(arg: str = "transfer_cube"):
     t.ckpt_every = 2000
     t.log_every = 200
     t.steps_per_call = 20
+    # No dropout (ACT: 0.1). With state observations the decoder's memory is 2 tokens [z, state]
+    # and the state reaches the action queries through one cross-attention output; trained with
+    # dropout there, the network's deterministic (evaluation) output was far from its training
+    # output on its own training demos (normalised L1 0.44 against 0.25 for single dropout
+    # passes at a demo's first step; most of the gap from the first decoder layer's
+    # cross-attention residual), and the paper-size policy succeeded 0/1000 on transfer cube,
+    # also from its training resets (RESULTS.md, "ACT on transfer cube and insertion").
+    c.policy.dropout = 0.0
+    c.policy.attention_dropout = 0.0
     c.eval.weights = "params"
     c.eval.decoder = "temporal_ensemble"  # how ACT's paper evaluates (its 80-90% on transfer cube)
     c.eval.episodes = 100

@@ -45,20 +45,26 @@ class _FF(nn.Module):
 
 class _Sizes(nn.Module):
     """The sizes every layer and stack here shares (all required, so that a stack's `layers`
-    can follow them)."""
+    can follow them). `dropout` acts on the residual branches and the feed-forward hidden layer,
+    `attention_dropout` on the attention weights."""
 
     dim: int
     heads: int
     ff_dim: int
     dropout: float
     dtype: jnp.dtype
+    attention_dropout: float
 
     def _sizes(self) -> dict:
-        return dict(dim=self.dim, heads=self.heads, ff_dim=self.ff_dim, dropout=self.dropout, dtype=self.dtype)
+        return dict(dim=self.dim, heads=self.heads, ff_dim=self.ff_dim, dropout=self.dropout, dtype=self.dtype,
+                    attention_dropout=self.attention_dropout)
 
     def _attention(self, train: bool) -> nn.Module:
-        return nn.MultiHeadDotProductAttention(self.heads, dtype=self.dtype, dropout_rate=self.dropout,
-                                               deterministic=not train)
+        # Masks drawn per example and head, as torch's nn.MultiheadAttention (ACT's code) draws
+        # them; flax's default (broadcast_dropout=True) shares one [query, key] mask across the
+        # batch and the heads.
+        return nn.MultiHeadDotProductAttention(self.heads, dtype=self.dtype, dropout_rate=self.attention_dropout,
+                                               deterministic=not train, broadcast_dropout=False)
 
     def _residual(self, x, y, drop: nn.Dropout):
         """Post-norm residual: LayerNorm(x + drop(y)). One Dropout per layer, called for each of

@@ -32,5 +32,6 @@ class ViT(nn.Module):
         cls = self.param("cls", nn.initializers.normal(0.02), (1, 1, self.dim))
         x = jnp.concatenate([jnp.broadcast_to(cls, (b, 1, self.dim)).astype(x.dtype), x], axis=1)
         pos = self.param("pos", nn.initializers.normal(0.02), (x.shape[1], self.dim)).astype(self.dtype)
-        x = tf.Encoder(self.dim, self.heads, self.ff_dim, self.dropout, self.dtype, layers=self.layers)(x, pos, train)
+        x = tf.Encoder(self.dim, self.heads, self.ff_dim, self.dropout, self.dtype,
+                       attention_dropout=self.dropout, layers=self.layers)(x, pos, train)
         return x[:, 0]
