@@ -15,6 +15,23 @@ from aloha_jax import decoding, rollout
 from aloha_jax.data.demos import episode_seeds
 
 
+def train_seed_overlap(dataset_dir: str, seeds, episodes: int) -> int | None:
+    """How many of the evaluation episodes (episode-seed sets `seeds`, `episodes` each) share an
+    episode seed, and so the initial state, with an episode of the training demos in
+    `dataset_dir` (`generate_demos --seed S` and an evaluation at seed S start from the same
+    states). None when the dataset cannot be read here (e.g. a shipped policy without its demos)."""
+    import os
+
+    path = os.path.join(dataset_dir or "", "demos.npz")
+    if not dataset_dir or not os.path.exists(path):
+        return None
+    with np.load(path, allow_pickle=False) as d:
+        if "episode_seed" not in d.files:
+            return None
+        train = set(d["episode_seed"].tolist())
+    return int(sum(len(train.intersection(episode_seeds(s, episodes).tolist())) for s in seeds))
+
+
 def episode_keys(seed: int, episodes: int) -> jax.Array:
     """[episodes, 2] keys; episode i's key depends only on (seed, i)."""
     return jax.vmap(jax.random.PRNGKey)(jnp.asarray(episode_seeds(seed, episodes)))

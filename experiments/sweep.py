@@ -25,7 +25,9 @@ flags.DEFINE_list("decoders", ["open_loop", "closed_loop", "ema", "temporal_ense
 flags.DEFINE_list("noise", ["0", "1.0", "1.5"], "action-noise levels (envs.noise.ActionNoise)")
 flags.DEFINE_integer("episodes", 100, "episodes per cell and seed")
 flags.DEFINE_integer("seeds", 1, "episode-seed sets per cell")
-flags.DEFINE_integer("seed", 0, "first episode seed")
+flags.DEFINE_integer("seed", -1, "first episode seed (-1: the policy run's eval.seed, whose episodes are "
+                     "disjoint from the demos of generate_demos --seed 0; the same seed as the demos' starts from "
+                     "their initial states)")
 flags.DEFINE_integer("batch_size", 1000, "episodes per jitted rollout")
 flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_length)")
 flags.DEFINE_integer("bid_samples", 15, "BID: candidates from each policy")
@@ -76,8 +78,14 @@ def main(argv):
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    seed = config.eval.seed if FLAGS.seed < 0 else FLAGS.seed
+    overlap = evaluate.train_seed_overlap(config.get("dataset", ""), range(seed, seed + FLAGS.seeds), FLAGS.episodes)
     print(f"# sweep {config.env}: policy {FLAGS.policy} (step {step}), weak {weak_dir} (step {weak_step}), "
-          f"{FLAGS.episodes} episodes x {FLAGS.seeds} seeds per cell")
+          f"{FLAGS.episodes} episodes x {FLAGS.seeds} seeds per cell from seed {seed}")
+    if overlap:
+        print(f"# warning: {overlap} of the {FLAGS.episodes * FLAGS.seeds} episodes per cell start from the initial "
+              f"states of training demos in {config.dataset} (same episode seeds); pick another --seed for "
+              "unseen states")
     from envs.noise import InitPerturbation, ObsNoise
 
     perturb = {}
@@ -88,7 +96,8 @@ def main(argv):
     flag_values = {f: getattr(FLAGS, f) for f in ("env", "policy", "weak_policy", "weak_step", "decoders", "noise",
                                                    "episodes", "seeds", "seed", "batch_size", "max_steps", "bid_samples",
                                                    "inference_steps", "init_shift", "init_yaw_deg", "obs_noise")}
-    sweep_config = dict(flag_values, env=config.env, policy_step=int(step), weak_step=int(weak_step),
+    sweep_config = dict(flag_values, seed=seed, train_seed_overlap=overlap, env=config.env, policy_step=int(step),
+                        weak_step=int(weak_step),
                         policy_config=config.to_dict(), command=" ".join(sys.argv))
 
     def save(cells, complete: bool):
@@ -110,7 +119,7 @@ def main(argv):
                       {"config": sweep_config, "git_commit": io.git_commit(), "complete": complete, "cells": cells})
 
     try:
-        cells = evaluate.sweep(env, policy, params, decoders, noise, FLAGS.episodes, FLAGS.seeds, FLAGS.seed,
+        cells = evaluate.sweep(env, policy, params, decoders, noise, FLAGS.episodes, FLAGS.seeds, seed,
                                FLAGS.batch_size, FLAGS.max_steps, weak_policy=weak, weak_params=weak_params,
                                on_cell=lambda cs: save(cs, False), **perturb)
     except ValueError as e:

@@ -102,3 +102,20 @@ def test_wrong_action_rank_is_rejected(tmp_path, pusht_demo_dir):
     io.write_npz(str(d / "demos.npz"), arrays)
     with pytest.raises(ValueError, match=r"'action' must be \[steps, action_size\]"):
         dataset.load(str(d), 1, 4)
+
+
+def test_train_seed_overlap_counts_evaluation_episodes_that_start_from_training_states(tmp_path):
+    """generate_demos --seed S and an evaluation at seed S start from the same states: the demo's
+    reset key split(PRNGKey(s))[0] is the rollout's fold_in(PRNGKey(s), 0). The sweep warns with
+    this count; its default seed (the run's eval.seed) gives none."""
+    from aloha_jax.data.demos import episode_seeds
+    from aloha_jax.evaluate import train_seed_overlap
+
+    s = int(episode_seeds(0, 1)[0])
+    k = jax.random.PRNGKey(s)
+    np.testing.assert_array_equal(jax.random.split(k)[0], jax.random.fold_in(k, 0))
+    np.savez(tmp_path / "demos.npz", episode_seed=episode_seeds(0, 5))
+    assert train_seed_overlap(str(tmp_path), range(0, 1), 10) == 5
+    assert train_seed_overlap(str(tmp_path), range(0, 2), 3) == 3
+    assert train_seed_overlap(str(tmp_path), range(100_000, 100_003), 1000) == 0
+    assert train_seed_overlap(str(tmp_path / "missing"), range(0, 1), 10) is None

@@ -18,7 +18,7 @@ TINY = {
     "diffusion": dict(down_dims=(16, 32), step_embed_dim=16, groups=4, horizon=8, action_horizon=4,
                       sampler="ddim", num_inference_steps=4),
     "act": dict(d_model=32, heads=2, ff_dim=64, enc_layers=1, dec_layers=1, cvae_layers=1, latent_dim=4,
-                horizon=6, action_horizon=6, dropout=0.0),
+                horizon=6, action_horizon=6, dropout=0.0, attention_dropout=0.0),
 }
 
 
@@ -82,6 +82,24 @@ def test_chunk_shapes_and_sampling(name):
         policy.loss(params, dict(batch, action=batch["action"][:, :-1]), jax.random.PRNGKey(1))
     with pytest.raises(ValueError, match="obs_history"):
         policy.sample_chunk(params, jax.tree.map(lambda x: jnp.concatenate([x, x, x]), hist), jax.random.PRNGKey(0), 1)
+
+
+def test_act_dropout_switches_act_where_they_say():
+    """`dropout` (residual / feed-forward) and `attention_dropout` (attention weights) each make
+    the training-mode forward differ from the evaluation one; with both 0 the two agree, which is
+    what the ALOHA state configs train with (RESULTS.md: the deterministic network otherwise
+    missed its own training demos)."""
+    obs, action, ends = synthetic()
+    for over, differs in [(dict(), False), (dict(dropout=0.3), True), (dict(attention_dropout=0.3), True)]:
+        policy, data = make("act", obs, action, ends, **over)
+        batch = data.gather(jnp.arange(4))
+        params = policy.init(jax.random.PRNGKey(0), batch)
+        images, state = policy._inputs(batch["obs"])
+        z = jnp.zeros((4, policy.config.latent_dim))
+        det = policy.net.apply(params, z, images, state, False)[0]
+        sto = policy.net.apply(params, z, images, state, True, rngs={"dropout": jax.random.PRNGKey(1)})[0]
+        assert bool(jnp.any(jnp.abs(det - sto) > 1e-6)) == differs, over
+    assert policies.default_config("act").attention_dropout == 0.1  # ACT's recipe stays the default
 
 
 @pytest.mark.parametrize("name", ["diffusion", "act"])
