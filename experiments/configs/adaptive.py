@@ -33,6 +33,8 @@ def get_config(arg: str = "transport_place"):
     p.chunk_sizes = chunk_labels.DEFAULT_SIZES
     if "act" in opts:  # ACT's defaults, a chunk long enough for the fixed-chunk baselines (10/30/50)
         p.horizon = p.action_horizon = 50
+        if "image" not in opts:  # state observations: no dropout, as act_aloha.py (its comment says why)
+            p.dropout = p.attention_dropout = 0.0
     c.chunk_labels = chunk_labels.default_config(env)
     c.chunk_labels.sizes = p.chunk_sizes
     t = c.train
