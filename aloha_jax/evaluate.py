@@ -176,6 +176,9 @@ def evaluate_run(workdir, episodes=0, batch_size=0, seed=-1, decoder="", weights
     summary.update(checkpoint_step=int(step), decoder=dec_name, weights=weights or cfg.weights)
     if init_from:
         summary["init_from"] = init_from
+    else:  # episodes that start from a training demo's state (same episode seed), None if unknown
+        summary["train_seed_overlap"] = train_seed_overlap(config.get("dataset", ""),
+                                                           [cfg.seed if seed < 0 else seed], episodes)
     io.write_json(os.path.join(workdir, "eval_init_from.json" if init_from else "eval.json"),
                   {"config": config.to_dict(), "git_commit": io.git_commit(), "summary": summary})
     return summary
@@ -187,4 +190,6 @@ def format_summary(env_name: str, s: dict) -> str:
                     for k, v in s.items() if k.startswith("mean_max_") and not k.endswith("_ci95"))
     return (f"{env_name} [{s['decoder']}, step {s['checkpoint_step']}]: success {s['successes']}/{s['episodes']}"
             f" = {s['success_rate']:.3f} (95% CI {lo:.3f}-{hi:.3f}){extra}; NaN episodes {s['nan_episodes']};"
-            f" {s['episodes_per_s']:.1f} episodes/s")
+            f" {s['episodes_per_s']:.1f} episodes/s"
+            + (f"; warning: {s['train_seed_overlap']} episodes start from training demos' initial states"
+               if s.get("train_seed_overlap") else ""))

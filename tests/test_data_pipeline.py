@@ -119,3 +119,16 @@ def test_train_seed_overlap_counts_evaluation_episodes_that_start_from_training_
     assert train_seed_overlap(str(tmp_path), range(0, 2), 3) == 3
     assert train_seed_overlap(str(tmp_path), range(100_000, 100_003), 1000) == 0
     assert train_seed_overlap(str(tmp_path / "missing"), range(0, 1), 10) is None
+
+
+def test_init_from_reads_a_datasets_initial_states_or_says_what_is_wrong(pusht_demo_dir, tmp_path):
+    """evaluate --init_from: the first N stored initial states, one-line errors otherwise."""
+    from aloha_jax.evaluate import dataset_initial_states
+
+    env = envs.load("pusht")
+    stored = np.load(f"{pusht_demo_dir}/demos.npz")["initial_state"]
+    np.testing.assert_array_equal(dataset_initial_states(pusht_demo_dir, env, 2), stored[:2])
+    with pytest.raises(ValueError, match="holds .* episodes' initial states, asked for 100"):
+        dataset_initial_states(pusht_demo_dir, env, 100)
+    with pytest.raises(ValueError, match="no dataset at"):
+        dataset_initial_states(str(tmp_path), env, 1)

@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -48,7 +49,7 @@ def test_train_script_writes_a_run_and_evaluates_it(trained_run):
     assert steps == [10, 20]
 
 
-def test_evaluate_script_reports_the_run(trained_run, tmp_path):
+def test_evaluate_script_reports_the_run(trained_run, tmp_path, pusht_demo_dir):
     run, _ = trained_run
     res = _run("experiments.evaluate", f"--workdir={run}", "--episodes=4", "--batch_size=4", "--seed=3",
                "--weights=params")
@@ -56,6 +57,13 @@ def test_evaluate_script_reports_the_run(trained_run, tmp_path):
     ev = json.load(open(os.path.join(run, "eval.json")))["summary"]
     assert ev["episodes"] == 4 and ev["weights"] == "params" and ev["checkpoint_step"] == 20
     assert "pusht [open_loop, step 20]: success" in res.stdout and "mean_max_coverage" in res.stdout
+    # --seed=3 is the fixture demos' seed: the episodes whose seeds a kept demo has start from its state
+    from aloha_jax.data.demos import episode_seeds
+
+    kept = set(np.load(os.path.join(pusht_demo_dir, "demos.npz"))["episode_seed"].tolist())
+    overlap = len(kept.intersection(episode_seeds(3, 4).tolist()))
+    assert overlap > 0 and ev["train_seed_overlap"] == overlap
+    assert f"warning: {overlap} episodes start from training demos' initial states" in res.stdout
 
 
 def test_train_script_errors_are_one_line(tmp_path, pusht_demo_dir):
