@@ -169,16 +169,15 @@ def evaluate_run(workdir, episodes=0, batch_size=0, seed=-1, decoder="", weights
     config, env, policy, params, step = runs.load(workdir, weights or cfg.weights, None if step < 0 else step)
     dec_name = decoder or cfg.decoder
     dec = decoding.make(dec_name, policy)
-    episodes = episodes or cfg.episodes
+    episodes, seed = episodes or cfg.episodes, cfg.seed if seed < 0 else seed
     init = dataset_initial_states(init_from, env, episodes) if init_from else None
-    summary = evaluate(env, policy, params, dec, episodes, batch_size or cfg.batch_size,
-                       cfg.seed if seed < 0 else seed, cfg.max_steps, init=init)
+    summary = evaluate(env, policy, params, dec, episodes, batch_size or cfg.batch_size, seed, cfg.max_steps,
+                       init=init)
     summary.update(checkpoint_step=int(step), decoder=dec_name, weights=weights or cfg.weights)
     if init_from:
         summary["init_from"] = init_from
     else:  # episodes that start from a training demo's state (same episode seed), None if unknown
-        summary["train_seed_overlap"] = train_seed_overlap(config.get("dataset", ""),
-                                                           [cfg.seed if seed < 0 else seed], episodes)
+        summary["train_seed_overlap"] = train_seed_overlap(config.get("dataset", ""), [seed], episodes)
     io.write_json(os.path.join(workdir, "eval_init_from.json" if init_from else "eval.json"),
                   {"config": config.to_dict(), "git_commit": io.git_commit(), "summary": summary})
     return summary
