@@ -19,6 +19,8 @@ OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 # staging folder as their OUT.
 if [ "${PACK:-0}" = 1 ]; then
   REAL_OUT=$OUT; OUT=/tmp/stage_${JOB:-job}; mkdir -p "$OUT"; export PACK=0
+  # files too large for the archive's 16 MiB (train_pusht.sh's export parts) go straight back
+  export BIG_OUT=$REAL_OUT
   trap 'tar czf "$REAL_OUT/${JOB:-job}.tgz" -C "$OUT" . ; cp "$OUT/${JOB:-job}.log" "$REAL_OUT/"' EXIT
 fi
 LOG="$OUT/${JOB:-job}.log"

@@ -14,6 +14,7 @@ stage 60 export python -m experiments.export --workdir=$W/dp --out=$W/dp_final
 stage 60 export_weak python -m experiments.export --workdir=$W/dp --step=$WEAK_STEP --out=$W/dp_weak
 stage 90 eval_weak python -m experiments.evaluate --workdir=$W/dp_weak --episodes=1000 --batch_size=1000
 cp $W/dp/metrics.jsonl $W/dp/eval.json $OUT/ 2>/dev/null
-(cd $W && tar cf - dp_final dp_weak | split -b 15M - $OUT/dp_export.tar.part)
-ls -la $OUT | tee -a "$LOG"
+# the parts go beside a packing job's archive (common.sh: BIG_OUT), not into it
+(cd $W && tar cf - dp_final dp_weak | split -b 15M - ${BIG_OUT:-$OUT}/dp_export.tar.part)
+ls -la $OUT ${BIG_OUT:-} | tee -a "$LOG"
 echo "### done t=$(( $(date +%s) - T0 ))s" | tee -a "$LOG"
