@@ -99,21 +99,23 @@ def evaluate(env, policy, params, decoder, episodes: int, batch_size: int, seed:
 
 def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seeds: int, seed: int = 0,
           batch_size: int = 1000, max_steps: int = 0, weak_policy=None, weak_params=None, devices=None,
-          log=print, on_cell=None, **perturb) -> list[dict]:
+          log=print, on_cell=None, noise_model: str = "chunk", **perturb) -> list[dict]:
     """Every decoder x noise level, `episodes` per seed for `seeds` seeds (episode seeds of seed
     `seed + s`, so the same episodes meet every decoder). decoders: {name: Decoder}. Action noise:
-    `envs.noise.ActionNoise` with the level traced, one compile per decoder; `perturb`: the
+    `noise_model` ('chunk': envs.noise.ChunkNoise, the BID reference's; 'step': ActionNoise) with
+    the level traced, one compile per decoder; `perturb`: the
     robustness settings of `rollout.make_rollout` (init_perturbation, obs_noise), for every cell;
     `on_cell(cells)` is called after each finished cell (e.g. to save partial results).
     -> cells [{"decoder", "noise", "episodes", "success_rate", "success_ci95", "mean_max_reward",
     "seed_success_rates", ..., "wall_s"}]."""
-    from envs.noise import ActionNoise
+    from envs.noise import make_action_noise
 
+    noise = make_action_noise(noise_model)
     cells = []
     keys = [episode_keys(seed + s, episodes) for s in range(seeds)]
     for name, dec in decoders.items():
         bid = isinstance(dec, decoding.BID)  # the one decoder that samples the weak policy too
-        ev = Evaluator(env, policy, dec, max_steps, ActionNoise(), weak_policy if bid else None,
+        ev = Evaluator(env, policy, dec, max_steps, noise, weak_policy if bid else None,
                        devices, min(batch_size, episodes), **perturb)
         for level in noise_levels:
             results, wall = [], 0.0

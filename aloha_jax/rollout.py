@@ -40,8 +40,9 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
     instead of the task's randomisation.
 
     env: an `envs` task (unbatched contract); policy: `aloha_jax.policies` Policy; decoder: an
-    `aloha_jax.decoding` Decoder; noise: optional `envs.noise.ActionNoise` (its level is the
-    traced `noise_level` argument, so one compiled rollout serves a whole noise sweep);
+    `aloha_jax.decoding` Decoder; noise: optional `envs.noise.ChunkNoise` / `ActionNoise` (its
+    level is the traced `noise_level` argument, so one compiled rollout serves a whole noise
+    sweep; ChunkNoise reads the decoder's `chunk_view`);
     init_perturbation: optional `envs.noise.InitPerturbation` (objects moved after the task's own
     randomisation); obs_noise: optional `envs.noise.ObsNoise` on what the policy sees.
     """
@@ -66,7 +67,7 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
 
         hist = jax.tree.map(lambda o: jnp.repeat(o[:, None], to, axis=1), observe(state.obs, -1))
         dec = jax.vmap(lambda _: decoder.init(a_size, policy.chunk_size))(jnp.arange(e))
-        ns = jax.vmap(lambda k: noise.init(k, a_size))(k_noise) if noise is not None else None
+        ns = jax.vmap(lambda k: noise.init(k, a_size, policy.chunk_size))(k_noise) if noise is not None else None
         zero = jnp.zeros((e,), jnp.float32)
         acc = {
             "success": zero, "max_reward": jnp.full((e,), -jnp.inf), "nan": zero,
@@ -91,10 +92,12 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
             # (for fixed-rate decoders all episodes agree, so this is a plain branch on t).
             need = jax.vmap(lambda d: decoder.needs_plan(d, t))(dec)
             dec = jax.lax.cond(jnp.any(need), lambda d: _where(need, plan(d), d), lambda d: d, dec)
+            view = jax.vmap(decoder.chunk_view)(dec) if getattr(noise, "uses_chunk", False) else None
             action, dec = jax.vmap(decoder.act)(dec)
             executed = action
             if noise is not None:
-                executed, ns = jax.vmap(lambda s, a, r: noise.apply(s, a, noise_level, r))(ns, action, need)
+                executed, ns = jax.vmap(lambda s, a, r, v: noise.apply(s, a, noise_level, r, plan=v))(
+                    ns, action, need, view)
             new = jax.vmap(env.step)(state, executed)
             live = state.done < 0.5  # finished episodes keep their final state
             state = _where(live, new, state)

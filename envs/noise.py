@@ -14,6 +14,21 @@ untouched, so one compiled rollout serves every level.
     ns = noise.init(rng, action_size)
     executed, ns = noise.apply(ns, action, replanned=did_the_decoder_just_plan)
 
+ChunkNoise (the BID reference code's `NoiseGenerator`, the default of `experiments.sweep`): on
+each replan the perturbation is recomputed from the *planned chunk*: per dimension a factor
+U[0.5, 1.5] with a random sign times the chunk's own step-to-step differences, blended with the
+previous plan's per-position noise (`correlation` 0.9: 0.9 old + 0.1 new, so that the noise is
+correlated across replans and, its signs being redrawn each plan, much weaker than one draw),
+summed along the chunk and scaled by the level; the action executed from chunk position i gets
+the sum up to i. It reads the chunk through `Decoder.chunk_view`. ActionNoise above is the
+issue-spec model (differences of the executed actions, no correlation): at level 1.0 it fails
+every Push-T episode of a Diffusion Policy that the reference's model leaves near its noiseless
+success, so the sweep's comparison with the reference uses ChunkNoise.
+
+    noise = ChunkNoise()
+    ns = noise.init(rng, action_size, chunk_size)
+    executed, ns = noise.apply(ns, action, level, replanned, plan=decoder.chunk_view(dec_state))
+
 BlockDrift (BID's "dynamic" setting): after every env step the pushed object is displaced by
 (p, p) px: `state = BlockDrift(p).apply(env, state)`.
 """
@@ -51,7 +66,10 @@ class ActionNoise:
     low: float | None = None  # optional clip of the executed action (e.g. 0 and 512 for Push-T)
     high: float | None = None
 
-    def init(self, rng: jax.Array, action_size: int) -> ActionNoiseState:
+    uses_chunk = False  # apply() needs no plan view (see ChunkNoise)
+
+    def init(self, rng: jax.Array, action_size: int, chunk_size: int | None = None) -> ActionNoiseState:
+        del chunk_size
         rng, k = jax.random.split(rng)
         return ActionNoiseState(
             rng=rng,
@@ -63,12 +81,13 @@ class ActionNoise:
         )
 
     def apply(self, ns: ActionNoiseState, action: jax.Array, level: jax.Array | float | None = None,
-              replanned: jax.Array | bool = True):
+              replanned: jax.Array | bool = True, plan=None):
         """action: [action_size] commanded -> (executed [action_size], new state).
 
         `level` (traced) overrides `self.level`, so one jitted rollout can sweep noise levels.
         `replanned` (traced bool): the decoder drew a new chunk this step, so the accumulated
-        perturbation restarts (the default suits a decoder that replans every step).
+        perturbation restarts (the default suits a decoder that replans every step). `plan` is
+        ignored (the interface of ChunkNoise).
         """
         level = self.level if level is None else level
         rng, k = jax.random.split(ns.rng)
@@ -82,6 +101,61 @@ class ActionNoise:
         new = ActionNoiseState(rng=rng, factor=factor, offset=offset, prev_action=action,
                                step=ns.step + 1, started=jnp.ones((), bool))
         return executed, new
+
+
+@struct.dataclass
+class ChunkNoiseState:
+    rng: jax.Array
+    step_noise: jax.Array  # [chunk_size - 1, action_size], per chunk position, before the level scale
+    started: jax.Array  # scalar bool: step_noise holds an earlier plan's noise
+
+
+@dataclasses.dataclass(frozen=True)
+class ChunkNoise:
+    """The BID reference's action noise (see the module docstring): recomputed from each planned
+    chunk, correlated across replans. State per episode: [chunk_size - 1, action_size]."""
+
+    level: float = 0.0
+    correlation: float = 0.9
+    uses_chunk = True  # the rollout passes `plan=decoder.chunk_view(dec_state)` to apply()
+
+    def init(self, rng: jax.Array, action_size: int, chunk_size: int | None = None) -> ChunkNoiseState:
+        if chunk_size is None or chunk_size < 2:
+            raise ValueError(f"ChunkNoise needs the policy's chunk size (>= 2), got {chunk_size}")
+        return ChunkNoiseState(rng=rng, step_noise=jnp.zeros((chunk_size - 1, action_size)),
+                               started=jnp.zeros((), bool))
+
+    def apply(self, ns: ChunkNoiseState, action: jax.Array, level: jax.Array | float | None = None,
+              replanned: jax.Array | bool = True, plan=None):
+        """action [A] commanded; plan = (chunk [H, A], index): the chunk the action comes from and
+        its position in it (`Decoder.chunk_view` before `act`) -> (executed [A], new state).
+        On a replan the per-position noise becomes factor * diff(chunk) [H - 1, A] (the first
+        plan) or correlation * old + (1 - correlation) * that; the executed action gets
+        level * cumsum(noise)[index] (positions past H - 2 reuse the last)."""
+        if plan is None:
+            raise ValueError("ChunkNoise.apply needs plan=(chunk, index) from the decoder's chunk_view")
+        chunk, index = plan
+        level = self.level if level is None else level
+        rng, k = jax.random.split(ns.rng)
+        fresh = _draw_factor(k, action.shape[-1]) * (chunk[1:] - chunk[:-1])
+        blended = jnp.where(ns.started, self.correlation * ns.step_noise + (1.0 - self.correlation) * fresh, fresh)
+        step_noise = jnp.where(replanned, blended, ns.step_noise)
+        cum = jnp.cumsum(step_noise, axis=0)
+        executed = action + level * cum[jnp.minimum(index, cum.shape[0] - 1)]
+        new = ChunkNoiseState(rng=jnp.where(replanned, rng, ns.rng), step_noise=step_noise,
+                              started=ns.started | replanned)
+        return executed, new
+
+
+NOISE_MODELS = {"chunk": ChunkNoise, "step": ActionNoise}
+
+
+def make_action_noise(name: str):
+    """'chunk' (the BID reference's, ChunkNoise) or 'step' (ActionNoise) at level 0 (the
+    rollout passes the level); a one-line error names the valid models."""
+    if name not in NOISE_MODELS:
+        raise ValueError(f"unknown noise model {name!r}; valid: {sorted(NOISE_MODELS)}")
+    return NOISE_MODELS[name]()
 
 
 @dataclasses.dataclass(frozen=True)

@@ -22,7 +22,10 @@ flags.DEFINE_string("policy", None, "strong policy: a run folder written by expe
 flags.DEFINE_string("weak_policy", "", "BID's weak policy: a run folder (default: the strong run itself)")
 flags.DEFINE_integer("weak_step", -1, "checkpoint step of the weak run (-1: its latest; BID's 'early checkpoint')")
 flags.DEFINE_list("decoders", ["open_loop", "closed_loop", "ema", "temporal_ensemble", "bid"], "decoders to compare")
-flags.DEFINE_list("noise", ["0", "1.0", "1.5"], "action-noise levels (envs.noise.ActionNoise)")
+flags.DEFINE_list("noise", ["0", "1.0", "1.5"], "action-noise levels of --noise_model")
+flags.DEFINE_enum("noise_model", "chunk", ["chunk", "step"], "action noise: 'chunk' (envs.noise.ChunkNoise, the BID "
+                  "reference code's: from each planned chunk, correlated across replans) or 'step' (ActionNoise: "
+                  "differences of the executed actions, redrawn every 5 steps; much stronger)")
 flags.DEFINE_integer("episodes", 100, "episodes per cell and seed")
 flags.DEFINE_integer("seeds", 1, "episode-seed sets per cell")
 flags.DEFINE_integer("seed", -1, "first episode seed (-1: the policy run's eval.seed, whose episodes are "
@@ -93,7 +96,7 @@ def main(argv):
         perturb["init_perturbation"] = InitPerturbation(FLAGS.init_shift, FLAGS.init_yaw_deg)
     if FLAGS.obs_noise > 0:
         perturb["obs_noise"] = ObsNoise(FLAGS.obs_noise)
-    flag_values = {f: getattr(FLAGS, f) for f in ("env", "policy", "weak_policy", "weak_step", "decoders", "noise",
+    flag_values = {f: getattr(FLAGS, f) for f in ("env", "policy", "weak_policy", "weak_step", "decoders", "noise", "noise_model",
                                                    "episodes", "seeds", "seed", "batch_size", "max_steps", "bid_samples",
                                                    "inference_steps", "init_shift", "init_yaw_deg", "obs_noise")}
     sweep_config = dict(flag_values, seed=seed, train_seed_overlap=overlap, env=config.env, policy_step=int(step),
@@ -121,7 +124,7 @@ def main(argv):
     try:
         cells = evaluate.sweep(env, policy, params, decoders, noise, FLAGS.episodes, FLAGS.seeds, seed,
                                FLAGS.batch_size, FLAGS.max_steps, weak_policy=weak, weak_params=weak_params,
-                               on_cell=lambda cs: save(cs, False), **perturb)
+                               on_cell=lambda cs: save(cs, False), noise_model=FLAGS.noise_model, **perturb)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

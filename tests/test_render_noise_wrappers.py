@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from conftest import jitted
-from envs.noise import ActionNoise, BlockDrift
+from envs.noise import ActionNoise, BlockDrift, ChunkNoise, make_action_noise
 from envs.wrappers import AutoResetWrapper, EpisodeWrapper, VmapWrapper
 
 
@@ -64,6 +64,44 @@ def test_action_noise_level_zero_is_identity_and_formula_holds():
         expected[t] = steps[t] + (0 if replans[t] else expected[t - 1])
     np.testing.assert_allclose(np.array(out1), np.asarray(actions) + 1.5 * expected, rtol=1e-5, atol=1e-3)
     assert not np.allclose(expected[4], expected[3] + steps[4])  # it did restart at step 4
+
+
+def test_chunk_noise_matches_the_reference_noise_generator():
+    """ChunkNoise against the BID reference's NoiseGenerator.step: per plan, fresh = factor *
+    diff(chunk) with one factor per dimension, |factor| in [0.5, 1.5]; blended 0.9 old + 0.1 fresh
+    after the first plan; cumsum along the chunk; the action at chunk position i gets
+    level * cumsum[i]. Each plan's factor is recovered from its first action and must then
+    predict the plan's later actions."""
+    h, a, level = 6, 2, 1.5
+    noise = ChunkNoise()
+    ns = noise.init(jax.random.PRNGKey(3), a, h)
+    apply = jax.jit(noise.apply)
+    chunks = np.random.default_rng(0).uniform(0, 512, (3, h, a)).astype(np.float32)
+    # plan 0 at t=0, executed 3 steps (open loop @3), plan 1 for 3 steps, plan 2 for 1
+    schedule = [(0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2), (2, 0)]
+    prev, factors = None, []
+    for c, i in schedule:
+        view = (jnp.asarray(chunks[c]), jnp.int32(i))
+        action = jnp.asarray(chunks[c, i])
+        e0, _ = apply(ns, action, 0.0, i == 0, plan=view)
+        np.testing.assert_array_equal(np.asarray(e0), chunks[c, i])  # level 0: untouched
+        e, ns = apply(ns, action, level, i == 0, plan=view)
+        off = (np.asarray(e) - chunks[c, i]) / level
+        d = np.diff(chunks[c], axis=0)
+        if i == 0:
+            f = off / d[0] if prev is None else (off - 0.9 * prev[0]) / (0.1 * d[0])
+            factors.append(f)
+            prev = f * d if prev is None else 0.9 * prev + 0.1 * f * d
+        np.testing.assert_allclose(off, np.cumsum(prev, axis=0)[i], rtol=1e-3, atol=1e-2)
+    assert all(np.all((np.abs(f) >= 0.5 - 1e-3) & (np.abs(f) <= 1.5 + 1e-3)) for f in factors)
+    assert not np.allclose(factors[0], factors[1])  # redrawn on each plan
+    # positions past the last difference reuse it; no plan view is a clear error
+    e_last, _ = apply(ns, jnp.zeros(a), 1.0, False, plan=(jnp.asarray(chunks[2]), jnp.int32(h - 1)))
+    np.testing.assert_allclose(np.asarray(e_last), np.cumsum(prev, axis=0)[-1], rtol=1e-3, atol=1e-2)
+    with pytest.raises(ValueError, match="plan"):
+        noise.apply(ns, jnp.zeros(a), 1.0, True)
+    with pytest.raises(ValueError, match="valid: \\['chunk', 'step'\\]"):
+        make_action_noise("gauss")
 
 
 def test_block_drift_displaces_the_block(pusht):

@@ -31,6 +31,11 @@ class Decoder:
     def act(self, dec_state) -> tuple[jax.Array, Any]:
         raise NotImplementedError
 
+    def chunk_view(self, dec_state) -> tuple[jax.Array, jax.Array]:
+        """(chunk [chunk_size, A], index int32): the planned chunk the next `act` draws from and
+        the action's position in it (what envs.noise.ChunkNoise perturbs). Call before `act`."""
+        raise NotImplementedError(f"{type(self).__name__} has no chunk_view; the chunk noise model needs it")
+
     def step(self, dec_state, sample_fn: SampleFn, rng: jax.Array, t: jax.Array, weak_fn=None):
         """DESIGN.md's one-call form for a single episode at step t: plan if due, then act."""
         dec_state = jax.lax.cond(self.needs_plan(dec_state, t),
@@ -66,6 +71,9 @@ class ChunkDecoder(Decoder):
 
     def act(self, dec_state):
         return dec_state["chunk"][dec_state["i"]], dict(dec_state, i=dec_state["i"] + 1)
+
+    def chunk_view(self, dec_state):
+        return dec_state["chunk"], dec_state["i"]
 
 
 @dataclasses.dataclass(frozen=True)

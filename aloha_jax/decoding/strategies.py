@@ -53,6 +53,10 @@ class TemporalEnsemble(Decoder):
         action = jnp.sum(w[:, None] * preds, 0) / jnp.sum(w)
         return action, s
 
+    def chunk_view(self, s):
+        # the ensemble's newest chunk, planned this step: the action is (mostly) its first entry
+        return s["buf"][0], jnp.zeros((), jnp.int32)
+
 
 @dataclasses.dataclass(frozen=True)
 class EMA(ChunkDecoder):

@@ -7,7 +7,10 @@
 # Measured (H100, 2026-12-13): 50 ALOHA demos take ~70 s, ACT's update compiles for ~100 s when
 # two jobs compile at once; so one 600 s call gives ACT ~120 s of training plus its evaluation, and
 # the decoder sweeps need the next call on the warm machine (train_act.sh SWEEP=1 with TASKS="").
-# JOBS: which of act_cube, act_insertion, adaptive, adaptive_act (default these four), adaptive_pusht, dp_pusht, or the next
+# ACT_DEMOS: the ACT jobs' demo count (50); ADAPTIVE_ROBUST=0: the adaptive job leaves its robustness rows to
+# adaptive_robust.
+# JOBS: which of act_cube, act_insertion, adaptive, adaptive_act (default these four), adaptive_pusht, dp_pusht,
+# sweep_pusht, sweep_pusht_step, or the next
 # call's act_sweep, act_bid, adaptive_robust (ACT_SWEEP=0 leaves act_cube's sweep to act_sweep); LIMIT: seconds
 # for each job (570, so that the device call of 600 s ends with the logs written).
 JOB=${JOB:-bundle}; PACK=${PACK:-1}; . experiments/gpu/common.sh
@@ -20,9 +23,9 @@ run_job() {  # NAME ENV=VALUE... SCRIPT: one job in the background with its own 
 }
 for j in $JOBS; do
   case $j in
-    act_cube) run_job act_cube TASKS=transfer_cube SWEEP=${ACT_SWEEP:-1} THROUGHPUT=0 SECONDS_TRAIN=${ACT_SECONDS:-120} experiments/gpu/train_act.sh ;;
-    act_insertion) run_job act_insertion TASKS=insertion THROUGHPUT=0 SECONDS_TRAIN=${ACT_SECONDS:-120} experiments/gpu/train_act.sh ;;
-    adaptive) run_job adaptive ROBUST=1 SECONDS_TRAIN=${ADAPTIVE_SECONDS:-110} experiments/gpu/adaptive.sh ;;
+    act_cube) run_job act_cube DEMOS=${ACT_DEMOS:-50} TASKS=transfer_cube SWEEP=${ACT_SWEEP:-1} THROUGHPUT=0 SECONDS_TRAIN=${ACT_SECONDS:-120} experiments/gpu/train_act.sh ;;
+    act_insertion) run_job act_insertion DEMOS=${ACT_DEMOS:-50} TASKS=insertion THROUGHPUT=0 SECONDS_TRAIN=${ACT_SECONDS:-120} experiments/gpu/train_act.sh ;;
+    adaptive) run_job adaptive ROBUST=${ADAPTIVE_ROBUST:-1} SECONDS_TRAIN=${ADAPTIVE_SECONDS:-110} experiments/gpu/adaptive.sh ;;
     # the chunk-size head on ACT: waits for the adaptive job's demos instead of writing them too
     adaptive_act) run_job adaptive_act GEN=0 WAIT_DEMOS=1 CONFIG=transport_place,act SECONDS_TRAIN=${ADAPTIVE_SECONDS:-110} \
       PLOT=0 experiments/gpu/adaptive.sh ;;
@@ -30,11 +33,15 @@ for j in $JOBS; do
     adaptive_pusht) run_job adaptive_pusht TASK=pusht DEMOS=1000 SECONDS_TRAIN=${ADAPTIVE_SECONDS:-110} experiments/gpu/adaptive.sh ;;
     # Diffusion Policy on Push-T and its weak checkpoint, exported (the Push-T sweep's policies)
     dp_pusht) run_job dp_pusht SECONDS_TRAIN=${DP_SECONDS:-300} experiments/gpu/train_pusht.sh ;;
+    # the decoder x noise sweep of those two (this call's dp_pusht must have finished: the next call,
+    # or carried exports), with each action-noise model
+    sweep_pusht) run_job sweep_pusht NOISE_MODEL=chunk experiments/gpu/sweep_pusht.sh ;;
+    sweep_pusht_step) run_job sweep_pusht_step NOISE_MODEL=step experiments/gpu/sweep_pusht.sh ;;
     # follow-ups on the warm machine that ran the jobs above (their runs are still in $W):
     act_sweep) run_job act_sweep TASKS="" SWEEP=1 THROUGHPUT=0 experiments/gpu/train_act.sh ;;
     act_bid) run_job act_bid XLA_PYTHON_CLIENT_MEM_FRACTION=0.3 ENV_THR=0 EVAL_THR=0 TRAIN_THR=0 experiments/gpu/measure.sh ;;
     adaptive_robust) run_job adaptive_robust TRAIN=0 SWEEP=0 PLOT=0 ROBUST=1 experiments/gpu/adaptive.sh ;;
-    *) echo "unknown job '$j': valid are act_cube, act_insertion, adaptive, adaptive_act, adaptive_pusht, dp_pusht, act_sweep, act_bid, adaptive_robust" | tee -a "$LOG"; exit 2 ;;
+    *) echo "unknown job '$j': valid are act_cube, act_insertion, adaptive, adaptive_act, adaptive_pusht, dp_pusht, sweep_pusht, sweep_pusht_step, act_sweep, act_bid, adaptive_robust" | tee -a "$LOG"; exit 2 ;;
   esac
 done
 wait
