@@ -11,9 +11,10 @@
 JOB=${JOB:-train_act}; . experiments/gpu/common.sh
 W=${W:-workdir/gpu}; SECONDS_TRAIN=${SECONDS_TRAIN:-130}; PEAK=${PEAK:-790}
 for t in ${TASKS-transfer_cube insertion}; do  # TASKS="" trains nothing (a sweep of an earlier call's run)
-  # demos made on the calling machine and carried (workdir/gpu/demos_<task>) save the ~55 s
+  # demos made on the calling machine and carried (workdir/gpu/demos_<task>) save the ~55 s; 500 demos took
+  # 54 s with the card alone and over 120 s beside three other jobs (bundle.sh, 2026-12-16), hence 240
   [ -f $W/demos_$t/demos.npz ] && echo "### [demos_$t] carried: $(cat $W/demos_$t/summary.json)" | tee -a "$LOG" ||
-  stage 120 demos_$t python -m experiments.generate_demos --env=aloha_$t --num_episodes=${DEMOS:-50} --batch_size=$(( ${DEMOS:-50} < 500 ? ${DEMOS:-50} : 500 )) --seed=0 --obs_type=qpos_object --workdir=$W/demos_$t
+  stage ${DEMOS_LIMIT:-240} demos_$t python -m experiments.generate_demos --env=aloha_$t --num_episodes=${DEMOS:-50} --batch_size=$(( ${DEMOS:-50} < 500 ? ${DEMOS:-50} : 500 )) --seed=0 --obs_type=qpos_object --workdir=$W/demos_$t
   # + 300 s: the update's compile (~100 s with two such jobs on one H100 host, not counted in
   # max_seconds) and the 1000-episode evaluation (its compile + 400 steps)
   stage $((SECONDS_TRAIN + 300)) train_act_$t python -m experiments.train --config=experiments/configs/act_aloha.py:$t \
