@@ -74,10 +74,13 @@ TINY = {
                      state_hidden=(64,), action_head=(64,), chunk_head=(64,)),
     "act": dict(d_model=32, heads=2, ff_dim=64, enc_layers=1, dec_layers=1, cvae_layers=1, latent_dim=4,
                 horizon=10, action_horizon=10, dropout=0.0, chunk_sizes=(2, 4, 6, 8, 9, 10), chunk_head=(64,)),
+    # the head on the (multimodal) Diffusion Policy; its chunk is horizon - (obs_horizon - 1) = 11
+    "diffusion": dict(obs_horizon=2, horizon=12, action_horizon=8, down_dims=(16, 32), step_embed_dim=16,
+                      sampler="ddim", num_inference_steps=2, chunk_sizes=(2, 4, 6, 8, 9, 10), chunk_head=(64,)),
 }
 
 
-@pytest.mark.parametrize("name", ["adaptive", "act"])
+@pytest.mark.parametrize("name", ["adaptive", "act", "diffusion"])
 def test_chunk_head_learns_the_labels(name):
     policy, data = _labelled_data(name, **TINY[name])
     tc = train.default_config()

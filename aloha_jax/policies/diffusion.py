@@ -6,6 +6,11 @@ Training: DDPM with `num_train_steps` (100) steps and the squared-cosine schedul
 prediction, MSE. Sampling runs the reverse process in `lax.scan`, by DDPM (all steps) or DDIM
 (`num_inference_steps` of them); its initial noise and noise scale are arguments, so decoders can
 warm-start it or lower its variance.
+
+With `chunk_sizes` set, a chunk-size head (Wen et al. 2026's classifier over K) reads the same
+observation conditioning; its cross-entropy (weight `ce_weight`) joins the denoising loss, and
+`sample_chunk(..., return_chunk_size=True)` also returns K_t, so the adaptive gate can ride on a
+multimodal policy (the regression heads average Push-T's two pushing strategies).
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
-from aloha_jax.policies import schedule
+from aloha_jax.policies import chunking, schedule
 from aloha_jax.policies.base import Policy, dtype_of, split_obs
 from aloha_jax.policies.nets.resnet import ResNet18, SpatialSoftmax
 from aloha_jax.policies.nets.unet1d import ConditionalUnet1D
@@ -42,6 +47,9 @@ def default_config() -> ml_collections.ConfigDict:
     c.clip_sample = True
     c.dtype = "float32"
     c.norm_mode = "minmax"
+    c.chunk_sizes = ()  # e.g. (5, 10, ..., 30): adds the chunk-size head (needs horizon - obs_horizon + 1 >= max)
+    c.chunk_head = (256,)
+    c.ce_weight = 1.0
     return c
 
 
@@ -53,12 +61,16 @@ class _Net(nn.Module):
     groups: int
     keypoints: int
     dtype: jnp.dtype
+    num_sizes: int = 0
+    chunk_head: Sequence[int] = (256,)
 
     def setup(self):
         self.unet = ConditionalUnet1D(self.action_size, tuple(self.down_dims), self.step_embed_dim,
                                       self.kernel, self.groups, self.dtype)
         self.backbone = ResNet18(self.dtype)  # one per policy, shared by cameras and time steps
         self.softmax = SpatialSoftmax(self.keypoints)
+        if self.num_sizes:
+            self.size_head = chunking.ChunkSizeHead(self.num_sizes, tuple(self.chunk_head))
 
     def encode(self, images: dict, state):
         """images {key: [B, To, H, W, 3]}, state [B, To, D] or None -> cond [B, C]."""
@@ -75,8 +87,14 @@ class _Net(nn.Module):
     def denoise(self, x, t, cond):
         return self.unet(x, t, cond)
 
+    def size_logits(self, cond):
+        """cond [B, C] -> chunk-size logits [B, num_sizes]."""
+        return self.size_head(cond)
+
     def __call__(self, x, t, images, state):
-        return self.denoise(x, t, self.encode(images, state))
+        """-> (predicted noise [B, horizon, A], chunk-size logits [B, num_sizes] or None)."""
+        cond = self.encode(images, state)
+        return self.denoise(x, t, cond), (self.size_logits(cond) if self.num_sizes else None)
 
 
 class DiffusionPolicy(Policy):
@@ -86,8 +104,10 @@ class DiffusionPolicy(Policy):
             raise ValueError(f"unknown sampler {config.sampler!r}; valid: {list(SAMPLERS)}")
         if config.horizon % (2 ** (len(config.down_dims) - 1)):
             raise ValueError(f"horizon {config.horizon} must be divisible by 2**(len(down_dims)-1)")
+        self.sizes = chunking.check_sizes(config.chunk_sizes, self.chunk_size) if config.get("chunk_sizes") else ()
         self.net = _Net(self.action_size, tuple(config.down_dims), config.step_embed_dim, config.kernel,
-                        config.groups, config.keypoints, dtype_of(config.dtype))
+                        config.groups, config.keypoints, dtype_of(config.dtype), len(self.sizes),
+                        tuple(config.get("chunk_head", (256,))))
         self.ac = schedule.alphas_cumprod(config.num_train_steps)
 
     def init(self, rng, batch):
@@ -103,9 +123,14 @@ class DiffusionPolicy(Policy):
         k_noise, k_t = jax.random.split(rng)
         noise = jax.random.normal(k_noise, x0.shape)
         t = jax.random.randint(k_t, (x0.shape[0],), 0, self.config.num_train_steps)
-        pred = self.net.apply(params, schedule.add_noise(self.ac, x0, noise, t), t, images, state)
+        pred, logits = self.net.apply(params, schedule.add_noise(self.ac, x0, noise, t), t, images, state)
         mse = jnp.mean(jnp.square(pred.astype(jnp.float32) - noise))
-        return mse, {"loss": mse, "mse": mse}
+        if not self.sizes:
+            return mse, {"loss": mse, "mse": mse}
+        ce = chunking.chunk_ce(logits, batch["chunk_label"])
+        loss = mse + self.config.ce_weight * ce
+        acc = jnp.mean(jnp.argmax(logits, -1) == batch["chunk_label"])
+        return loss, {"loss": loss, "mse": mse, "ce": ce, "chunk_acc": acc}
 
     def timesteps(self):
         """The reverse-process steps, descending (DDIM: evenly spaced as diffusers' "leading")."""
@@ -126,14 +151,20 @@ class DiffusionPolicy(Policy):
         noise = noise_scale * jax.random.normal(rng, x.shape)
         return schedule.add_noise(self.ac, x[None], noise[None], self.timesteps()[:1])[0], noise
 
-    def sample_chunk(self, params, obs_history, rng, num_samples: int, init_noise=None, noise_scale=1.0):
+    def sample_chunk(self, params, obs_history, rng, num_samples: int, init_noise=None, noise_scale=1.0,
+                     return_chunk_size: bool = False):
         """obs_history leaves [obs_horizon, ...] -> actions [num_samples, chunk_size, A].
 
         init_noise: [num_samples, horizon, A] starting sample x_T in normalised action units
         (default: noise_scale * N(0, I)); noise_scale also scales the DDPM step noise.
+        return_chunk_size (policies with a chunk-size head): also K_t, int32 scalar.
         """
+        if return_chunk_size and not self.sizes:
+            raise ValueError("this Diffusion Policy has no chunk-size head (policy.chunk_sizes is empty)")
         images, state = split_obs(self.normalizer, self._add_batch(obs_history))
         cond = self.net.apply(params, images, state, method=_Net.encode)
+        k_t = (chunking.chosen_size(self.net.apply(params, cond, method=_Net.size_logits)[0], self.sizes)
+               if return_chunk_size else None)
         cond = jnp.broadcast_to(cond, (num_samples,) + cond.shape[1:])
         shape = (num_samples, self.horizon, self.action_size)
         k0, k_steps = jax.random.split(rng)
@@ -153,5 +184,5 @@ class DiffusionPolicy(Policy):
             return x, None
 
         x, _ = jax.lax.scan(body, x, (ts, jax.random.split(k_steps, len(ts))))
-        actions = self.normalizer.unnormalize("action", x)
-        return actions[:, self.obs_horizon - 1:]
+        actions = self.normalizer.unnormalize("action", x)[:, self.obs_horizon - 1:]
+        return (actions, k_t) if return_chunk_size else actions

@@ -9,7 +9,7 @@
 #   JOB=adaptive_robust TRAIN=0 SWEEP=0 PLOT=0 ROBUST=1 bash experiments/gpu/adaptive.sh
 #   JOB=adaptive_pusht TASK=pusht DEMOS=1000 bash experiments/gpu/adaptive.sh   (the Push-T rows)
 # TASK (transport_place or pusht), DEMOS (200), SECONDS_TRAIN (150), DECODERS, CONFIG (TASK; TASK,act
-# for the chunk-size head on ACT), KMAX (50); GEN=0 WAIT_DEMOS=1: use the demos another job is
+# for the chunk-size head on ACT, TASK,diffusion on a Diffusion Policy), KMAX (50), STEPS (30000); GEN=0 WAIT_DEMOS=1: use the demos another job is
 # writing (bundle.sh), waiting for their summary.json (written last).
 JOB=${JOB:-adaptive}; . experiments/gpu/common.sh
 W=${W:-workdir/gpu}; SECONDS_TRAIN=${SECONDS_TRAIN:-150}; TASK=${TASK:-transport_place}; CONFIG=${CONFIG:-$TASK}; KMAX=${KMAX:-50}
@@ -23,6 +23,12 @@ read -r ENV OBS <<< "$(python -c "from experiments.configs import adaptive; c = 
 [ -n "$OBS" ] || { echo "config '$CONFIG' did not load" | tee -a "$LOG"; exit 2; }
 RUN=$W/adaptive_${CONFIG//,/_}; N=$JOB  # names what this job brings back under $OUT
 DECODERS=${DECODERS:-adaptive,frozen25,open_loop@10,open_loop@30,open_loop@50}
+# one network serves every row: its chunk holds K_max actions (Diffusion: horizon - 1 past step,
+# a multiple of 4 for the U-Net, so 52 for K_max 50; it keeps its own action_horizon)
+case $CONFIG in
+  *diffusion*) HORIZON="--config.policy.horizon=$(( (KMAX + 4) / 4 * 4 ))" ;;
+  *) HORIZON="--config.policy.horizon=$KMAX --config.policy.action_horizon=$KMAX" ;;
+esac
 if [ "${TRAIN:-1}" = 1 ]; then
   [ "${GEN:-1}" = 1 ] && stage 150 demos python -m experiments.generate_demos --env=$ENV --num_episodes=${DEMOS:-200} \
     --batch_size=${DEMOS:-200} --seed=0 --obs_type=$OBS --workdir=$DEMO_DIR
@@ -31,7 +37,7 @@ if [ "${TRAIN:-1}" = 1 ]; then
   fi
   stage $((SECONDS_TRAIN + 150)) train python -m experiments.train --config=experiments/configs/adaptive.py:$CONFIG \
     --config.dataset=$DEMO_DIR --workdir=$RUN --progress=false --config.train.num_steps=${STEPS:-30000} \
-    --config.policy.horizon=$KMAX --config.policy.action_horizon=$KMAX \
+    $HORIZON \
     --config.train.max_seconds=$SECONDS_TRAIN --config.train.steps_per_call=50 --config.train.log_every=500 \
     --config.train.ckpt_every=5000 --config.eval.episodes=0
   cp $RUN/metrics.jsonl $OUT/metrics_$N.jsonl; cp $DEMO_DIR/chunk_labels.npz $OUT/chunk_labels_$TASK.npz

@@ -9,7 +9,7 @@
 # the decoder sweeps need the next call on the warm machine (train_act.sh SWEEP=1 with TASKS="").
 # ACT_DEMOS: the ACT jobs' demo count (50); ADAPTIVE_ROBUST=0: the adaptive job leaves its robustness rows to
 # adaptive_robust.
-# JOBS: which of act_cube, act_insertion, adaptive, adaptive_act (default these four), adaptive_pusht, dp_pusht,
+# JOBS: which of act_cube, act_insertion, adaptive, adaptive_act (default these four), adaptive_pusht, adaptive_pusht_dp, dp_pusht,
 # sweep_pusht, sweep_pusht_step, or the next
 # call's act_sweep, act_bid, adaptive_robust (ACT_SWEEP=0 leaves act_cube's sweep to act_sweep); LIMIT: seconds
 # for each job (570, so that the device call of 600 s ends with the logs written).
@@ -31,6 +31,10 @@ for j in $JOBS; do
       PLOT=0 experiments/gpu/adaptive.sh ;;
     # Push-T's rows of the comparison: its own demos (1000), the adaptive MLP policy, the same sweep
     adaptive_pusht) run_job adaptive_pusht TASK=pusht DEMOS=1000 SECONDS_TRAIN=${ADAPTIVE_SECONDS:-110} experiments/gpu/adaptive.sh ;;
+    # the same rows with the head on a Diffusion Policy (multimodal: the MLP averages Push-T's two
+    # pushing strategies); shares adaptive_pusht's demos when both run
+    adaptive_pusht_dp) run_job adaptive_pusht_dp TASK=pusht DEMOS=1000 CONFIG=pusht,diffusion STEPS=40000 \
+      SECONDS_TRAIN=${DP_SECONDS:-300} $([[ " $JOBS " == *" adaptive_pusht "* ]] && echo GEN=0 WAIT_DEMOS=1) experiments/gpu/adaptive.sh ;;
     # Diffusion Policy on Push-T and its weak checkpoint, exported (the Push-T sweep's policies)
     dp_pusht) run_job dp_pusht SECONDS_TRAIN=${DP_SECONDS:-300} experiments/gpu/train_pusht.sh ;;
     # the decoder x noise sweep of those two (this call's dp_pusht must have finished: the next call,
@@ -41,7 +45,7 @@ for j in $JOBS; do
     act_sweep) run_job act_sweep TASKS="" SWEEP=1 THROUGHPUT=0 experiments/gpu/train_act.sh ;;
     act_bid) run_job act_bid XLA_PYTHON_CLIENT_MEM_FRACTION=0.3 ENV_THR=0 EVAL_THR=0 TRAIN_THR=0 experiments/gpu/measure.sh ;;
     adaptive_robust) run_job adaptive_robust TRAIN=0 SWEEP=0 PLOT=0 ROBUST=1 experiments/gpu/adaptive.sh ;;
-    *) echo "unknown job '$j': valid are act_cube, act_insertion, adaptive, adaptive_act, adaptive_pusht, dp_pusht, sweep_pusht, sweep_pusht_step, act_sweep, act_bid, adaptive_robust" | tee -a "$LOG"; exit 2 ;;
+    *) echo "unknown job '$j': valid are act_cube, act_insertion, adaptive, adaptive_act, adaptive_pusht, adaptive_pusht_dp, dp_pusht, sweep_pusht, sweep_pusht_step, act_sweep, act_bid, adaptive_robust" | tee -a "$LOG"; exit 2 ;;
   esac
 done
 wait
