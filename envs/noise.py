@@ -21,9 +21,10 @@ previous plan's per-position noise (`correlation` 0.9: 0.9 old + 0.1 new, so tha
 correlated across replans and, its signs being redrawn each plan, much weaker than one draw),
 summed along the chunk and scaled by the level; the action executed from chunk position i gets
 the sum up to i. It reads the chunk through `Decoder.chunk_view`. ActionNoise above is the
-issue-spec model (differences of the executed actions, no correlation): at level 1.0 it fails
-every Push-T episode of a Diffusion Policy that the reference's model leaves near its noiseless
-success, so the sweep's comparison with the reference uses ChunkNoise.
+issue-spec model (differences of the executed actions, no correlation) and far stronger: at level
+1.0 it cut a Push-T Diffusion Policy's vanilla closed loop to 0.10 success, against 0.60 with
+ChunkNoise and 0.80 without noise (results/bid_pusht.md), so the sweep's comparison with the
+reference uses ChunkNoise.
 
     noise = ChunkNoise()
     ns = noise.init(rng, action_size, chunk_size)

@@ -104,10 +104,10 @@ class DiffusionPolicy(Policy):
             raise ValueError(f"unknown sampler {config.sampler!r}; valid: {list(SAMPLERS)}")
         if config.horizon % (2 ** (len(config.down_dims) - 1)):
             raise ValueError(f"horizon {config.horizon} must be divisible by 2**(len(down_dims)-1)")
-        self.sizes = chunking.check_sizes(config.chunk_sizes, self.chunk_size) if config.get("chunk_sizes") else ()
+        self.sizes = chunking.check_sizes(config.chunk_sizes, self.chunk_size) if config.chunk_sizes else ()
         self.net = _Net(self.action_size, tuple(config.down_dims), config.step_embed_dim, config.kernel,
                         config.groups, config.keypoints, dtype_of(config.dtype), len(self.sizes),
-                        tuple(config.get("chunk_head", (256,))))
+                        tuple(config.chunk_head))
         self.ac = schedule.alphas_cumprod(config.num_train_steps)
 
     def init(self, rng, batch):
