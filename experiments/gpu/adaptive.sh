@@ -23,6 +23,13 @@ read -r ENV OBS <<< "$(python -c "from experiments.configs import adaptive; c = 
 [ -n "$OBS" ] || { echo "config '$CONFIG' did not load" | tee -a "$LOG"; exit 2; }
 RUN=$W/adaptive_${CONFIG//,/_}; N=$JOB  # names what this job brings back under $OUT
 DECODERS=${DECODERS:-adaptive,frozen25,open_loop@10,open_loop@30,open_loop@50}
+# PREV=<an earlier, cut sweep's results.json>: only the decoders it lacks (none left: no sweep)
+if [ -n "${PREV:-}" ] && [ -f "$PREV" ]; then
+  cp "$PREV" $OUT/${JOB}_prev_results.json
+  DECODERS=$(python -c "import json, sys; done = {c['decoder'] for c in json.load(open('$PREV'))['cells']}; print(','.join(d for d in '$DECODERS'.split(',') if d not in done))")
+  echo "### [prev] $PREV has its other decoders; sweeping: '${DECODERS}'" | tee -a "$LOG"
+  [ -n "$DECODERS" ] || SWEEP=0
+fi
 # one network serves every row: its chunk holds K_max actions (Diffusion: horizon - 1 past step,
 # a multiple of 4 for the U-Net, so 52 for K_max 50; it keeps its own action_horizon)
 case $CONFIG in

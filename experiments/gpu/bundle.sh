@@ -11,7 +11,7 @@
 # adaptive_robust.
 # JOBS: which of act_cube, act_insertion, adaptive, adaptive_act (default these four), adaptive_pusht, adaptive_pusht_dp, dp_pusht,
 # sweep_pusht, sweep_pusht_step, or the next
-# call's act_sweep, act_bid, adaptive_robust (ACT_SWEEP=0 leaves act_cube's sweep to act_sweep); LIMIT: seconds
+# call's act_sweep, act_bid, adaptive_robust, adaptive_act_rest, adaptive_pusht_dp_rest (ACT_SWEEP=0 leaves act_cube's sweep to act_sweep); LIMIT: seconds
 # for each job (570, so that the device call of 600 s ends with the logs written).
 JOB=${JOB:-bundle}; PACK=${PACK:-1}; . experiments/gpu/common.sh
 export SKIP_INSTALL=1 XLA_PYTHON_CLIENT_MEM_FRACTION=${MEM_FRACTION:-0.2}
@@ -27,8 +27,8 @@ for j in $JOBS; do
     act_insertion) run_job act_insertion DEMOS=${ACT_DEMOS:-50} TASKS=insertion THROUGHPUT=0 SECONDS_TRAIN=${ACT_SECONDS:-120} experiments/gpu/train_act.sh ;;
     adaptive) run_job adaptive ROBUST=${ADAPTIVE_ROBUST:-1} SECONDS_TRAIN=${ADAPTIVE_SECONDS:-110} experiments/gpu/adaptive.sh ;;
     # the chunk-size head on ACT: waits for the adaptive job's demos instead of writing them too
-    adaptive_act) run_job adaptive_act GEN=0 WAIT_DEMOS=1 CONFIG=transport_place,act SECONDS_TRAIN=${ADAPTIVE_SECONDS:-110} \
-      PLOT=0 experiments/gpu/adaptive.sh ;;
+    adaptive_act) run_job adaptive_act CONFIG=transport_place,act SECONDS_TRAIN=${ADAPTIVE_SECONDS:-110} STEPS=${ACT_ADAPTIVE_STEPS:-30000} \
+      $([[ " $JOBS " == *" adaptive "* ]] && echo GEN=0 WAIT_DEMOS=1 PLOT=0) experiments/gpu/adaptive.sh ;;
     # Push-T's rows of the comparison: its own demos (1000), the adaptive MLP policy, the same sweep
     adaptive_pusht) run_job adaptive_pusht TASK=pusht DEMOS=1000 SECONDS_TRAIN=${ADAPTIVE_SECONDS:-110} experiments/gpu/adaptive.sh ;;
     # the same rows with the head on a Diffusion Policy (multimodal: the MLP averages Push-T's two
@@ -42,10 +42,16 @@ for j in $JOBS; do
     sweep_pusht) run_job sweep_pusht NOISE_MODEL=chunk experiments/gpu/sweep_pusht.sh ;;
     sweep_pusht_step) run_job sweep_pusht_step NOISE_MODEL=step experiments/gpu/sweep_pusht.sh ;;
     # follow-ups on the warm machine that ran the jobs above (their runs are still in $W):
-    act_sweep) run_job act_sweep TASKS="" SWEEP=1 THROUGHPUT=0 experiments/gpu/train_act.sh ;;
-    act_bid) run_job act_bid XLA_PYTHON_CLIENT_MEM_FRACTION=0.3 ENV_THR=0 EVAL_THR=0 TRAIN_THR=0 experiments/gpu/measure.sh ;;
+    act_sweep) run_job act_sweep TASKS="" SWEEP=1 THROUGHPUT=0 SWEEP_LIMIT=${ACT_SWEEP_LIMIT:-240} experiments/gpu/train_act.sh ;;
+    act_bid) run_job act_bid XLA_PYTHON_CLIENT_MEM_FRACTION=0.3 ENV_THR=0 EVAL_THR=0 TRAIN_THR=0 BID_LIMIT=${BID_LIMIT:-400} experiments/gpu/measure.sh ;;
     adaptive_robust) run_job adaptive_robust TRAIN=0 SWEEP=0 PLOT=0 ROBUST=1 experiments/gpu/adaptive.sh ;;
-    *) echo "unknown job '$j': valid are act_cube, act_insertion, adaptive, adaptive_act, adaptive_pusht, adaptive_pusht_dp, dp_pusht, sweep_pusht, sweep_pusht_step, act_sweep, act_bid, adaptive_robust" | tee -a "$LOG"; exit 2 ;;
+    # the next call's rest of a job above that its limit cut: the sweep's decoders missing from the
+    # cut call's results.json (still in its staging folder), the robustness rows, the K_t plot
+    adaptive_act_rest) run_job adaptive_act_rest CONFIG=transport_place,act TRAIN=0 PREV=/tmp/stage_bundle/adaptive_act/results.json \
+      ROBUST=1 ROBUST_DECODERS=adaptive,frozen25,open_loop@10,open_loop@30,open_loop@50 experiments/gpu/adaptive.sh ;;
+    adaptive_pusht_dp_rest) run_job adaptive_pusht_dp_rest TASK=pusht CONFIG=pusht,diffusion TRAIN=0 \
+      PREV=/tmp/stage_bundle/adaptive_pusht_dp/results.json experiments/gpu/adaptive.sh ;;
+    *) echo "unknown job '$j': valid are act_cube, act_insertion, adaptive, adaptive_act, adaptive_pusht, adaptive_pusht_dp, dp_pusht, sweep_pusht, sweep_pusht_step, act_sweep, act_bid, adaptive_robust, adaptive_act_rest, adaptive_pusht_dp_rest" | tee -a "$LOG"; exit 2 ;;
   esac
 done
 wait
