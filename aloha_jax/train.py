@@ -113,10 +113,12 @@ class Trainer:
 
     def init_state(self) -> TrainState:
         example = self.sampler(self.dataset, 0)
-        params = self.policy.init(self.init_key, example)
+        # Jitted: run eagerly, a network's initialisers compile one small program per op and
+        # shape (some 200, ~10 s on the CPU); jitted they are one.
+        params = jax.jit(self.policy.init)(self.init_key, example)
         # A separate EMA copy: donating the state must not donate one buffer twice.
         state = TrainState(step=jnp.zeros((), jnp.int32), params=params, ema_params=jax.tree.map(jnp.copy, params),
-                           opt_state=self.tx.init(params))
+                           opt_state=jax.jit(self.tx.init)(params))
         return jax.device_put(state, self.replicated)
 
     def _one(self, state: TrainState, data) -> tuple[TrainState, dict]:

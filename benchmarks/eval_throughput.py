@@ -46,7 +46,7 @@ def make_policy(sampler: str):
     policy = policies.make(cfg, normalize.fit(obs, act), 2)
     batch = {"obs": jnp.asarray(obs[:2, None].repeat(2, 1)), "action": jnp.zeros((2, 16, 2)),
              "action_is_pad": jnp.zeros((2, 16), bool)}
-    return policy, policy.init(jax.random.PRNGKey(0), batch)
+    return policy, jax.jit(policy.init)(jax.random.PRNGKey(0), batch)  # one compile, not one per op
 
 
 def timed(fn, *args):

@@ -4,8 +4,18 @@ an MJX compile costs seconds on the CPU."""
 from __future__ import annotations
 
 import functools
+import getpass
+import os
+import tempfile
 
-import jax
+# One XLA compilation cache for the session's workers and the scripts the tests start as
+# subprocesses (they inherit the environment): a program another test already compiled (the
+# train script's evaluation, then the evaluate script's; a task's step in two processes) loads
+# instead of compiling again, 10-30 s each on the CPU. Keyed by the program, so a stale entry is
+# never used; set JAX_COMPILATION_CACHE_DIR to choose another place.
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(tempfile.gettempdir(), f"aloha_jax_tests_xla_{getpass.getuser()}"))
+
+import jax  # noqa: E402  (after the cache setting, which jax reads on import)
 import pytest
 
 import envs
@@ -90,7 +100,15 @@ def _aloha_task(item) -> str | None:
     return None
 
 
+def _group(item) -> str:
+    """An ALOHA task's group; else the session dataset's (pusht_demo_dir, ~20 s of expert
+    rollouts, built once per worker: its users share one); else the test's file."""
+    if task := _aloha_task(item):
+        return task
+    return "pusht_demo_dir" if "pusht_demo_dir" in item.fixturenames else item.nodeid.split("::")[0]
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        item.add_marker(pytest.mark.xdist_group(_aloha_task(item) or item.nodeid.split("::")[0]))
+        item.add_marker(pytest.mark.xdist_group(_group(item)))

@@ -135,7 +135,7 @@ def test_generate_demos_with_no_success_leaves_no_stale_dataset(tmp_path):
     out.mkdir()
     (out / "demos.npz").write_bytes(b"an older run's dataset")
     res = _generate(tmp_path, "--env=pusht", "--num_episodes=2", "--batch_size=2", "--max_steps=2",
-                    "--obs_type=pixels_agent_pos", f"--workdir={out}")
+                    f"--workdir={out}")
     assert res.returncode == 0, res.stderr[-2000:]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["episodes"] == 2 and summary["successes"] == 0 and summary["success_rate"] == 0.0

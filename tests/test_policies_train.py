@@ -55,7 +55,7 @@ def test_chunk_shapes_and_sampling(name):
     obs, action, ends = synthetic()
     policy, data = make(name, obs, action, ends)
     batch = data.gather(jnp.arange(4))
-    params = policy.init(jax.random.PRNGKey(0), batch)
+    params = jax.jit(policy.init)(jax.random.PRNGKey(0), batch)
     loss, metrics = policy.loss(params, batch, jax.random.PRNGKey(1))
     assert loss.shape == () and np.isfinite(float(loss)) and "loss" in metrics
     hist = jax.tree.map(lambda x: x[0], batch["obs"])
@@ -93,7 +93,7 @@ def test_act_dropout_switches_act_where_they_say():
     for over, differs in [(dict(), False), (dict(dropout=0.3), True), (dict(attention_dropout=0.3), True)]:
         policy, data = make("act", obs, action, ends, **over)
         batch = data.gather(jnp.arange(4))
-        params = policy.init(jax.random.PRNGKey(0), batch)
+        params = jax.jit(policy.init)(jax.random.PRNGKey(0), batch)
         images, state = policy._inputs(batch["obs"])
         z = jnp.zeros((4, policy.config.latent_dim))
         det = policy.net.apply(params, z, images, state, False)[0]
@@ -107,7 +107,7 @@ def test_image_observations(name):
     obs, action, ends = synthetic(images=True)
     policy, data = make(name, obs, action, ends)
     batch = data.gather(jnp.arange(2))
-    params = policy.init(jax.random.PRNGKey(0), batch)
+    params = jax.jit(policy.init)(jax.random.PRNGKey(0), batch)
     assert any("backbone" in "/".join(map(str, p)) for p, _ in jax.tree_util.tree_leaves_with_path(params))
     hist = jax.tree.map(lambda x: x[0], batch["obs"])
     assert policy.sample_chunk(params, hist, jax.random.PRNGKey(1), 2).shape == (2, policy.chunk_size, 2)

@@ -30,7 +30,7 @@ def tiny_pusht_policy(env):
     action = rng.uniform(0, 512, (32, env.action_size)).astype(np.float32)
     policy = policies.make(cfg, normalize.fit(obs, action, cfg.norm_mode), env.action_size)
     batch = dataset.from_arrays(obs, action, np.asarray([32]), policy.obs_horizon, policy.horizon).gather(jnp.arange(2))
-    return policy, policy.init(jax.random.PRNGKey(0), batch)
+    return policy, jax.jit(policy.init)(jax.random.PRNGKey(0), batch)  # one compile, not one per op
 
 
 def test_fused_rollout_equals_a_step_by_step_python_loop():

@@ -8,7 +8,7 @@
 #   JOB=adaptive bash experiments/gpu/adaptive.sh
 #   JOB=adaptive_robust TRAIN=0 SWEEP=0 PLOT=0 ROBUST=1 bash experiments/gpu/adaptive.sh
 #   JOB=adaptive_pusht TASK=pusht DEMOS=1000 bash experiments/gpu/adaptive.sh   (the Push-T rows)
-# TASK (transport_place or pusht), DEMOS (200), SECONDS_TRAIN (150), DECODERS, CONFIG (TASK; TASK,act
+# TASK (transport_place or pusht), DEMOS (200), SECONDS_TRAIN (150), DECODERS, DTYPE (ACT configs), CONFIG (TASK; TASK,act
 # for the chunk-size head on ACT, TASK,diffusion on a Diffusion Policy), KMAX (50), STEPS (30000); GEN=0 WAIT_DEMOS=1: use the demos another job is
 # writing (bundle.sh), waiting for their summary.json (written last).
 JOB=${JOB:-adaptive}; . experiments/gpu/common.sh
@@ -36,6 +36,8 @@ case $CONFIG in
   *diffusion*) HORIZON="--config.policy.horizon=$(( (KMAX + 4) / 4 * 4 ))" ;;
   *) HORIZON="--config.policy.horizon=$KMAX --config.policy.action_horizon=$KMAX" ;;
 esac
+# DTYPE=bfloat16: bf16 compute for the ACT backbone (as train_act.sh; parameters stay fp32)
+case $CONFIG in *act*) HORIZON="$HORIZON ${DTYPE:+--config.policy.dtype=$DTYPE}" ;; esac
 if [ "${TRAIN:-1}" = 1 ]; then
   [ "${GEN:-1}" = 1 ] && stage 150 demos python -m experiments.generate_demos --env=$ENV --num_episodes=${DEMOS:-200} \
     --batch_size=${DEMOS:-200} --seed=0 --obs_type=$OBS --workdir=$DEMO_DIR

@@ -46,8 +46,13 @@ if [ "${ENV_THR:-1}" = 1 ]; then
   stage 30 env_thr_table python -m benchmarks.env_throughput --collect=$THR/rows
 fi
 if [ "${EVAL_THR:-1}" = 1 ]; then
-  stage 150 eval_closed python -m benchmarks.eval_throughput --decoders=closed_loop --episodes=1024,4096 --samplers=ddim10 --steps=10 --peak_tflops=$PEAK
-  stage 100 eval_bid python -m benchmarks.eval_throughput --decoders=bid --episodes=256 --samplers=ddim10 --steps=5 --host_steps=3 --peak_tflops=$PEAK
+  # one stage per decoder x sampler, each under its own limit (every row is printed as it is
+  # timed, so a cut stage keeps its finished rows); BID at E = 4096 is 122,880 U-Net samples per
+  # denoising step, so its largest E is 1024 (DDIM) / 256 (DDPM 100)
+  stage ${EVAL_LIMIT:-170} eval_closed python -m benchmarks.eval_throughput --decoders=closed_loop --episodes=256,1024,4096 --samplers=ddim10 --steps=10 --peak_tflops=$PEAK
+  stage ${EVAL_LIMIT:-170} eval_closed_ddpm python -m benchmarks.eval_throughput --decoders=closed_loop --episodes=256,1024 --samplers=ddpm100 --steps=5 --host_steps=3 --peak_tflops=$PEAK
+  stage ${EVAL_LIMIT:-170} eval_bid python -m benchmarks.eval_throughput --decoders=bid --episodes=256,1024 --samplers=ddim10 --steps=5 --host_steps=3 --peak_tflops=$PEAK
+  stage ${EVAL_LIMIT:-170} eval_bid_ddpm python -m benchmarks.eval_throughput --decoders=bid --episodes=256 --samplers=ddpm100 --steps=2 --host_steps=2 --peak_tflops=$PEAK
 fi
 [ "${TRAIN_THR:-1}" = 1 ] && stage ${TRAIN_LIMIT:-170} train_throughput python -m benchmarks.train_throughput --models=${TRAIN_MODELS:-act_state,dp_state,act_image} --peak_tflops=$PEAK --calls=5
 if [ "${ACCURACY:-1}" = 1 ]; then
