@@ -26,18 +26,18 @@ DECODERS=${DECODERS:-adaptive,frozen25,open_loop@10,open_loop@30,open_loop@50}
 # PREV=<an earlier, cut sweep's results.json>: only the decoders it lacks (none left: no sweep)
 if [ -n "${PREV:-}" ] && [ -f "$PREV" ]; then
   cp "$PREV" $OUT/${JOB}_prev_results.json
-  DECODERS=$(python -c "import json, sys; done = {c['decoder'] for c in json.load(open('$PREV'))['cells']}; print(','.join(d for d in '$DECODERS'.split(',') if d not in done))")
+  DECODERS=$(python -c "import json; done = {c['decoder'] for c in json.load(open('$PREV'))['cells']}; print(','.join(d for d in '$DECODERS'.split(',') if d not in done))")
   echo "### [prev] $PREV has its other decoders; sweeping: '${DECODERS}'" | tee -a "$LOG"
   [ -n "$DECODERS" ] || SWEEP=0
 fi
 # one network serves every row: its chunk holds K_max actions (Diffusion: horizon - 1 past step,
-# a multiple of 4 for the U-Net, so 52 for K_max 50; it keeps its own action_horizon)
-case $CONFIG in
-  *diffusion*) HORIZON="--config.policy.horizon=$(( (KMAX + 4) / 4 * 4 ))" ;;
-  *) HORIZON="--config.policy.horizon=$KMAX --config.policy.action_horizon=$KMAX" ;;
-esac
+# a multiple of 4 for the U-Net, so 52 for K_max 50; it keeps its own action_horizon);
 # DTYPE=bfloat16: bf16 compute for the ACT backbone (as train_act.sh; parameters stay fp32)
-case $CONFIG in *act*) HORIZON="$HORIZON ${DTYPE:+--config.policy.dtype=$DTYPE}" ;; esac
+POLICY_FLAGS="--config.policy.horizon=$KMAX --config.policy.action_horizon=$KMAX"
+case $CONFIG in
+  *diffusion*) POLICY_FLAGS="--config.policy.horizon=$(( (KMAX + 4) / 4 * 4 ))" ;;
+  *act*) POLICY_FLAGS="$POLICY_FLAGS ${DTYPE:+--config.policy.dtype=$DTYPE}" ;;
+esac
 if [ "${TRAIN:-1}" = 1 ]; then
   [ "${GEN:-1}" = 1 ] && stage 150 demos python -m experiments.generate_demos --env=$ENV --num_episodes=${DEMOS:-200} \
     --batch_size=${DEMOS:-200} --seed=0 --obs_type=$OBS --workdir=$DEMO_DIR
@@ -46,7 +46,7 @@ if [ "${TRAIN:-1}" = 1 ]; then
   fi
   stage $((SECONDS_TRAIN + 150)) train python -m experiments.train --config=experiments/configs/adaptive.py:$CONFIG \
     --config.dataset=$DEMO_DIR --workdir=$RUN --progress=false --config.train.num_steps=${STEPS:-30000} \
-    $HORIZON \
+    $POLICY_FLAGS \
     --config.train.max_seconds=$SECONDS_TRAIN --config.train.steps_per_call=50 --config.train.log_every=500 \
     --config.train.ckpt_every=5000 --config.eval.episodes=0
   cp $RUN/metrics.jsonl $OUT/metrics_$N.jsonl; cp $DEMO_DIR/chunk_labels.npz $OUT/chunk_labels_$TASK.npz
