@@ -141,7 +141,7 @@ def main(argv):
                 # every column now, so that a run cut before the table keeps this row whole
                 print(f"  ... {name} {sampler} E={e}: fused {r['fused']:,.0f} steps/s, host loop {r['host']:,.0f} "
                       f"({r['fused'] / r['host']:.2f}x), policy share {r['pol']:.2f}, physics share {r['phys']:.2f}, "
-                      f"{r['tflops']:.1f} TFLOP/s", flush=True)
+                      f"{r['tflops']:.1f} TFLOP/s", flush=True)  # nan: no FLOP count (benchmarks.flops)
     print()
     print("| decoder | sampler | E | fused episode-steps/s | episodes/s (300 steps) | host loop steps/s | fused / host | policy share | physics share | TFLOP/s | % peak |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")

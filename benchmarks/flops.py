@@ -2,14 +2,33 @@
 
 from __future__ import annotations
 
+import logging
+
 
 def hlo_flops(fn, *args) -> float:
-    """FLOPs of one call of `fn(*args)`, counted from the HLO before backend optimisation: a
-    compiled program's cost analysis counts a loop body once (not once per iteration), and on the
-    GPU nothing inside the cuBLAS / cuDNN custom calls that carry the matmuls and convolutions.
-    So pass a loop-free function (one update, one denoiser call) and multiply by the calls."""
+    """FLOPs of one call of `fn(*args)`, or NaN where neither count below answers.
+
+    First the HLO's cost analysis before backend optimisation: a compiled program's counts a loop
+    body once (not once per iteration), and on the GPU nothing inside the cuBLAS / cuDNN custom
+    calls that carry the matmuls and convolutions. So pass a loop-free function (one update, one
+    denoiser call) and multiply by the calls. Where that analysis has no FLOPs (on the H200 with
+    jax 0.11.2 it gave 0 for the Diffusion U-Net, 2026-12-16), the count comes from the jaxpr
+    instead (`jax.experimental.roofline`, every primitive unfused), which needs no backend: on
+    the CPU both counts agree within 0.1% for that U-Net (0.4531 against 0.4535 GFLOP a sample).
+    """
     import jax
 
     cost = jax.jit(fn).lower(*args).cost_analysis()
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-    return float(cost.get("flops", 0.0)) if cost else 0.0
+    flops = float(cost.get("flops", 0.0)) if cost else 0.0
+    if flops > 0:
+        return flops
+    try:
+        from jax.experimental import roofline
+
+        _, result = roofline.roofline(fn)(*args)
+        flops = float(result.unfused_flops)
+    except Exception as e:  # an experimental API: no count is better than no benchmark
+        logging.warning("no FLOP count from the jaxpr either (%s); the TFLOP/s column reads n/a", e)
+        return float("nan")
+    return flops if flops > 0 else float("nan")

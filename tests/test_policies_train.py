@@ -244,3 +244,17 @@ print("STEP OK", l1, l8)
 # The check runs in a subprocess with 8 virtual CPU devices, shared with the sharded-rollout
 # check (tests/test_rollout_sharding.py::test_sharded_step_equals_single_device_step): one
 # interpreter start and one set of compiles for both.
+
+
+def test_flop_count_falls_back_to_the_jaxpr_when_the_hlo_has_none(monkeypatch):
+    """The benchmarks' TFLOP/s columns: a backend whose cost analysis has no FLOPs (the H200 run
+    of 2026-12-16 printed 0.0 TFLOP/s) still gets the matmul's 2*M*N*K."""
+    import jax.numpy as jnp
+    from jax import stages
+
+    from benchmarks.flops import hlo_flops
+
+    a, b = jnp.ones((8, 16)), jnp.ones((16, 4))
+    assert hlo_flops(jnp.matmul, a, b) == 2 * 8 * 16 * 4
+    monkeypatch.setattr(stages.Lowered, "cost_analysis", lambda self: {})
+    assert hlo_flops(jnp.matmul, a, b) == 2 * 8 * 16 * 4

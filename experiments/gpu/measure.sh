@@ -46,13 +46,21 @@ if [ "${ENV_THR:-1}" = 1 ]; then
   stage 30 env_thr_table python -m benchmarks.env_throughput --collect=$THR/rows
 fi
 if [ "${EVAL_THR:-1}" = 1 ]; then
-  # one stage per decoder x sampler, each under its own limit (every row is printed as it is
-  # timed, so a cut stage keeps its finished rows); BID at E = 4096 is 122,880 U-Net samples per
-  # denoising step, so its largest E is 1024 (DDIM) / 256 (DDPM 100)
-  stage ${EVAL_LIMIT:-170} eval_closed python -m benchmarks.eval_throughput --decoders=closed_loop --episodes=256,1024,4096 --samplers=ddim10 --steps=10 --peak_tflops=$PEAK
-  stage ${EVAL_LIMIT:-170} eval_closed_ddpm python -m benchmarks.eval_throughput --decoders=closed_loop --episodes=256,1024 --samplers=ddpm100 --steps=5 --host_steps=3 --peak_tflops=$PEAK
-  stage ${EVAL_LIMIT:-170} eval_bid python -m benchmarks.eval_throughput --decoders=bid --episodes=256,1024 --samplers=ddim10 --steps=5 --host_steps=3 --peak_tflops=$PEAK
-  stage ${EVAL_LIMIT:-170} eval_bid_ddpm python -m benchmarks.eval_throughput --decoders=bid --episodes=256 --samplers=ddpm100 --steps=2 --host_steps=2 --peak_tflops=$PEAK
+  # One stage per decoder x sampler, each under its own limit; every row is printed as it is
+  # timed, so a cut stage keeps its finished rows. BID at E = 4096 is 122,880 U-Net samples per
+  # denoising step, so its largest E is 1024 (DDIM) / 256 (DDPM 100). Each row compiles its fused
+  # and its host loop (30-80 s each on an H200, 2026-12-16: a 130 s stage finished no row, and
+  # 300 s gave closed loop E = 256 and 1024), hence the limits. CLOSED_E, CLOSED_DDPM_E, BID_E,
+  # BID_DDPM_E: each stage's episode counts (empty: the stage is skipped), so that one device call
+  # can take the rows another left: e.g. CLOSED_E=4096 BID_E=1024 BID_DDPM_E= ...
+  run_eval() {  # NAME LIMIT EPISODES FLAGS...
+    local name=$1 limit=$2 e=$3; shift 3
+    [ -n "$e" ] && stage $limit $name python -m benchmarks.eval_throughput --episodes=$e --peak_tflops=$PEAK "$@"
+  }
+  run_eval eval_closed ${CLOSED_LIMIT:-360} "${CLOSED_E-256,1024,4096}" --decoders=closed_loop --samplers=ddim10 --steps=10
+  run_eval eval_closed_ddpm ${CLOSED_DDPM_LIMIT:-300} "${CLOSED_DDPM_E-256,1024}" --decoders=closed_loop --samplers=ddpm100 --steps=5 --host_steps=3
+  run_eval eval_bid ${BID_THR_LIMIT:-300} "${BID_E-256,1024}" --decoders=bid --samplers=ddim10 --steps=5 --host_steps=3
+  run_eval eval_bid_ddpm ${BID_DDPM_LIMIT:-240} "${BID_DDPM_E-256}" --decoders=bid --samplers=ddpm100 --steps=2 --host_steps=2
 fi
 [ "${TRAIN_THR:-1}" = 1 ] && stage ${TRAIN_LIMIT:-170} train_throughput python -m benchmarks.train_throughput --models=${TRAIN_MODELS:-act_state,dp_state,act_image} --peak_tflops=$PEAK --calls=5
 if [ "${ACCURACY:-1}" = 1 ]; then
