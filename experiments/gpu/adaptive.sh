@@ -8,11 +8,14 @@
 #   JOB=adaptive bash experiments/gpu/adaptive.sh
 #   JOB=adaptive_robust TRAIN=0 SWEEP=0 PLOT=0 ROBUST=1 bash experiments/gpu/adaptive.sh
 #   JOB=adaptive_pusht TASK=pusht DEMOS=1000 bash experiments/gpu/adaptive.sh   (the Push-T rows)
-# TASK (transport_place or pusht), DEMOS (200), SECONDS_TRAIN (150), DECODERS, DTYPE (ACT configs), CONFIG (TASK; TASK,act
+# TASK (transport_place or pusht), DEMOS (200), SECONDS_TRAIN (150), DECODERS, DTYPE (ACT configs), SIZES (chunk classes), CONFIG (TASK; TASK,act
 # for the chunk-size head on ACT, TASK,diffusion on a Diffusion Policy), KMAX (50), STEPS (30000); GEN=0 WAIT_DEMOS=1: use the demos another job is
 # writing (bundle.sh), waiting for their summary.json (written last).
 JOB=${JOB:-adaptive}; . experiments/gpu/common.sh
-W=${W:-workdir/gpu}; SECONDS_TRAIN=${SECONDS_TRAIN:-150}; TASK=${TASK:-transport_place}; CONFIG=${CONFIG:-$TASK}; KMAX=${KMAX:-50}
+W=${W:-workdir/gpu}; SECONDS_TRAIN=${SECONDS_TRAIN:-150}; TASK=${TASK:-transport_place}; CONFIG=${CONFIG:-$TASK}
+# SIZES=5,10,15: the chunk-size classes of the labels and the head (default the paper's 5..30);
+# K_max is then their largest unless KMAX says otherwise, and the run has its own folder
+KMAX=${KMAX:-${SIZES:+${SIZES##*,}}}; KMAX=${KMAX:-50}
 case $TASK in  # where the demos go
   transport_place) DEMO_DIR=$W/demos_transport ;;
   pusht) DEMO_DIR=$W/demos_pusht_adaptive ;;
@@ -21,7 +24,7 @@ esac
 # the env and the observation the demos must store, as the training config has them
 read -r ENV OBS <<< "$(python -c "from experiments.configs import adaptive; c = adaptive.get_config('$CONFIG'); print(c.env, c.obs_type)")"
 [ -n "$OBS" ] || { echo "config '$CONFIG' did not load" | tee -a "$LOG"; exit 2; }
-RUN=$W/adaptive_${CONFIG//,/_}; N=$JOB  # names what this job brings back under $OUT
+RUN=$W/adaptive_${CONFIG//,/_}${SIZES:+_k${SIZES//,/_}}; N=$JOB  # names what this job brings back under $OUT
 DECODERS=${DECODERS:-adaptive,frozen25,open_loop@10,open_loop@30,open_loop@50}
 # PREV=<an earlier, cut sweep's results.json>: only the decoders it lacks (none left: no sweep)
 if [ -n "${PREV:-}" ] && [ -f "$PREV" ]; then
@@ -38,6 +41,7 @@ case $CONFIG in
   *diffusion*) POLICY_FLAGS="--config.policy.horizon=$(( (KMAX + 4) / 4 * 4 ))" ;;
   *act*) POLICY_FLAGS="$POLICY_FLAGS ${DTYPE:+--config.policy.dtype=$DTYPE}" ;;
 esac
+[ -n "${SIZES:-}" ] && POLICY_FLAGS="$POLICY_FLAGS --config.policy.chunk_sizes=($SIZES) --config.chunk_labels.sizes=($SIZES)"
 if [ "${TRAIN:-1}" = 1 ]; then
   [ "${GEN:-1}" = 1 ] && stage 150 demos python -m experiments.generate_demos --env=$ENV --num_episodes=${DEMOS:-200} \
     --batch_size=${DEMOS:-200} --seed=0 --obs_type=$OBS --workdir=$DEMO_DIR

@@ -9,7 +9,7 @@
 # the decoder sweeps need the next call on the warm machine (train_act.sh SWEEP=1 with TASKS="").
 # ACT_DEMOS: the ACT jobs' demo count (50); ADAPTIVE_ROBUST=0: the adaptive job leaves its robustness rows to
 # adaptive_robust.
-# JOBS: which of act_cube, act_insertion, adaptive, adaptive_act (default these four), adaptive_pusht, adaptive_pusht_dp, dp_pusht,
+# JOBS: which of act_cube, act_insertion, adaptive, adaptive_act (default these four), adaptive_pusht, adaptive_pusht_dp, adaptive_pusht_dp_k15, dp_pusht,
 # sweep_pusht, sweep_pusht_step, or the next
 # call's act_sweep, act_bid, adaptive_robust, adaptive_act_rest, adaptive_pusht_dp_rest (ACT_SWEEP=0 leaves act_cube's sweep to act_sweep); LIMIT: seconds
 # for each job (570, so that the device call of 600 s ends with the logs written).
@@ -35,6 +35,11 @@ for j in $JOBS; do
     # pushing strategies); shares adaptive_pusht's demos when both run
     adaptive_pusht_dp) run_job adaptive_pusht_dp TASK=pusht DEMOS=1000 CONFIG=pusht,diffusion STEPS=40000 \
       SECONDS_TRAIN=${DP_SECONDS:-300} $([[ " $JOBS " == *" adaptive_pusht "* ]] && echo GEN=0 WAIT_DEMOS=1) experiments/gpu/adaptive.sh ;;
+    # the same with chunk classes {5, 10, 15}: K_max 15 is the Diffusion Policy's usual horizon 16
+    # (bid_pusht.md: 0.674 at chunk 8), where K_max 50 (horizon 52) reached 0.340 at best
+    adaptive_pusht_dp_k15) run_job adaptive_pusht_dp_k15 TASK=pusht DEMOS=1000 CONFIG=pusht,diffusion SIZES=5,10,15 STEPS=40000 \
+      DECODERS=adaptive,frozen10,open_loop@5,open_loop@8,open_loop@10,open_loop@15 SECONDS_TRAIN=${DP_SECONDS:-300} \
+      $([[ " $JOBS " == *" adaptive_pusht "* || " $JOBS " == *" adaptive_pusht_dp "* ]] && echo GEN=0 WAIT_DEMOS=1) experiments/gpu/adaptive.sh ;;
     # Diffusion Policy on Push-T and its weak checkpoint, exported (the Push-T sweep's policies)
     dp_pusht) run_job dp_pusht SECONDS_TRAIN=${DP_SECONDS:-300} experiments/gpu/train_pusht.sh ;;
     # the decoder x noise sweep of those two (this call's dp_pusht must have finished: the next call,
@@ -51,7 +56,7 @@ for j in $JOBS; do
       ROBUST=1 ROBUST_DECODERS=adaptive,frozen25,open_loop@10,open_loop@30,open_loop@50 experiments/gpu/adaptive.sh ;;
     adaptive_pusht_dp_rest) run_job adaptive_pusht_dp_rest TASK=pusht CONFIG=pusht,diffusion TRAIN=0 \
       PREV=/tmp/stage_bundle/adaptive_pusht_dp/results.json experiments/gpu/adaptive.sh ;;
-    *) echo "unknown job '$j': valid are act_cube, act_insertion, adaptive, adaptive_act, adaptive_pusht, adaptive_pusht_dp, dp_pusht, sweep_pusht, sweep_pusht_step, act_sweep, act_bid, adaptive_robust, adaptive_act_rest, adaptive_pusht_dp_rest" | tee -a "$LOG"; exit 2 ;;
+    *) echo "unknown job '$j': valid are act_cube, act_insertion, adaptive, adaptive_act, adaptive_pusht, adaptive_pusht_dp, adaptive_pusht_dp_k15, dp_pusht, sweep_pusht, sweep_pusht_step, act_sweep, act_bid, adaptive_robust, adaptive_act_rest, adaptive_pusht_dp_rest" | tee -a "$LOG"; exit 2 ;;
   esac
 done
 wait
