@@ -37,9 +37,18 @@ def episode_keys(seed: int, episodes: int) -> jax.Array:
     return jax.vmap(jax.random.PRNGKey)(jnp.asarray(episode_seeds(seed, episodes)))
 
 
+def _same(a, b) -> bool:
+    """Whether two decoders' static forms are equal (False where their fields do not compare)."""
+    try:
+        return type(a) is type(b) and bool(a == b)
+    except Exception:  # e.g. a field holding arrays
+        return False
+
+
 class Evaluator:
     """One compiled rollout (env, policy, decoder, noise model, step count), reused for every
-    batch, noise level and seed; episodes sharded over `devices` (default: all local ones)."""
+    batch, noise level and seed, and for every decoder with the same `static_form()` (open loop
+    at any action horizon); episodes sharded over `devices` (default: all local ones)."""
 
     def __init__(self, env, policy, decoder, max_steps: int = 0, noise=None, weak_policy=None,
                  devices=None, batch_size: int = 1000, **perturb):
@@ -49,15 +58,33 @@ class Evaluator:
         if self.batch_size < 1:
             raise ValueError(f"need at least {self.mesh.size} episodes per batch (one per device)")
         self.steps = max_steps or int(env.config.episode_length)
-        self.run = jax.jit(rollout.make_rollout(env, policy, decoder, self.steps, noise, weak_policy=weak_policy,
-                                                **perturb))
+        self.action_size, self.chunk_size = env.action_size, policy.chunk_size
+        self.decoder = decoder
+        self.check(decoder)
+        self.run = jax.jit(rollout.make_rollout(env, policy, decoder.static_form(), self.steps, noise,
+                                                weak_policy=weak_policy, **perturb))
         self.sharding = NamedSharding(self.mesh, P("batch"))
         self.replicated = NamedSharding(self.mesh, P())
 
+    def serves(self, decoder) -> bool:
+        """Whether this evaluator's compiled rollout can run `decoder` (same static form)."""
+        return _same(decoder.static_form(), self.decoder.static_form())
+
+    def check(self, decoder):
+        """Raises ValueError where `decoder` does not fit the policy (e.g. an action horizon past
+        its chunk); abstract, so nothing is computed."""
+        jax.eval_shape(lambda: decoder.init(self.action_size, self.chunk_size))
+
     def episodes(self, params, keys: jax.Array, noise_level: float = 0.0, weak_params=None,
-                 progress=None, init=None) -> tuple[dict, float]:
-        """keys [E, 2], init (optional) [E, init_state_size] initial object states ->
+                 progress=None, init=None, decoder=None) -> tuple[dict, float]:
+        """keys [E, 2], init (optional) [E, init_state_size] initial object states, decoder
+        (optional: one this evaluator `serves`; default the one it was built for) ->
         (per-episode result arrays [E] (numpy), wall seconds)."""
+        decoder = self.decoder if decoder is None else decoder
+        if not self.serves(decoder):
+            raise ValueError(f"this evaluator's rollout was compiled for {self.decoder}, not {decoder}")
+        self.check(decoder)
+        dec_args = {k: jnp.asarray(v) for k, v in decoder.traced().items()} or None
         params = jax.device_put(params, self.replicated)
         if weak_params is not None:
             weak_params = jax.device_put(weak_params, self.replicated)
@@ -72,7 +99,7 @@ class Evaluator:
                 k = jnp.concatenate([k, jnp.repeat(k[-1:], b - n, axis=0)])
                 i = None if i is None else jnp.concatenate([i, jnp.repeat(i[-1:], b - n, axis=0)])
             i = None if i is None else jax.device_put(i, self.sharding)
-            out = jax.device_get(self.run(params, jax.device_put(k, self.sharding), level, weak_params, i))
+            out = jax.device_get(self.run(params, jax.device_put(k, self.sharding), level, weak_params, i, dec_args))
             parts.append({key: v[:n] for key, v in out.items()})
             if progress is not None:
                 progress(start + n)
@@ -111,16 +138,19 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
     from envs.noise import make_action_noise
 
     noise = make_action_noise(noise_model)
-    cells = []
+    cells, compiled = [], []  # one Evaluator per static form: e.g. every open-loop horizon shares one
     keys = [episode_keys(seed + s, episodes) for s in range(seeds)]
     for name, dec in decoders.items():
         bid = isinstance(dec, decoding.BID)  # the one decoder that samples the weak policy too
-        ev = Evaluator(env, policy, dec, max_steps, noise, weak_policy if bid else None,
-                       devices, min(batch_size, episodes), **perturb)
+        ev = next((ev for ev in compiled if ev.serves(dec)), None)
+        if ev is None:
+            ev = Evaluator(env, policy, dec, max_steps, noise, weak_policy if bid else None,
+                           devices, min(batch_size, episodes), **perturb)
+            compiled.append(ev)
         for level in noise_levels:
             results, wall = [], 0.0
             for k in keys:
-                r, w = ev.episodes(params, k, level, weak_params if bid else None)
+                r, w = ev.episodes(params, k, level, weak_params if bid else None, decoder=dec)
                 results.append(r)
                 wall += w
             merged = {key: np.concatenate([r[key] for r in results]) for key in results[0]}

@@ -3,8 +3,8 @@
 `lax.scan` runs over the T control steps; inside, every per-episode function is vmapped over the
 episode axis, which callers shard over devices by placing the episode keys with a
 `NamedSharding(mesh, P("batch"))`. Sampling is a `lax.cond` on whether any episode needs a plan
-(`decoder.needs_plan`; for fixed-rate decoders `t % replan_every == 0`, the same for every
-episode), so an open-loop decoder runs the policy once per chunk; the planned state replaces the
+(`decoder.needs_plan`; for fixed-rate decoders the same for every episode), so an open-loop
+decoder runs the policy once per chunk; the planned state replaces the
 old one only in the episodes that asked for it (the adaptive gate's K_t differs per episode).
 
 Episodes whose env says `done` (Push-T: solved; any task: physics NaN) stop changing: their
@@ -13,7 +13,8 @@ state is frozen by a select, so their outcome is the one they reached.
 Outputs per episode: success (ever solved), max_reward, max of every env metric (e.g. coverage,
 stage), steps_to_success (T when never), nan (physics blew up: a failure, counted), and with
 `record=True` the executed actions [T, A], the env's `state_vector` [T, S], the reward [T] and,
-for decoders that keep a chunk size `k` (the adaptive gate), the K_t in force at each step [T].
+for decoders that keep a chunk size `k` (the adaptive gate, open loop), the K in force at each
+step [T].
 """
 
 from __future__ import annotations
@@ -34,10 +35,12 @@ def _where(mask, new, old):
 
 def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool = False,
                  weak_policy=None, init_perturbation=None, obs_noise=None) -> Callable:
-    """Returns `run(params, keys [E, 2], noise_level, weak_params, init) -> dict of [E] (and
-    [E, T, ...]) arrays`; `init` [E, env.init_state_size] (optional) starts episode e from that
-    initial object state (e.g. a dataset's `initial_state`, to compare train and fresh resets)
-    instead of the task's randomisation.
+    """Returns `run(params, keys [E, 2], noise_level, weak_params, init, dec_args) -> dict of [E]
+    (and [E, T, ...]) arrays`; `init` [E, env.init_state_size] (optional) starts episode e from
+    that initial object state (e.g. a dataset's `initial_state`, to compare train and fresh
+    resets) instead of the task's randomisation; `dec_args` (optional, `decoder.traced()` of a
+    decoder whose `static_form()` is this one's) replaces those entries of every episode's
+    decoder state, traced, so one compiled rollout serves e.g. every open-loop action horizon.
 
     env: an `envs` task (unbatched contract); policy: `aloha_jax.policies` Policy; decoder: an
     `aloha_jax.decoding` Decoder; noise: optional `envs.noise.ChunkNoise` / `ActionNoise` (its
@@ -49,7 +52,7 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
     to = policy.obs_horizon
     a_size = env.action_size
 
-    def run(params, keys, noise_level=0.0, weak_params=None, init=None):
+    def run(params, keys, noise_level=0.0, weak_params=None, init=None, dec_args=None):
         e = keys.shape[0]
         k_reset, k_dec, k_noise, k_loop = (jax.vmap(lambda k, i=i: jax.random.fold_in(k, i))(keys)
                                            for i in range(4))
@@ -67,6 +70,13 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
 
         hist = jax.tree.map(lambda o: jnp.repeat(o[:, None], to, axis=1), observe(state.obs, -1))
         dec = jax.vmap(lambda _: decoder.init(a_size, policy.chunk_size))(jnp.arange(e))
+        if dec_args:
+            unknown = sorted(set(dec_args) - set(decoder.traced()))
+            if unknown:
+                raise ValueError(f"dec_args {unknown} are not traced by {type(decoder).__name__}; "
+                                 f"valid: {sorted(decoder.traced())}")
+            dec = {**dec, **{k: jnp.broadcast_to(jnp.asarray(v, dec[k].dtype), dec[k].shape)
+                             for k, v in dec_args.items()}}
         ns = jax.vmap(lambda k: noise.init(k, a_size, policy.chunk_size))(k_noise) if noise is not None else None
         zero = jnp.zeros((e,), jnp.float32)
         acc = {

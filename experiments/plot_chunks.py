@@ -65,7 +65,7 @@ def main(argv):
         if not sizes:
             raise ValueError(f"the policy in {FLAGS.policy} has no chunk-size head (policy.chunk_sizes is empty)")
         dec = decoding.make(FLAGS.decoder, policy)
-        if not isinstance(dec, decoding.Gate):
+        if not isinstance(dec, (decoding.Gate, decoding.OpenLoop)):  # the decoders whose state keeps K
             raise ValueError(f"--decoder={FLAGS.decoder} keeps no chunk size; use adaptive or frozenK")
         if FLAGS.episodes < 1:
             raise ValueError(f"--episodes must be >= 1, got {FLAGS.episodes}")

@@ -128,7 +128,7 @@ def test_gate_executes_exactly_k_actions_before_replanning():
     assert calls == [0, 3, 4]  # plans after exactly 3, then 1, then 4 actions
     assert out == [0, 1, 2, 100, 200, 201, 202, 203]
     frozen = decoding.make("frozen25", None)
-    assert frozen.fixed_k == 25
+    assert isinstance(frozen, decoding.OpenLoop) and frozen.action_horizon == 25  # K fixed: 25 open loop
     with pytest.raises(ValueError, match="exceeds"):
         frozen.init(1, 20)
     with pytest.raises(ValueError, match="chunk-size head"):

@@ -66,6 +66,33 @@ def test_fused_rollout_equals_a_step_by_step_python_loop():
     assert not np.array_equal(np.asarray(frozen.data.qpos[1]), np.asarray(s0.data.qpos))
 
 
+def test_open_loop_horizons_share_one_compiled_rollout():
+    """Open loop at any action horizon (and frozenK, closed loop) runs on one compiled rollout
+    with K traced, and each K still matches a host loop that replans every K steps."""
+    from aloha_jax import decoding, evaluate, rollout
+    from aloha_jax.evaluate import episode_keys
+    from conftest import jitted
+
+    env, reset, step = jitted("pusht")
+    policy, params = tiny_pusht_policy(env)
+    steps, keys = 7, episode_keys(3, 2)
+    ol3, ol2 = decoding.make("open_loop@3", policy), decoding.make("open_loop@2", policy)
+    fn = jax.jit(rollout.make_rollout(env, policy, ol3.static_form(), steps, record=True))
+    sample = jax.jit(policy.sample_chunk, static_argnums=3)
+    for dec in (ol3, ol2):
+        out = jax.device_get(fn(params, keys, 0.0, None, None, dec.traced()))
+        host_loop(env, reset, step, policy, params, dec, sample, keys, steps, out)
+        np.testing.assert_array_equal(out["chunk_size"], dec.action_horizon)
+    assert fn._cache_size() == 1  # one program for both horizons
+    ev = evaluate.Evaluator(env, policy, ol3, steps, batch_size=2)
+    assert ev.serves(decoding.make("frozen@5", policy)) and ev.serves(decoding.make("closed_loop", policy))
+    assert not ev.serves(decoding.make("ema", policy))
+    with pytest.raises(ValueError, match="exceeds"):
+        ev.episodes(params, keys, decoder=decoding.make(f"open_loop@{policy.chunk_size + 1}", policy))
+    with pytest.raises(ValueError, match="compiled for"):
+        ev.episodes(params, keys, decoder=decoding.make("ema", policy))
+
+
 def host_loop(env, reset, step, policy, params, dec, sample, keys, steps, fused, init=None):
     """Steps each episode on the host (reset(k) or reset(k, init[e])) and checks the fused
     rollout's recorded actions and states against it."""

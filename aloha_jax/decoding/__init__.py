@@ -9,9 +9,11 @@ Every decoder is a pure, vmappable state machine (one episode; the rollout vmaps
 `sample_fn(rng, n, **kw) -> [n, chunk_size, A]` draws n chunks from the policy for the episode's
 current observation history (`kw`: the diffusion sampler's `init_noise`, `noise_scale`);
 `weak_fn` the same for BID's weak policy. Splitting planning from acting lets the rollout call
-the (costly) sampler only on the steps where the decoder needs it: `replan_every` is static, so
-the choice is a `lax.cond` on the shared time step rather than a per-episode select that would
-run the sampler every step anyway.
+the (costly) sampler only on the steps where the decoder needs it: the choice is a `lax.cond` on
+whether any episode plans (for fixed-rate decoders every episode agrees), rather than a
+per-episode select that would run the sampler every step anyway. `decoder.traced()` names state
+entries the rollout takes as traced arguments, so that decoders differing only in them (open
+loop at any action horizon) share one compiled rollout.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ DIFFUSION_ONLY = ("warmstart", "lowvar")
 def make(name: str, policy, defaults: dict | None = None, **kw) -> Decoder:
     """A decoder by name, with the reference defaults (closed loop for the resampling decoders;
     BID: N 15, num_mode 3, rho 0.5; EMA beta 0.5; low-variance noise scale 0.5; temporal
-    ensembling m 0.01; adaptive: the policy's K_t; frozen: K = 25); keyword arguments override
+    ensembling m 0.01; adaptive: the policy's K_t; frozen: K = 25, open loop); keyword arguments override
     them. `name@K` sets the action horizon (`open_loop@10`: execute 10 actions per chunk),
     `frozenK` the frozen gate's K (`frozen25`), and `:key=value` suffixes any other argument
     (`temporal_ensemble:noise_scale=0`, `bid:rho=0.9:num_samples=8`), so that a sweep's decoder
@@ -82,11 +84,16 @@ def make(name: str, policy, defaults: dict | None = None, **kw) -> Decoder:
         return Sampled(**take(action_horizon=1, noise_scale=0.5))
     if name == "bid":
         return BID(**take(num_samples=15, num_mode=3, rho=0.5, action_horizon=1))
-    if name in ("adaptive", "frozen"):
-        if not getattr(policy, "sizes", ()) and name == "adaptive":
+    if name == "frozen":
+        # the paper's Ours-Frozen: the gate with K fixed, i.e. K actions of each chunk open loop
+        # and then a replan; as OpenLoop it shares the fixed-chunk rows' compiled rollout
+        kw = {("action_horizon" if k == "fixed_k" else k): v for k, v in kw.items()}
+        return OpenLoop(**take(action_horizon=25))
+    if name == "adaptive":
+        if not getattr(policy, "sizes", ()):
             raise ValueError(f"decoder 'adaptive' needs a policy with a chunk-size head (adaptive, or ACT with "
                              f"chunk_sizes); got {type(policy).__name__}")
-        return Gate(**take(fixed_k=25 if name == "frozen" else 0))
+        return Gate(**take(fixed_k=0))
     raise ValueError(f"unknown decoder {name!r}; valid: {list(NAMES)}")
 
 

@@ -25,6 +25,18 @@ class Decoder:
     def init(self, action_size: int, chunk_size: int) -> Any:
         raise NotImplementedError
 
+    def traced(self) -> dict:
+        """Entries of this decoder's state that the rollout may take as traced arguments (they
+        replace the state's after `init`), so that decoders differing only in them share one
+        compiled rollout: {state key: value}. {}: none."""
+        return {}
+
+    def static_form(self) -> "Decoder":
+        """This decoder with its traced values set to a canonical one. Decoders whose static forms
+        are equal share one compiled rollout (`evaluate.Evaluator`); compiling the fused loop of
+        an ALOHA task takes about a minute on the GPU, far longer than 1000 episodes run."""
+        return self
+
     def plan(self, dec_state, sample_fn: SampleFn, rng: jax.Array, weak_fn: SampleFn | None = None):
         raise NotImplementedError
 
@@ -79,10 +91,25 @@ class ChunkDecoder(Decoder):
 @dataclasses.dataclass(frozen=True)
 class OpenLoop(ChunkDecoder):
     """Executes the first `action_horizon` actions of a chunk, then samples a new one
-    (`action_horizon` 1 is vanilla closed loop: a fresh sample every step)."""
+    (`action_horizon` 1 is vanilla closed loop: a fresh sample every step). The count lives in
+    the state as `k` (traced), so one compiled rollout serves every action horizon: every
+    episode starts at step 0 and replans on the same steps (t % k == 0), so the rollout's branch
+    on "any episode plans" still runs the sampler once per chunk."""
+
+    def init(self, action_size, chunk_size):
+        return {**super().init(action_size, chunk_size), "k": jnp.asarray(self.action_horizon, jnp.int32)}
+
+    def needs_plan(self, dec_state, t):
+        return ~dec_state["started"] | (dec_state["i"] >= dec_state["k"])
+
+    def traced(self):
+        return {"k": self.action_horizon}
+
+    def static_form(self):
+        return dataclasses.replace(self, action_horizon=1)
 
     def plan(self, dec_state, sample_fn, rng, weak_fn=None):
-        return self._hold(sample_fn(rng, 1)[0])
+        return {**dec_state, **self._hold(sample_fn(rng, 1)[0])}  # keeps k
 
 
 @dataclasses.dataclass(frozen=True)
