@@ -81,9 +81,10 @@ class Evaluator:
         (optional: one this evaluator `serves`; default the one it was built for) ->
         (per-episode result arrays [E] (numpy), wall seconds)."""
         decoder = self.decoder if decoder is None else decoder
-        if not self.serves(decoder):
-            raise ValueError(f"this evaluator's rollout was compiled for {self.decoder}, not {decoder}")
-        self.check(decoder)
+        if decoder is not self.decoder:  # the one it was built for was checked then
+            if not self.serves(decoder):
+                raise ValueError(f"this evaluator's rollout was compiled for {self.decoder}, not {decoder}")
+            self.check(decoder)
         dec_args = {k: jnp.asarray(v) for k, v in decoder.traced().items()} or None
         params = jax.device_put(params, self.replicated)
         if weak_params is not None:

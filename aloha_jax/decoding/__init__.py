@@ -33,7 +33,7 @@ def make(name: str, policy, defaults: dict | None = None, **kw) -> Decoder:
     BID: N 15, num_mode 3, rho 0.5; EMA beta 0.5; low-variance noise scale 0.5; temporal
     ensembling m 0.01; adaptive: the policy's K_t; frozen: K = 25, open loop); keyword arguments override
     them. `name@K` sets the action horizon (`open_loop@10`: execute 10 actions per chunk),
-    `frozenK` the frozen gate's K (`frozen25`), and `:key=value` suffixes any other argument
+    `frozenK` the frozen gate's K (`frozen25`, the same as `frozen@25`), and `:key=value` suffixes any other argument
     (`temporal_ensemble:noise_scale=0`, `bid:rho=0.9:num_samples=8`), so that a sweep's decoder
     list can name them. `defaults` replaces reference defaults of whichever decoder takes those
     keys (the sweep's `--bid_samples`), below `kw` and the suffixes; keys the decoder does not
@@ -43,12 +43,11 @@ def make(name: str, policy, defaults: dict | None = None, **kw) -> Decoder:
     if m is None or m.group(1) not in NAMES:
         raise ValueError(f"unknown decoder {name!r}; valid: {list(NAMES)} (open_loop@K, frozenK)")
     name, horizon, frozen_k = m.groups()
+    horizon = horizon if frozen_k is None else frozen_k  # frozenK: K actions open loop (below)
     if horizon is not None:
         if "action_horizon" in kw:
             raise ValueError(f"decoder {name}@{horizon}: the action horizon is given twice")
         kw = {**kw, "action_horizon": int(horizon)}
-    if frozen_k is not None:
-        kw = {**kw, "fixed_k": int(frozen_k)}
 
     def take(**reference):
         base = {**reference, **{k: v for k, v in (defaults or {}).items() if k in reference}}
@@ -87,13 +86,12 @@ def make(name: str, policy, defaults: dict | None = None, **kw) -> Decoder:
     if name == "frozen":
         # the paper's Ours-Frozen: the gate with K fixed, i.e. K actions of each chunk open loop
         # and then a replan; as OpenLoop it shares the fixed-chunk rows' compiled rollout
-        kw = {("action_horizon" if k == "fixed_k" else k): v for k, v in kw.items()}
         return OpenLoop(**take(action_horizon=25))
     if name == "adaptive":
         if not getattr(policy, "sizes", ()):
             raise ValueError(f"decoder 'adaptive' needs a policy with a chunk-size head (adaptive, or ACT with "
                              f"chunk_sizes); got {type(policy).__name__}")
-        return Gate(**take(fixed_k=0))
+        return Gate(**take())
     raise ValueError(f"unknown decoder {name!r}; valid: {list(NAMES)}")
 
 

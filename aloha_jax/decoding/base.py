@@ -116,32 +116,19 @@ class OpenLoop(ChunkDecoder):
 class Gate(ChunkDecoder):
     """Adaptive action chunking's gate (Wen et al. 2026): on each plan the policy returns a chunk
     and K_t (`sample_fn(rng, 1, return_chunk_size=True)`); the first K_t actions run open loop,
-    then it replans. `fixed_k` > 0 ignores the prediction and executes K = fixed_k (the paper's
-    Ours-Frozen, K = 25)."""
-
-    fixed_k: int = 0
-
-    def __post_init__(self):
-        super().__post_init__()
-        if self.fixed_k < 0:
-            raise ValueError(f"fixed_k must be >= 0, got {self.fixed_k}")
+    then it replans. The paper's Ours-Frozen (K fixed, 25) is open loop at K: `make("frozen25")`."""
 
     @property
     def replan_every(self) -> int:  # only a lower bound on the interval; needs_plan decides
         return 1
 
     def init(self, action_size, chunk_size):
-        if self.fixed_k > chunk_size:
-            raise ValueError(f"fixed_k {self.fixed_k} exceeds the policy's chunk of {chunk_size}")
         return {**super().init(action_size, chunk_size), "k": jnp.zeros((), jnp.int32)}
 
     def needs_plan(self, dec_state, t):
         return ~dec_state["started"] | (dec_state["i"] >= dec_state["k"])
 
     def plan(self, dec_state, sample_fn, rng, weak_fn=None):
-        if self.fixed_k:
-            chunk, k = sample_fn(rng, 1)[0], jnp.asarray(self.fixed_k, jnp.int32)
-        else:
-            chunks, k = sample_fn(rng, 1, return_chunk_size=True)
-            chunk = chunks[0]
+        chunks, k = sample_fn(rng, 1, return_chunk_size=True)
+        chunk = chunks[0]
         return {**self._hold(chunk), "k": jnp.clip(k, 1, chunk.shape[0]).astype(jnp.int32)}
