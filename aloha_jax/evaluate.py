@@ -61,6 +61,7 @@ class Evaluator:
         self.action_size, self.chunk_size = env.action_size, policy.chunk_size
         self.decoder = decoder
         self.check(decoder)
+        self.models = {"init_perturbation": None, "obs_noise": None, **perturb}
         self.run = jax.jit(rollout.make_rollout(env, policy, decoder.static_form(), self.steps, noise,
                                                 weak_policy=weak_policy, **perturb))
         self.sharding = NamedSharding(self.mesh, P("batch"))
@@ -76,9 +77,11 @@ class Evaluator:
         jax.eval_shape(lambda: decoder.init(self.action_size, self.chunk_size))
 
     def episodes(self, params, keys: jax.Array, noise_level: float = 0.0, weak_params=None,
-                 progress=None, init=None, decoder=None) -> tuple[dict, float]:
+                 progress=None, init=None, decoder=None, robust=None) -> tuple[dict, float]:
         """keys [E, 2], init (optional) [E, init_state_size] initial object states, decoder
-        (optional: one this evaluator `serves`; default the one it was built for) ->
+        (optional: one this evaluator `serves`; default the one it was built for), robust
+        (optional: {model name: {field: magnitude}} of the robustness models it was built with,
+        `rollout.make_rollout`'s traced `robust`) ->
         (per-episode result arrays [E] (numpy), wall seconds)."""
         decoder = self.decoder if decoder is None else decoder
         if decoder is not self.decoder:  # the one it was built for was checked then
@@ -86,6 +89,9 @@ class Evaluator:
                 raise ValueError(f"this evaluator's rollout was compiled for {self.decoder}, not {decoder}")
             self.check(decoder)
         dec_args = {k: jnp.asarray(v) for k, v in decoder.traced().items()} or None
+        if robust:
+            rollout.with_magnitudes(self.models, robust)  # a one-line error before any compile
+            robust = {m: {f: jnp.asarray(v, jnp.float32) for f, v in fs.items()} for m, fs in robust.items()}
         params = jax.device_put(params, self.replicated)
         if weak_params is not None:
             weak_params = jax.device_put(weak_params, self.replicated)
@@ -100,7 +106,8 @@ class Evaluator:
                 k = jnp.concatenate([k, jnp.repeat(k[-1:], b - n, axis=0)])
                 i = None if i is None else jnp.concatenate([i, jnp.repeat(i[-1:], b - n, axis=0)])
             i = None if i is None else jax.device_put(i, self.sharding)
-            out = jax.device_get(self.run(params, jax.device_put(k, self.sharding), level, weak_params, i, dec_args))
+            out = jax.device_get(self.run(params, jax.device_put(k, self.sharding), level, weak_params, i, dec_args,
+                                         robust or None))
             parts.append({key: v[:n] for key, v in out.items()})
             if progress is not None:
                 progress(start + n)
@@ -127,17 +134,29 @@ def evaluate(env, policy, params, decoder, episodes: int, batch_size: int, seed:
 
 def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seeds: int, seed: int = 0,
           batch_size: int = 1000, max_steps: int = 0, weak_policy=None, weak_params=None, devices=None,
-          log=print, on_cell=None, noise_model: str = "chunk", **perturb) -> list[dict]:
-    """Every decoder x noise level, `episodes` per seed for `seeds` seeds (episode seeds of seed
-    `seed + s`, so the same episodes meet every decoder). decoders: {name: Decoder}. Action noise:
-    `noise_model` ('chunk': envs.noise.ChunkNoise, the BID reference's; 'step': ActionNoise) with
-    the level traced, one compile per decoder; `perturb`: the
-    robustness settings of `rollout.make_rollout` (init_perturbation, obs_noise), for every cell;
+          log=print, on_cell=None, noise_model: str = "chunk", settings: dict | None = None) -> list[dict]:
+    """Every decoder x robustness setting x noise level, `episodes` per seed for `seeds` seeds
+    (episode seeds of seed `seed + s`, so the same episodes meet every decoder). decoders: {name:
+    Decoder}. Action noise: `noise_model` ('chunk': envs.noise.ChunkNoise, the BID reference's;
+    'step': ActionNoise) with the level traced. settings: {name: {"init_perturbation":
+    InitPerturbation, "obs_noise": ObsNoise}} (default {"nominal": {}}), the robustness models of
+    `rollout.make_rollout`; their magnitudes are traced too (a model a setting lacks runs at
+    magnitude 0), so one compile per decoder static form serves every setting and level.
     `on_cell(cells)` is called after each finished cell (e.g. to save partial results).
-    -> cells [{"decoder", "noise", "episodes", "success_rate", "success_ci95", "mean_max_reward",
-    "seed_success_rates", ..., "wall_s"}]."""
+    -> cells [{"decoder", "setting", "noise", "episodes", "success_rate", "success_ci95",
+    "mean_max_reward", "seed_success_rates", ..., "wall_s"}]."""
+    import dataclasses
+
     from envs.noise import make_action_noise
 
+    settings = settings or {"nominal": {}}
+    # the models the compiled rollouts carry: each kind any setting uses (its magnitudes traced)
+    kinds = {}
+    for models in settings.values():
+        for kind, m in models.items():
+            kinds.setdefault(kind, type(m)())  # all-zero magnitudes: the dataclasses' defaults
+    magnitudes = {name: {kind: dataclasses.asdict(models.get(kind, zero)) for kind, zero in kinds.items()}
+                  for name, models in settings.items()}
     noise = make_action_noise(noise_model)
     cells, compiled = [], []  # one Evaluator per static form: e.g. every open-loop horizon shares one
     keys = [episode_keys(seed + s, episodes) for s in range(seeds)]
@@ -146,32 +165,34 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
         ev = next((ev for ev in compiled if ev.serves(dec)), None)
         if ev is None:
             ev = Evaluator(env, policy, dec, max_steps, noise, weak_policy if bid else None,
-                           devices, min(batch_size, episodes), **perturb)
+                           devices, min(batch_size, episodes), **kinds)
             compiled.append(ev)
-        for level in noise_levels:
-            results, wall = [], 0.0
-            for k in keys:
-                r, w = ev.episodes(params, k, level, weak_params if bid else None, decoder=dec)
-                results.append(r)
-                wall += w
-            merged = {key: np.concatenate([r[key] for r in results]) for key in results[0]}
-            summ = rollout.summarize(merged)
-            cell = {"decoder": name, "noise": float(level), "episodes": summ["episodes"],
-                    "success_rate": summ["success_rate"], "success_ci95": summ["success_ci95"],
-                    "mean_max_reward": summ.get("mean_max_reward"),
-                    "mean_max_reward_ci95": summ.get("mean_max_reward_ci95"),
-                    "seed_success_rates": [float(np.mean(r["success"] > 0.5)) for r in results],
-                    "mean_steps_to_success": summ["mean_steps_to_success"],
-                    "nan_episodes": summ["nan_episodes"], "wall_s": round(wall, 2)}
-            for key, v in summ.items():
-                if key.startswith("mean_max_") and key not in cell:
-                    cell[key] = v
-            cells.append(cell)
-            if on_cell is not None:
-                on_cell(cells)
-            lo, hi = cell["success_ci95"]
-            log(f"  {name:>17} noise {level:.2f}: success {cell['success_rate']:.3f} [{lo:.3f}, {hi:.3f}] "
-                f"max reward {cell['mean_max_reward']:.3f}  ({wall:.1f} s)")
+        for setting, robust in magnitudes.items():
+            for level in noise_levels:
+                results, wall = [], 0.0
+                for k in keys:
+                    r, w = ev.episodes(params, k, level, weak_params if bid else None, decoder=dec, robust=robust)
+                    results.append(r)
+                    wall += w
+                merged = {key: np.concatenate([r[key] for r in results]) for key in results[0]}
+                summ = rollout.summarize(merged)
+                cell = {"decoder": name, "setting": setting, "noise": float(level), "episodes": summ["episodes"],
+                        "success_rate": summ["success_rate"], "success_ci95": summ["success_ci95"],
+                        "mean_max_reward": summ.get("mean_max_reward"),
+                        "mean_max_reward_ci95": summ.get("mean_max_reward_ci95"),
+                        "seed_success_rates": [float(np.mean(r["success"] > 0.5)) for r in results],
+                        "mean_steps_to_success": summ["mean_steps_to_success"],
+                        "nan_episodes": summ["nan_episodes"], "wall_s": round(wall, 2)}
+                for key, v in summ.items():
+                    if key.startswith("mean_max_") and key not in cell:
+                        cell[key] = v
+                cells.append(cell)
+                if on_cell is not None:
+                    on_cell(cells)
+                lo, hi = cell["success_ci95"]
+                label = name if len(settings) == 1 else f"{name} [{setting}]"
+                log(f"  {label:>17} noise {level:.2f}: success {cell['success_rate']:.3f} [{lo:.3f}, {hi:.3f}] "
+                    f"max reward {cell['mean_max_reward']:.3f}  ({wall:.1f} s)")
     return cells
 
 

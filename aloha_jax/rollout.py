@@ -19,6 +19,7 @@ step [T].
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Callable
 
 import jax
@@ -33,14 +34,34 @@ def _where(mask, new, old):
     return jax.tree.map(sel, new, old)
 
 
+def with_magnitudes(models: dict, robust: dict) -> dict:
+    """models {name: robustness model (a dataclass of magnitudes) or None}, robust {name: {field:
+    value}} -> models with those fields replaced (values may be traced). A ValueError names what
+    `robust` asks of a model that is absent or a field it does not have."""
+    out = dict(models)
+    for name, values in robust.items():
+        if models.get(name) is None:
+            raise ValueError(f"robustness magnitudes for '{name}', but the rollout was built without it; "
+                             f"built with: {sorted(k for k, m in models.items() if m is not None)}")
+        fields = {f.name for f in dataclasses.fields(models[name])}
+        unknown = sorted(set(values) - fields)
+        if unknown:
+            raise ValueError(f"{type(models[name]).__name__} has no field {unknown}; valid: {sorted(fields)}")
+        out[name] = dataclasses.replace(models[name], **values)
+    return out
+
+
 def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool = False,
                  weak_policy=None, init_perturbation=None, obs_noise=None) -> Callable:
-    """Returns `run(params, keys [E, 2], noise_level, weak_params, init, dec_args) -> dict of [E]
-    (and [E, T, ...]) arrays`; `init` [E, env.init_state_size] (optional) starts episode e from
-    that initial object state (e.g. a dataset's `initial_state`, to compare train and fresh
+    """Returns `run(params, keys [E, 2], noise_level, weak_params, init, dec_args, robust) -> dict
+    of [E] (and [E, T, ...]) arrays`; `init` [E, env.init_state_size] (optional) starts episode e
+    from that initial object state (e.g. a dataset's `initial_state`, to compare train and fresh
     resets) instead of the task's randomisation; `dec_args` (optional, `decoder.traced()` of a
     decoder whose `static_form()` is this one's) replaces those entries of every episode's
-    decoder state, traced, so one compiled rollout serves e.g. every open-loop action horizon.
+    decoder state, traced, so one compiled rollout serves e.g. every open-loop action horizon;
+    `robust` (optional, {"init_perturbation": {field: value}, "obs_noise": {...}}) replaces the
+    magnitudes of the robustness models given here, traced, so one compiled rollout serves every
+    robustness setting (magnitude 0 leaves the episode as without the model).
 
     env: an `envs` task (unbatched contract); policy: `aloha_jax.policies` Policy; decoder: an
     `aloha_jax.decoding` Decoder; noise: optional `envs.noise.ChunkNoise` / `ActionNoise` (its
@@ -52,21 +73,24 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
     to = policy.obs_horizon
     a_size = env.action_size
 
-    def run(params, keys, noise_level=0.0, weak_params=None, init=None, dec_args=None):
+    models = {"init_perturbation": init_perturbation, "obs_noise": obs_noise}
+
+    def run(params, keys, noise_level=0.0, weak_params=None, init=None, dec_args=None, robust=None):
         e = keys.shape[0]
+        init_pert, obs_pert = (with_magnitudes(models, robust or {})[k] for k in ("init_perturbation", "obs_noise"))
         k_reset, k_dec, k_noise, k_loop = (jax.vmap(lambda k, i=i: jax.random.fold_in(k, i))(keys)
                                            for i in range(4))
         state = jax.vmap(env.reset)(k_reset) if init is None else jax.vmap(env.reset_to)(k_reset, init)
-        if init_perturbation is not None:
+        if init_pert is not None:
             k_pert = jax.vmap(lambda k: jax.random.fold_in(k, 7))(k_reset)
-            init = jax.vmap(lambda k, s: init_perturbation.apply(env, k, s))(k_pert, state.info["init_state"])
+            init = jax.vmap(lambda k, s: init_pert.apply(env, k, s))(k_pert, state.info["init_state"])
             state = jax.vmap(env.reset_to)(k_reset, init)
 
         def observe(obs, t):  # what the policy sees after step t (t = -1: the reset; keys disjoint from the loop's)
-            if obs_noise is None:
+            if obs_pert is None:
                 return obs
             k_obs = jax.vmap(lambda k: jax.random.fold_in(jax.random.fold_in(k, 11), t + 1))(keys)
-            return jax.vmap(obs_noise.apply)(k_obs, obs)
+            return jax.vmap(obs_pert.apply)(k_obs, obs)
 
         hist = jax.tree.map(lambda o: jnp.repeat(o[:, None], to, axis=1), observe(state.obs, -1))
         dec = jax.vmap(lambda _: decoder.init(a_size, policy.chunk_size))(jnp.arange(e))

@@ -38,6 +38,9 @@ flags.DEFINE_integer("inference_steps", 0, "diffusion sampler steps (0: the poli
 flags.DEFINE_float("init_shift", 0.0, "robustness: objects' initial pose moved up to this far (env units: m / px)")
 flags.DEFINE_float("init_yaw_deg", 0.0, "robustness: and turned up to this many degrees")
 flags.DEFINE_float("obs_noise", 0.0, "robustness: Gaussian noise std on the policy's non-image observations")
+flags.DEFINE_list("settings", [], "robustness settings, each a cell row per decoder on one compiled rollout: nominal, "
+                  "pose (--init_shift / --init_yaw_deg), obs (--obs_noise), pose+obs (empty: the one setting the "
+                  "flags above give)")
 flags.DEFINE_string("workdir", None, "output folder", required=True)
 
 
@@ -89,16 +92,14 @@ def main(argv):
         print(f"# warning: {overlap} of the {FLAGS.episodes * FLAGS.seeds} episodes per cell start from the initial "
               f"states of training demos in {config.dataset} (same episode seeds); pick another --seed for "
               "unseen states")
-    from envs.noise import InitPerturbation, ObsNoise
-
-    perturb = {}
-    if FLAGS.init_shift > 0 or FLAGS.init_yaw_deg > 0:
-        perturb["init_perturbation"] = InitPerturbation(FLAGS.init_shift, FLAGS.init_yaw_deg)
-    if FLAGS.obs_noise > 0:
-        perturb["obs_noise"] = ObsNoise(FLAGS.obs_noise)
+    try:
+        settings = robustness_settings(FLAGS.settings, FLAGS.init_shift, FLAGS.init_yaw_deg, FLAGS.obs_noise)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     flag_values = {f: getattr(FLAGS, f) for f in ("env", "policy", "weak_policy", "weak_step", "decoders", "noise", "noise_model",
                                                    "episodes", "seeds", "seed", "batch_size", "max_steps", "bid_samples",
-                                                   "inference_steps", "init_shift", "init_yaw_deg", "obs_noise")}
+                                                   "inference_steps", "init_shift", "init_yaw_deg", "obs_noise", "settings")}
     sweep_config = dict(flag_values, seed=seed, train_seed_overlap=overlap, env=config.env, policy_step=int(step),
                         weak_step=int(weak_step),
                         policy_config=config.to_dict(), command=" ".join(sys.argv))
@@ -107,12 +108,12 @@ def main(argv):
         """results.csv / results.json so far (atomic); `complete` is false until every cell ran, so
         a sweep cut short (a lease, a kill) keeps the cells it finished."""
         os.makedirs(FLAGS.workdir, exist_ok=True)
-        cols = ["decoder", "noise", "episodes", "success_rate", "success_lo", "success_hi", "mean_max_reward", "wall_s"]
+        cols = ["decoder", "setting", "noise", "episodes", "success_rate", "success_lo", "success_hi", "mean_max_reward", "wall_s"]
         buf = stdio.StringIO()
         w = csv.writer(buf)
         w.writerow(cols)
         for c in cells:
-            w.writerow([c["decoder"], c["noise"], c["episodes"], f"{c['success_rate']:.4f}",
+            w.writerow([c["decoder"], c["setting"], c["noise"], c["episodes"], f"{c['success_rate']:.4f}",
                         f"{c['success_ci95'][0]:.4f}", f"{c['success_ci95'][1]:.4f}", f"{c['mean_max_reward']:.4f}",
                         c["wall_s"]])
         with io.atomic_path(os.path.join(FLAGS.workdir, "results.csv")) as tmp:
@@ -124,7 +125,7 @@ def main(argv):
     try:
         cells = evaluate.sweep(env, policy, params, decoders, noise, FLAGS.episodes, FLAGS.seeds, seed,
                                FLAGS.batch_size, FLAGS.max_steps, weak_policy=weak, weak_params=weak_params,
-                               on_cell=lambda cs: save(cs, False), noise_model=FLAGS.noise_model, **perturb)
+                               on_cell=lambda cs: save(cs, False), noise_model=FLAGS.noise_model, settings=settings)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -135,18 +136,50 @@ def main(argv):
     return 0
 
 
+def robustness_settings(names, init_shift: float, init_yaw_deg: float, obs_noise: float) -> dict:
+    """--settings names -> {name: robustness models} for `evaluate.sweep`; no names: the one
+    setting the magnitudes give (nominal, pose, obs or pose+obs). A ValueError names an unknown
+    setting or one whose magnitudes are all 0."""
+    from envs.noise import InitPerturbation, ObsNoise
+
+    pose, obs = (init_shift > 0 or init_yaw_deg > 0), obs_noise > 0
+    if not names:
+        names = ["+".join(n for n, on in (("pose", pose), ("obs", obs)) if on) or "nominal"]
+    out = {}
+    for name in names:
+        parts = [] if name == "nominal" else name.split("+")
+        bad = [p for p in parts if p not in ("pose", "obs")]
+        if bad or not parts and name != "nominal":
+            raise ValueError(f"unknown robustness setting '{name}'; valid: nominal, pose, obs, pose+obs")
+        models = {}
+        if "pose" in parts:
+            if not pose:
+                raise ValueError(f"setting '{name}' moves the objects: give --init_shift and/or --init_yaw_deg > 0")
+            models["init_perturbation"] = InitPerturbation(init_shift, init_yaw_deg)
+        if "obs" in parts:
+            if not obs:
+                raise ValueError(f"setting '{name}' adds observation noise: give --obs_noise > 0")
+            models["obs_noise"] = ObsNoise(obs_noise)
+        out[name] = models
+    return out
+
+
 def table(cells, noise) -> str:
-    """Markdown: one row per decoder, one column per noise level: 'success [lo, hi] / mean max reward'."""
-    names = list(dict.fromkeys(c["decoder"] for c in cells))
+    """Markdown: one row per decoder (and robustness setting, where there are several), one column
+    per noise level: 'success [lo, hi] / mean max reward'."""
+    rows = list(dict.fromkeys((c["decoder"], c.get("setting", "nominal")) for c in cells))
+    several = len({s for _, s in rows}) > 1
     head = "| decoder | " + " | ".join(f"noise {n:g}" for n in noise) + " |"
     lines = [head, "|---|" + "---:|" * len(noise)]
-    for name in names:
+    for name, setting in rows:
         row = []
         for n in noise:
-            c = next(c for c in cells if c["decoder"] == name and c["noise"] == n)
+            c = next(c for c in cells if c["decoder"] == name and c.get("setting", "nominal") == setting
+                     and c["noise"] == n)
             row.append(f"{c['success_rate']:.3f} [{c['success_ci95'][0]:.3f}, {c['success_ci95'][1]:.3f}]"
                        f" / {c['mean_max_reward']:.3f}")
-        lines.append(f"| {name} | " + " | ".join(row) + " |")
+        label = f"{name} [{setting}]" if several else name
+        lines.append(f"| {label} | " + " | ".join(row) + " |")
     return "\n".join(lines)
 
 
@@ -159,14 +192,17 @@ def plot(cells, path, title):
     from aloha_jax import io
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    for name in dict.fromkeys(c["decoder"] for c in cells):
-        cs = sorted((c for c in cells if c["decoder"] == name), key=lambda c: c["noise"])
+    rows = list(dict.fromkeys((c["decoder"], c.get("setting", "nominal")) for c in cells))
+    several = len({s for _, s in rows}) > 1
+    for name, setting in rows:
+        cs = sorted((c for c in cells if c["decoder"] == name and c.get("setting", "nominal") == setting),
+                    key=lambda c: c["noise"])
         x = [c["noise"] for c in cs]
         y = [c["success_rate"] for c in cs]
         # max(0, .): a Wilson bound can sit a rounding error past the rate at 0 or 1.
         lo = [max(0.0, c["success_rate"] - c["success_ci95"][0]) for c in cs]
         hi = [max(0.0, c["success_ci95"][1] - c["success_rate"]) for c in cs]
-        ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, label=name)
+        ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, label=f"{name} [{setting}]" if several else name)
     ax.set_xlabel("action noise level")
     ax.set_ylabel("success rate (95% CI)")
     ax.set_title(title)

@@ -167,9 +167,20 @@ def test_robustness_perturbations_move_objects_and_blur_observations():
             return jnp.broadcast_to(hist[-1, :2], (n, 1, 2))
 
     keys = jax.random.split(jax.random.PRNGKey(3), 2)
-    both = {"obs_noise": ObsNoise(20.0), "init_perturbation": InitPerturbation(30.0, 0.0)}
-    pert = np.asarray(jax.jit(rollout.make_rollout(env, Echo(), decoding.OpenLoop(1), 2, record=True, **both))(
-        None, keys)["state"])
+    # One rollout built with both models serves every setting: their magnitudes are traced.
+    shared = jax.jit(rollout.make_rollout(env, Echo(), decoding.OpenLoop(1), 2, record=True,
+                                          obs_noise=ObsNoise(), init_perturbation=InitPerturbation()))
+    both = {"obs_noise": {"std": 20.0}, "init_perturbation": {"max_shift": 30.0, "max_yaw_deg": 0.0}}
+    pert = np.asarray(shared(None, keys, robust=both)["state"])
+    # At magnitude 0 it runs the episodes exactly as the rollout built without the models.
+    zero = {"obs_noise": {"std": 0.0}, "init_perturbation": {"max_shift": 0.0, "max_yaw_deg": 0.0}}
+    plain = jax.jit(rollout.make_rollout(env, Echo(), decoding.OpenLoop(1), 2, record=True))
+    np.testing.assert_array_equal(np.asarray(shared(None, keys, robust=zero)["state"]),
+                                  np.asarray(plain(None, keys)["state"]))
+    with pytest.raises(ValueError, match="built without it"):
+        plain(None, keys, robust={"obs_noise": {"std": 1.0}})
+    with pytest.raises(ValueError, match="no field"):
+        shared(None, keys, robust={"obs_noise": {"sigma": 1.0}})
     # The unperturbed episode would start from the task's own reset (the rollout's reset keys).
     k_reset = jax.vmap(lambda k: jax.random.fold_in(k, 0))(keys)
     plain_block = np.asarray(jax.jit(jax.vmap(lambda k: env.state_vector(env.reset(k).data)))(k_reset))[:, 2:4]
@@ -177,6 +188,21 @@ def test_robustness_perturbations_move_objects_and_blur_observations():
     assert np.all(block_shift > 0.1) and np.all(block_shift < 31.0)
     # Without noise this policy holds the agent still; seeing itself displaced, it moves.
     assert np.linalg.norm(np.diff(pert[:, :, :2], axis=1), axis=-1).max() > 1.0
+
+
+def test_robustness_settings_from_flags():
+    from envs.noise import InitPerturbation, ObsNoise
+    from experiments.sweep import robustness_settings
+
+    got = robustness_settings(["nominal", "pose", "obs"], 0.05, 10.0, 0.002)
+    assert got == {"nominal": {}, "pose": {"init_perturbation": InitPerturbation(0.05, 10.0)},
+                   "obs": {"obs_noise": ObsNoise(0.002)}}
+    assert list(robustness_settings([], 0.05, 0.0, 0.002)) == ["pose+obs"]  # the flags' one setting
+    assert robustness_settings([], 0.0, 0.0, 0.0) == {"nominal": {}}
+    with pytest.raises(ValueError, match="valid: nominal, pose, obs"):
+        robustness_settings(["wind"], 0.05, 10.0, 0.0)
+    with pytest.raises(ValueError, match="--obs_noise"):
+        robustness_settings(["obs"], 0.05, 10.0, 0.0)
 
 
 def test_chosen_k_per_stage_counts_steps_before_success_only():

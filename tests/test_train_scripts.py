@@ -90,18 +90,22 @@ def test_sweep_script_writes_table_files_and_rejects_bad_input(tmp_path):
     res = _run("experiments.sweep", "--policy=experiments/policies/pusht_small",
                "--weak_policy=experiments/policies/pusht_small_weak", "--decoders=open_loop@4",
                "--noise=0,1.5", "--episodes=3", "--batch_size=3", "--max_steps=6",
-               "--inference_steps=1", f"--workdir={out}")
+               "--inference_steps=1", "--settings=nominal,pose", "--init_shift=20", f"--workdir={out}")
     assert res.returncode == 0, res.stderr[-3000:]
     r = json.load(open(out / "results.json"))
     # (BID through the script is the README's main job; its selection is tested in test_decoding.)
     assert r["complete"] is True and r["git_commit"] and r["config"]["decoders"] == ["open_loop@4"]
-    assert [(c["decoder"], c["noise"]) for c in r["cells"]] == [("open_loop@4", 0.0), ("open_loop@4", 1.5)]
+    assert [(c["decoder"], c["setting"], c["noise"]) for c in r["cells"]] == [
+        ("open_loop@4", s, n) for s in ("nominal", "pose") for n in (0.0, 1.5)]
     for c in r["cells"]:
         lo, hi = c["success_ci95"]
         assert c["episodes"] == 3 and lo <= c["success_rate"] <= hi and c["nan_episodes"] == 0
-    assert len(open(out / "results.csv").read().strip().splitlines()) == 3
+    assert len(open(out / "results.csv").read().strip().splitlines()) == 5
     assert (out / "success_vs_noise.png").stat().st_size > 1000
-    assert "| open_loop@4 |" in res.stdout
+    assert "| open_loop@4 [nominal] |" in res.stdout and "| open_loop@4 [pose] |" in res.stdout
+    bad = _run("experiments.sweep", "--policy=experiments/policies/pusht_small", "--settings=nominal,wind",
+               f"--workdir={tmp_path}/bad")
+    assert bad.returncode == 2 and "unknown robustness setting 'wind'" in bad.stderr
     bad = _run("experiments.sweep", "--policy=experiments/policies/pusht_small", "--decoders=open_loop,bogus",
                f"--workdir={tmp_path}/bad")
     assert bad.returncode == 2 and "unknown decoder 'bogus'" in bad.stderr

@@ -57,12 +57,10 @@ if [ "${TRAIN:-1}" = 1 ]; then
 fi
 [ "${SWEEP:-1}" = 1 ] && stage ${SWEEP_LIMIT:-270} sweep python -m experiments.sweep --policy=$RUN --decoders=$DECODERS \
   --noise=0 --episodes=1000 --batch_size=1000 --workdir=$OUT/$N
-if [ "${ROBUST:-0}" = 1 ]; then
-  for spec in "pose --init_shift=0.05 --init_yaw_deg=10" "obs --obs_noise=${OBS_NOISE:-0.002}"; do
-    set -- $spec
-    stage ${ROBUST_LIMIT:-250} robust_$1 python -m experiments.sweep --policy=$RUN --decoders=${ROBUST_DECODERS:-adaptive,frozen25,open_loop@10,open_loop@30} \
-      --noise=0 --episodes=1000 --batch_size=1000 $2 $3 --workdir=$OUT/${N}_$1
-  done
-fi
+# both robustness settings in one sweep: their magnitudes are traced, so each decoder's static
+# form compiles once for the two (results.json cells carry "setting": pose / obs)
+[ "${ROBUST:-0}" = 1 ] && stage ${ROBUST_LIMIT:-420} robust python -m experiments.sweep --policy=$RUN \
+  --decoders=${ROBUST_DECODERS:-adaptive,frozen25,open_loop@10,open_loop@30} --settings=pose,obs --init_shift=0.05 \
+  --init_yaw_deg=10 --obs_noise=${OBS_NOISE:-0.002} --noise=0 --episodes=1000 --batch_size=1000 --workdir=$OUT/${N}_robust
 [ "${PLOT:-1}" = 1 ] && stage 60 plot python -m experiments.plot_chunks --policy=$RUN --episodes=100 --out=$OUT/${N}_plot
 echo "### done t=$(( $(date +%s) - T0 ))s" | tee -a "$LOG"
