@@ -196,6 +196,34 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
     return cells
 
 
+def robustness_settings(names, init_shift: float, init_yaw_deg: float, obs_noise: float) -> dict:
+    """Setting names (experiments.sweep --settings) -> {name: robustness models} for `sweep`; no names: the one
+    setting the magnitudes give (nominal, pose, obs or pose+obs). A ValueError names an unknown
+    setting or one whose magnitudes are all 0."""
+    from envs.noise import InitPerturbation, ObsNoise
+
+    pose, obs = (init_shift > 0 or init_yaw_deg > 0), obs_noise > 0
+    if not names:
+        names = ["+".join(n for n, on in (("pose", pose), ("obs", obs)) if on) or "nominal"]
+    out = {}
+    for name in names:
+        parts = [] if name == "nominal" else name.split("+")
+        bad = [p for p in parts if p not in ("pose", "obs")]
+        if bad or not parts and name != "nominal":
+            raise ValueError(f"unknown robustness setting '{name}'; valid: nominal, pose, obs, pose+obs")
+        models = {}
+        if "pose" in parts:
+            if not pose:
+                raise ValueError(f"setting '{name}' moves the objects: give --init_shift and/or --init_yaw_deg > 0")
+            models["init_perturbation"] = InitPerturbation(init_shift, init_yaw_deg)
+        if "obs" in parts:
+            if not obs:
+                raise ValueError(f"setting '{name}' adds observation noise: give --obs_noise > 0")
+            models["obs_noise"] = ObsNoise(obs_noise)
+        out[name] = models
+    return out
+
+
 def dataset_initial_states(path: str, env, episodes: int) -> np.ndarray:
     """The first `episodes` initial object states stored by generate_demos in `path`:
     [episodes, env.init_state_size]; a one-line error if they are missing or too few."""

@@ -192,7 +192,7 @@ def test_robustness_perturbations_move_objects_and_blur_observations():
 
 def test_robustness_settings_from_flags():
     from envs.noise import InitPerturbation, ObsNoise
-    from experiments.sweep import robustness_settings
+    from aloha_jax.evaluate import robustness_settings
 
     got = robustness_settings(["nominal", "pose", "obs"], 0.05, 10.0, 0.002)
     assert got == {"nominal": {}, "pose": {"init_perturbation": InitPerturbation(0.05, 10.0)},
