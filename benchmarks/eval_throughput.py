@@ -26,6 +26,7 @@ flags.DEFINE_integer("steps", 20, "control steps timed per rollout")
 flags.DEFINE_integer("host_steps", 10, "steps timed for the host loop")
 flags.DEFINE_string("down_dims", "256,512,1024", "U-Net widths (Diffusion Policy's default)")
 flags.DEFINE_float("peak_tflops", 790.0, "the card's dense bf16 matmul peak, TFLOP/s")
+flags.DEFINE_integer("compile_threads", 8, "programs compiled side by side before the first row is timed")
 
 
 def make_policy(sampler: str):
@@ -75,73 +76,114 @@ def policy_flops(policy, params, batch: int, planning_calls: int) -> float:
     return per_call * len(policy.timesteps()) * planning_calls
 
 
-def main(argv):
-    del argv
+def row_programs(env, policy, params, name: str, e: int) -> dict:
+    """One row's programs, traced and lowered, not yet compiled: {"lowered": {program: Lowered},
+    "args": {program: its arguments}, ...} for the fused rollout, the policy's sampling alone,
+    the physics alone and the host loop's two device calls (plan + act, env step)."""
+    import jax
+    import jax.numpy as jnp
+
+    from aloha_jax import decoding, rollout
+    from aloha_jax.evaluate import episode_keys
+
+    dec = decoding.make(name, policy)
+    keys = episode_keys(0, e)
+    weak = policy if name == "bid" else None
+    n = 1 if name != "bid" else 2 * dec.num_samples  # samples per episode and planning call
+    obs = jnp.zeros((e, policy.obs_horizon, 5)) + 256.0
+    state = jax.jit(jax.vmap(env.reset))(keys)
+    act = jnp.full((e, 2), 256.0)
+    ds = jax.vmap(lambda _: dec.init(2, policy.chunk_size))(jnp.arange(e))
+    sf = lambda h: (lambda k, m, **kw: policy.sample_chunk(params, h, k, m, **kw))
+    wf = (lambda h: sf(h)) if weak else (lambda h: None)
+
+    def physics(s):
+        return jax.lax.scan(lambda s, _: (jax.vmap(env.step)(s, act), None), s, None, length=FLAGS.steps)[0].reward
+
+    fns = {
+        "fused": (rollout.make_rollout(env, policy, dec, FLAGS.steps, weak_policy=weak),
+                  (params, keys, jnp.float32(0.0), params if weak else None)),
+        # the halves alone: one planning call's sampling on the same batch (x steps), and physics
+        "sample": (jax.vmap(lambda h, k: policy.sample_chunk(params, h, k, n)), (obs, keys)),
+        "physics": (physics, (state,)),
+        # the host loop's device calls: the policy + decoder, then the env step (replan_every is 1
+        # for these closed-loop decoders)
+        "plan_act": (jax.vmap(lambda d, h, k: dec.act(dec.plan(d, sf(h), k, wf(h)))), (ds, obs, keys)),
+        "step": (jax.vmap(env.step), (state, act)),
+    }
+    return {"lowered": {k: jax.jit(f).lower(*a) for k, (f, a) in fns.items()},
+            "args": {k: a for k, (f, a) in fns.items()},
+            "flops": policy_flops(policy, params, e * n, -(-FLAGS.steps // dec.replan_every)),
+            "keys": keys, "obs": obs, "state": state, "ds": ds}
+
+
+def time_row(p: dict, e: int) -> dict:
+    """Times one row's compiled programs (p["compiled"]) -> its columns."""
     import jax
     import jax.numpy as jnp
     import numpy as np
 
+    c, a = p["compiled"], p["args"]
+    fused = timed(c["fused"], *a["fused"])
+    t_pol = timed(c["sample"], *a["sample"]) * FLAGS.steps
+    t_phys = timed(c["physics"], *a["physics"])
+    fold = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)))
+    push = jax.jit(lambda h, o: jnp.concatenate([h[:, 1:], o[:, None]], axis=1))
+    carry = [p["state"], p["obs"], p["ds"]]
+
+    def host_step(t):  # actions to the host and back, one dispatch per call, as the reference
+        s, h, ds = carry
+        act, ds = c["plan_act"](ds, h, fold(p["keys"], t))
+        s = c["step"](s, jnp.asarray(np.asarray(act)))
+        h = push(h, jnp.asarray(np.asarray(s.obs)))
+        carry[:] = [s, h, ds]
+
+    host_step(0)  # the small helpers' compile
+    t0 = time.perf_counter()
+    for t in range(1, FLAGS.host_steps + 1):
+        host_step(t)
+    t_host = (time.perf_counter() - t0) * FLAGS.steps / FLAGS.host_steps
+    return dict(fused=e * FLAGS.steps / fused, host=e * FLAGS.steps / t_host, pol=t_pol / fused,
+                phys=t_phys / fused, tflops=p["flops"] / fused / 1e12)
+
+
+def main(argv):
+    del argv
+    from concurrent.futures import ThreadPoolExecutor
+
+    import jax
+
     import envs
-    from aloha_jax import decoding, rollout
-    from aloha_jax.evaluate import episode_keys
 
     d = jax.devices()[0]
     print(f"# eval throughput, Push-T + Diffusion Policy (down_dims {FLAGS.down_dims}) on {d.platform}: "
-          f"{getattr(d, 'device_kind', '')}, jax {jax.__version__}, {FLAGS.steps} steps per rollout")
+          f"{getattr(d, 'device_kind', '')}, jax {jax.__version__}, {FLAGS.steps} steps per rollout", flush=True)
     env = envs.load("pusht")
-    rows = []
+    specs = []
     for sampler in FLAGS.samplers:
         policy, params = make_policy(sampler)
         for name in FLAGS.decoders:
-            dec = decoding.make(name, policy)
             for e in map(int, FLAGS.episodes):
-                keys = episode_keys(0, e)
-                weak = policy if name == "bid" else None
-                run = jax.jit(rollout.make_rollout(env, policy, dec, FLAGS.steps, weak_policy=weak))
-                args = (params, keys, jnp.float32(0.0), params if weak else None)
-                fused = timed(run, *args)
-                # The halves alone: every planning call's sampling on the same batch, and physics.
-                n = 1 if name != "bid" else 2 * dec.num_samples
-                fl = policy_flops(policy, params, e * n, -(-FLAGS.steps // dec.replan_every))
-                obs = jnp.zeros((e, policy.obs_horizon, 5)) + 256.0
-                sample = jax.jit(jax.vmap(lambda h, k: policy.sample_chunk(params, h, k, n)))
-                t_pol = timed(sample, obs, keys) * FLAGS.steps
-                state = jax.jit(jax.vmap(env.reset))(keys)
-                act = jnp.full((e, 2), 256.0)
-
-                def physics(s):
-                    return jax.lax.scan(lambda s, _: (jax.vmap(env.step)(s, act), None), s, None, length=FLAGS.steps)[0].reward
-                t_phys = timed(jax.jit(physics), state)
-                # Host loop: the jitted policy + decoder once per step, actions to the host, then
-                # one env dispatch per step (replan_every is 1 for these closed-loop decoders).
-                step = jax.jit(jax.vmap(env.step))
-                sf = lambda h: (lambda k, m, **kw: policy.sample_chunk(params, h, k, m, **kw))
-                wf = (lambda h: sf(h)) if weak else (lambda h: None)
-                plan_act = jax.jit(jax.vmap(lambda ds, h, k: dec.act(dec.plan(ds, sf(h), k, wf(h)))))
-                fold = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)))
-                push = jax.jit(lambda h, o: jnp.concatenate([h[:, 1:], o[:, None]], axis=1))
-                carry = [state, obs, jax.vmap(lambda _: dec.init(2, policy.chunk_size))(jnp.arange(e))]
-
-                def host_step(t):
-                    s, h, ds = carry
-                    a, ds = plan_act(ds, h, fold(keys, t))
-                    s = step(s, jnp.asarray(np.asarray(a)))
-                    h = push(h, jnp.asarray(np.asarray(s.obs)))
-                    carry[:] = [s, h, ds]
-
-                host_step(0)  # compile
-                t0 = time.perf_counter()
-                for t in range(1, FLAGS.host_steps + 1):
-                    host_step(t)
-                t_host = (time.perf_counter() - t0) * FLAGS.steps / FLAGS.host_steps
-                rows.append(dict(decoder=name, sampler=sampler, e=e, fused=e * FLAGS.steps / fused,
-                                 host=e * FLAGS.steps / t_host, pol=t_pol / fused, phys=t_phys / fused,
-                                 tflops=fl / fused / 1e12))
-                r = rows[-1]
-                # every column now, so that a run cut before the table keeps this row whole
-                print(f"  ... {name} {sampler} E={e}: fused {r['fused']:,.0f} steps/s, host loop {r['host']:,.0f} "
-                      f"({r['fused'] / r['host']:.2f}x), policy share {r['pol']:.2f}, physics share {r['phys']:.2f}, "
-                      f"{r['tflops']:.1f} TFLOP/s", flush=True)  # nan: no FLOP count (benchmarks.flops)
+                specs.append((name, sampler, e, row_programs(env, policy, params, name, e)))
+    # XLA compiles with the GIL released, so the rows' programs (five each) compile side by side
+    # on the host's cores; tracing and lowering above are Python and ran one at a time.
+    t0 = time.perf_counter()
+    jobs = [(p, k) for *_, p in specs for k in p["lowered"]]
+    with ThreadPoolExecutor(max(1, FLAGS.compile_threads)) as pool:
+        done = list(pool.map(lambda job: job[0]["lowered"][job[1]].compile(), jobs))
+    for (p, k), compiled in zip(jobs, done):
+        p.setdefault("compiled", {})[k] = compiled
+    print(f"# {len(jobs)} programs of {len(specs)} rows compiled in {time.perf_counter() - t0:.0f} s "
+          f"({FLAGS.compile_threads} threads)", flush=True)
+    rows = []
+    for name, sampler, e, p in specs:
+        rows.append(dict(decoder=name, sampler=sampler, e=e, **time_row(p, e)))
+        del p["compiled"]  # the row's executables and buffers go before the next row runs
+        r = rows[-1]
+        # every column now, so that a run cut before the table keeps this row whole
+        print(f"  ... {name} {sampler} E={e}: fused {r['fused']:,.0f} steps/s, host loop {r['host']:,.0f} "
+              f"({r['fused'] / r['host']:.2f}x), policy share {r['pol']:.2f}, physics share {r['phys']:.2f}, "
+              f"{r['tflops']:.1f} TFLOP/s", flush=True)  # nan: no FLOP count (benchmarks.flops)
     print()
     print("| decoder | sampler | E | fused episode-steps/s | episodes/s (300 steps) | host loop steps/s | fused / host | policy share | physics share | TFLOP/s | % peak |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
