@@ -26,6 +26,8 @@ flags.DEFINE_integer("steps", 20, "control steps timed per rollout")
 flags.DEFINE_integer("host_steps", 10, "steps timed for the host loop")
 flags.DEFINE_string("down_dims", "256,512,1024", "U-Net widths (Diffusion Policy's default)")
 flags.DEFINE_float("peak_tflops", 790.0, "the card's dense bf16 matmul peak, TFLOP/s")
+flags.DEFINE_list("rows", [], "decoder:sampler:E rows to time, in this order (instead of decoders x samplers x "
+                  "episodes), e.g. closed_loop:ddpm100:1024,bid:ddim10:1024")
 flags.DEFINE_integer("compile_threads", 8, "programs compiled side by side before the first row is timed")
 
 
@@ -159,12 +161,17 @@ def main(argv):
     print(f"# eval throughput, Push-T + Diffusion Policy (down_dims {FLAGS.down_dims}) on {d.platform}: "
           f"{getattr(d, 'device_kind', '')}, jax {jax.__version__}, {FLAGS.steps} steps per rollout", flush=True)
     env = envs.load("pusht")
-    specs = []
-    for sampler in FLAGS.samplers:
-        policy, params = make_policy(sampler)
-        for name in FLAGS.decoders:
-            for e in map(int, FLAGS.episodes):
-                specs.append((name, sampler, e, row_programs(env, policy, params, name, e)))
+    wanted = [(n, s, int(e)) for n in FLAGS.decoders for s in FLAGS.samplers for e in FLAGS.episodes]
+    if FLAGS.rows:
+        try:
+            wanted = [(n, s, int(e)) for n, s, e in (r.split(":") for r in FLAGS.rows)]
+        except ValueError:
+            raise app.UsageError(f"--rows must be decoder:sampler:E items, got {FLAGS.rows}")
+    policies, specs = {}, []
+    for name, sampler, e in wanted:
+        if sampler not in policies:
+            policies[sampler] = make_policy(sampler)
+        specs.append((name, sampler, e, row_programs(env, *policies[sampler], name, e)))
     # XLA compiles with the GIL released, so the rows' programs (five each) compile side by side
     # on the host's cores; tracing and lowering above are Python and ran one at a time.
     t0 = time.perf_counter()
@@ -177,8 +184,13 @@ def main(argv):
           f"({FLAGS.compile_threads} threads)", flush=True)
     rows = []
     for name, sampler, e, p in specs:
-        rows.append(dict(decoder=name, sampler=sampler, e=e, **time_row(p, e)))
-        del p["compiled"]  # the row's executables and buffers go before the next row runs
+        try:
+            rows.append(dict(decoder=name, sampler=sampler, e=e, **time_row(p, e)))
+        except Exception as err:  # e.g. out of device memory at the largest E: the other rows still run
+            print(f"  ... {name} {sampler} E={e}: failed: {str(err).splitlines()[0][:200]}", flush=True)
+            continue
+        finally:
+            del p["compiled"]  # the row's executables and buffers go before the next row runs
         r = rows[-1]
         # every column now, so that a run cut before the table keeps this row whole
         print(f"  ... {name} {sampler} E={e}: fused {r['fused']:,.0f} steps/s, host loop {r['host']:,.0f} "

@@ -57,6 +57,13 @@ if [ "${EVAL_THR:-1}" = 1 ]; then
     local name=$1 limit=$2 e=$3; shift 3
     [ -n "$e" ] && stage $limit $name python -m benchmarks.eval_throughput --episodes=$e --peak_tflops=$PEAK "$@"
   }
+  # EVAL_ROWS=decoder:sampler:E,...: those rows instead, in one process whose programs all
+  # compile side by side before the first row is timed (one limit, EVAL_ROWS_LIMIT)
+  if [ -n "${EVAL_ROWS:-}" ]; then
+    stage ${EVAL_ROWS_LIMIT:-540} eval_rows python -m benchmarks.eval_throughput --rows=$EVAL_ROWS --steps=${EVAL_STEPS:-5} \
+      --host_steps=${EVAL_HOST_STEPS:-3} --compile_threads=${COMPILE_THREADS:-12} --peak_tflops=$PEAK
+    CLOSED_E= CLOSED_DDPM_E= BID_E= BID_DDPM_E=
+  fi
   run_eval eval_closed ${CLOSED_LIMIT:-360} "${CLOSED_E-256,1024,4096}" --decoders=closed_loop --samplers=ddim10 --steps=10
   run_eval eval_closed_ddpm ${CLOSED_DDPM_LIMIT:-300} "${CLOSED_DDPM_E-256,1024}" --decoders=closed_loop --samplers=ddpm100 --steps=5 --host_steps=3
   run_eval eval_bid ${BID_THR_LIMIT:-300} "${BID_E-256,1024}" --decoders=bid --samplers=ddim10 --steps=5 --host_steps=3
