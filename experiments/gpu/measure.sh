@@ -3,7 +3,8 @@
 #              all cores, same run (+ the coarse 5 x 4 ms step for transfer cube)
 #   TRAIN_THR  issue "Policy learning": training throughput of ACT state, Diffusion state and ACT
 #              image, fp32 vs bf16, and the fraction of the card's bf16 peak
-#   EVAL_THR   issue "Decoding strategies": the fused loop's episodes/s vs a host loop
+#   EVAL_THR   issue "Decoding strategies": the fused loop's episodes/s vs a host loop (EVAL_ROWS:
+#              chosen rows in one process, compiled side by side; else one stage per decoder x sampler)
 #   ACCURACY   after the timings: BID on the ACT transfer-cube run of bundle.sh when it is still
 #              on this warm machine (z from the prior, weak = its step-WEAK_STEP checkpoint), and
 #              temporal ensembling over deterministic predictions when the Push-T export is
