@@ -61,7 +61,6 @@ class Evaluator:
         self.action_size, self.chunk_size = env.action_size, policy.chunk_size
         self.decoder = decoder
         self.check(decoder)
-        self.models = {"init_perturbation": None, "obs_noise": None, **perturb}
         self.run = jax.jit(rollout.make_rollout(env, policy, decoder.static_form(), self.steps, noise,
                                                 weak_policy=weak_policy, **perturb))
         self.sharding = NamedSharding(self.mesh, P("batch"))
@@ -89,9 +88,8 @@ class Evaluator:
                 raise ValueError(f"this evaluator's rollout was compiled for {self.decoder}, not {decoder}")
             self.check(decoder)
         dec_args = {k: jnp.asarray(v) for k, v in decoder.traced().items()} or None
-        if robust:
-            rollout.with_magnitudes(self.models, robust)  # a one-line error before any compile
-            robust = {m: {f: jnp.asarray(v, jnp.float32) for f, v in fs.items()} for m, fs in robust.items()}
+        # (a model it was built without, or an unknown field: the rollout's trace says so in one line)
+        robust = {m: {f: jnp.asarray(v, jnp.float32) for f, v in fs.items()} for m, fs in (robust or {}).items()}
         params = jax.device_put(params, self.replicated)
         if weak_params is not None:
             weak_params = jax.device_put(weak_params, self.replicated)

@@ -77,7 +77,8 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
 
     def run(params, keys, noise_level=0.0, weak_params=None, init=None, dec_args=None, robust=None):
         e = keys.shape[0]
-        init_pert, obs_pert = (with_magnitudes(models, robust or {})[k] for k in ("init_perturbation", "obs_noise"))
+        traced = with_magnitudes(models, robust or {})
+        init_pert, obs_pert = traced["init_perturbation"], traced["obs_noise"]
         k_reset, k_dec, k_noise, k_loop = (jax.vmap(lambda k, i=i: jax.random.fold_in(k, i))(keys)
                                            for i in range(4))
         state = jax.vmap(env.reset)(k_reset) if init is None else jax.vmap(env.reset_to)(k_reset, init)

@@ -136,21 +136,27 @@ def main(argv):
     return 0
 
 
+def series(cells) -> list[tuple[str, dict]]:
+    """One (label, {noise: cell}) per decoder and robustness setting, in the cells' order; the
+    label names the setting only where the cells hold several."""
+    keys = list(dict.fromkeys((c["decoder"], c.get("setting", "nominal")) for c in cells))
+    several = len({s for _, s in keys}) > 1
+    return [(f"{name} [{setting}]" if several else name,
+             {c["noise"]: c for c in cells if (c["decoder"], c.get("setting", "nominal")) == (name, setting)})
+            for name, setting in keys]
+
+
 def table(cells, noise) -> str:
     """Markdown: one row per decoder (and robustness setting, where there are several), one column
     per noise level: 'success [lo, hi] / mean max reward'."""
-    rows = list(dict.fromkeys((c["decoder"], c.get("setting", "nominal")) for c in cells))
-    several = len({s for _, s in rows}) > 1
     head = "| decoder | " + " | ".join(f"noise {n:g}" for n in noise) + " |"
     lines = [head, "|---|" + "---:|" * len(noise)]
-    for name, setting in rows:
+    for label, by_noise in series(cells):
         row = []
         for n in noise:
-            c = next(c for c in cells if c["decoder"] == name and c.get("setting", "nominal") == setting
-                     and c["noise"] == n)
+            c = by_noise[n]
             row.append(f"{c['success_rate']:.3f} [{c['success_ci95'][0]:.3f}, {c['success_ci95'][1]:.3f}]"
                        f" / {c['mean_max_reward']:.3f}")
-        label = f"{name} [{setting}]" if several else name
         lines.append(f"| {label} | " + " | ".join(row) + " |")
     return "\n".join(lines)
 
@@ -164,17 +170,14 @@ def plot(cells, path, title):
     from aloha_jax import io
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    rows = list(dict.fromkeys((c["decoder"], c.get("setting", "nominal")) for c in cells))
-    several = len({s for _, s in rows}) > 1
-    for name, setting in rows:
-        cs = sorted((c for c in cells if c["decoder"] == name and c.get("setting", "nominal") == setting),
-                    key=lambda c: c["noise"])
+    for label, by_noise in series(cells):
+        cs = [by_noise[n] for n in sorted(by_noise)]
         x = [c["noise"] for c in cs]
         y = [c["success_rate"] for c in cs]
         # max(0, .): a Wilson bound can sit a rounding error past the rate at 0 or 1.
         lo = [max(0.0, c["success_rate"] - c["success_ci95"][0]) for c in cs]
         hi = [max(0.0, c["success_ci95"][1] - c["success_rate"]) for c in cs]
-        ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, label=f"{name} [{setting}]" if several else name)
+        ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, label=label)
     ax.set_xlabel("action noise level")
     ax.set_ylabel("success rate (95% CI)")
     ax.set_title(title)
