@@ -175,16 +175,15 @@ def test_robustness_perturbations_move_objects_and_blur_observations():
     # At magnitude 0 it runs the episodes exactly as the rollout built without the models.
     zero = {"obs_noise": {"std": 0.0}, "init_perturbation": {"max_shift": 0.0, "max_yaw_deg": 0.0}}
     plain = jax.jit(rollout.make_rollout(env, Echo(), decoding.OpenLoop(1), 2, record=True))
-    np.testing.assert_array_equal(np.asarray(shared(None, keys, robust=zero)["state"]),
-                                  np.asarray(plain(None, keys)["state"]))
+    plain_states = np.asarray(plain(None, keys)["state"])
+    np.testing.assert_array_equal(np.asarray(shared(None, keys, robust=zero)["state"]), plain_states)
     with pytest.raises(ValueError, match="built without it"):
         plain(None, keys, robust={"obs_noise": {"std": 1.0}})
     with pytest.raises(ValueError, match="no field"):
         shared(None, keys, robust={"obs_noise": {"sigma": 1.0}})
-    # The unperturbed episode would start from the task's own reset (the rollout's reset keys).
-    k_reset = jax.vmap(lambda k: jax.random.fold_in(k, 0))(keys)
-    plain_block = np.asarray(jax.jit(jax.vmap(lambda k: env.state_vector(env.reset(k).data)))(k_reset))[:, 2:4]
-    block_shift = np.linalg.norm(pert[:, 0, 2:4] - plain_block, axis=-1)
+    # Unperturbed, the block starts where the task's own reset puts it and this policy, holding
+    # the agent still, leaves it there: the plain rollout's first state.
+    block_shift = np.linalg.norm(pert[:, 0, 2:4] - plain_states[:, 0, 2:4], axis=-1)
     assert np.all(block_shift > 0.1) and np.all(block_shift < 31.0)
     # Without noise this policy holds the agent still; seeing itself displaced, it moves.
     assert np.linalg.norm(np.diff(pert[:, :, :2], axis=1), axis=-1).max() > 1.0

@@ -33,27 +33,42 @@ def tiny_pusht_policy(env):
     return policy, jax.jit(policy.init)(jax.random.PRNGKey(0), batch)  # one compile, not one per op
 
 
-def test_fused_rollout_equals_a_step_by_step_python_loop():
-    """The one-jit rollout against a host loop: jitted policy call per replan, env.step per step."""
+STEPS = 10
+
+
+@pytest.fixture(scope="module")
+def open_loop_rollout():
+    """The tiny policy's fused rollout of STEPS steps for open loop's static form (its action
+    horizon traced), compiled once for this file's tests: -> (env, reset, step, policy, params,
+    fn, sample)."""
     from aloha_jax import decoding, rollout
-    from aloha_jax.evaluate import episode_keys
     from conftest import jitted
 
     env, reset, step = jitted("pusht")  # Push-T, state: compiled once per session
     policy, params = tiny_pusht_policy(env)
+    form = decoding.make("open_loop", policy).static_form()
+    fn = jax.jit(rollout.make_rollout(env, policy, form, STEPS, record=True))
+    return env, reset, step, policy, params, fn, jax.jit(policy.sample_chunk, static_argnums=3)
+
+
+def test_fused_rollout_equals_a_step_by_step_python_loop(open_loop_rollout):
+    """The one-jit rollout against a host loop: jitted policy call per replan, env.step per step."""
+    from aloha_jax import decoding, rollout
+    from aloha_jax.evaluate import episode_keys
+
+    env, reset, step, policy, params, fn, sample = open_loop_rollout
     dec = decoding.make("open_loop", policy)
-    steps, keys = 10, episode_keys(1, 2)
-    fn = jax.jit(rollout.make_rollout(env, policy, dec, steps, record=True))
-    fused, again = jax.device_get(fn(params, keys)), jax.device_get(fn(params, keys))
+    steps, keys, horizon = STEPS, episode_keys(1, 2), dec.traced()
+    fused = jax.device_get(fn(params, keys, 0.0, None, None, horizon))
+    again = jax.device_get(fn(params, keys, 0.0, None, None, horizon))
     for k in fused:  # a function of the keys
         np.testing.assert_array_equal(fused[k], again[k])
     assert fused["action"].shape == (2, steps, 2) and fused["state"].shape == (2, steps, 5)
     assert fused["success"].shape == (2,) and fused["max_coverage"].shape == (2,)
-    sample = jax.jit(policy.sample_chunk, static_argnums=3)
     host_loop(env, reset, step, policy, params, dec, sample, keys, steps, fused)
     # Episodes started from given initial states (evaluate --init_from): the host loop with reset_to.
     init = jnp.asarray([[100.0, 400.0, 250.0, 260.0, 0.5], [300.0, 120.0, 200.0, 300.0, -1.0]])
-    given = jax.device_get(fn(params, keys, 0.0, None, init))
+    given = jax.device_get(fn(params, keys, 0.0, None, init, horizon))
     assert not np.allclose(given["state"], fused["state"])
     host_loop(env, jax.jit(env.reset_to), step, policy, params, dec, sample, keys, steps, given, init)
     # A finished episode stops changing: the rollout's per-episode select keeps a done state.
@@ -66,24 +81,22 @@ def test_fused_rollout_equals_a_step_by_step_python_loop():
     assert not np.array_equal(np.asarray(frozen.data.qpos[1]), np.asarray(s0.data.qpos))
 
 
-def test_open_loop_horizons_share_one_compiled_rollout():
+def test_open_loop_horizons_share_one_compiled_rollout(open_loop_rollout):
     """Open loop at any action horizon (and frozenK, closed loop) runs on one compiled rollout
     with K traced, and each K still matches a host loop that replans every K steps."""
-    from aloha_jax import decoding, evaluate, rollout
+    from aloha_jax import decoding, evaluate
     from aloha_jax.evaluate import episode_keys
-    from conftest import jitted
 
-    env, reset, step = jitted("pusht")
-    policy, params = tiny_pusht_policy(env)
-    steps, keys = 7, episode_keys(3, 2)
+    env, reset, step, policy, params, fn, sample = open_loop_rollout
+    steps, keys = STEPS, episode_keys(3, 2)
     ol3, ol2 = decoding.make("open_loop@3", policy), decoding.make("open_loop@2", policy)
-    fn = jax.jit(rollout.make_rollout(env, policy, ol3.static_form(), steps, record=True))
-    sample = jax.jit(policy.sample_chunk, static_argnums=3)
+    sizes = []
     for dec in (ol3, ol2):
         out = jax.device_get(fn(params, keys, 0.0, None, None, dec.traced()))
         host_loop(env, reset, step, policy, params, dec, sample, keys, steps, out)
         np.testing.assert_array_equal(out["chunk_size"], dec.action_horizon)
-    assert fn._cache_size() == 1  # one program for both horizons
+        sizes.append(fn._cache_size())
+    assert sizes[1] == sizes[0]  # the second horizon compiled nothing new
     ev = evaluate.Evaluator(env, policy, ol3, steps, batch_size=2)
     assert ev.serves(decoding.make("frozen@5", policy)) and ev.serves(decoding.make("closed_loop", policy))
     assert not ev.serves(decoding.make("ema", policy))
