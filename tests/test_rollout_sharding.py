@@ -90,13 +90,15 @@ def test_open_loop_horizons_share_one_compiled_rollout(open_loop_rollout):
     env, reset, step, policy, params, fn, sample = open_loop_rollout
     steps, keys = STEPS, episode_keys(3, 2)
     ol3, ol2 = decoding.make("open_loop@3", policy), decoding.make("open_loop@2", policy)
-    sizes = []
+    # The fixture's rollout may already hold programs of the other test (its init=None one,
+    # which these calls share, and its init=array one): count only what these calls add.
+    sizes = [fn._cache_size()]
     for dec in (ol3, ol2):
         out = jax.device_get(fn(params, keys, 0.0, None, None, dec.traced()))
         host_loop(env, reset, step, policy, params, dec, sample, keys, steps, out)
         np.testing.assert_array_equal(out["chunk_size"], dec.action_horizon)
         sizes.append(fn._cache_size())
-    assert sizes[1] == sizes[0]  # the second horizon compiled nothing new
+    assert sizes[2] == sizes[1] <= sizes[0] + 1  # at most one program for both horizons
     ev = evaluate.Evaluator(env, policy, ol3, steps, batch_size=2)
     assert ev.serves(decoding.make("frozen@5", policy)) and ev.serves(decoding.make("closed_loop", policy))
     assert not ev.serves(decoding.make("ema", policy))
