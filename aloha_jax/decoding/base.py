@@ -89,7 +89,16 @@ class ChunkDecoder(Decoder):
 
 
 @dataclasses.dataclass(frozen=True)
-class OpenLoop(ChunkDecoder):
+class _Counted(ChunkDecoder):
+    """A chunk decoder whose state holds `k`, the number of a chunk's actions to run before the
+    next plan (fixed for open loop, the policy's K_t for the gate): it plans when they are spent."""
+
+    def needs_plan(self, dec_state, t):
+        return ~dec_state["started"] | (dec_state["i"] >= dec_state["k"])
+
+
+@dataclasses.dataclass(frozen=True)
+class OpenLoop(_Counted):
     """Executes the first `action_horizon` actions of a chunk, then samples a new one
     (`action_horizon` 1 is vanilla closed loop: a fresh sample every step). The count lives in
     the state as `k` (traced), so one compiled rollout serves every action horizon: every
@@ -98,9 +107,6 @@ class OpenLoop(ChunkDecoder):
 
     def init(self, action_size, chunk_size):
         return {**super().init(action_size, chunk_size), "k": jnp.asarray(self.action_horizon, jnp.int32)}
-
-    def needs_plan(self, dec_state, t):
-        return ~dec_state["started"] | (dec_state["i"] >= dec_state["k"])
 
     def traced(self):
         return {"k": self.action_horizon}
@@ -113,7 +119,7 @@ class OpenLoop(ChunkDecoder):
 
 
 @dataclasses.dataclass(frozen=True)
-class Gate(ChunkDecoder):
+class Gate(_Counted):
     """Adaptive action chunking's gate (Wen et al. 2026): on each plan the policy returns a chunk
     and K_t (`sample_fn(rng, 1, return_chunk_size=True)`); the first K_t actions run open loop,
     then it replans. The paper's Ours-Frozen (K fixed, 25) is open loop at K: `make("frozen25")`."""
@@ -124,9 +130,6 @@ class Gate(ChunkDecoder):
 
     def init(self, action_size, chunk_size):
         return {**super().init(action_size, chunk_size), "k": jnp.zeros((), jnp.int32)}
-
-    def needs_plan(self, dec_state, t):
-        return ~dec_state["started"] | (dec_state["i"] >= dec_state["k"])
 
     def plan(self, dec_state, sample_fn, rng, weak_fn=None):
         chunks, k = sample_fn(rng, 1, return_chunk_size=True)
