@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Callable
 
+import aloha_jax  # noqa: F401  (first: the XLA:CPU flag it sets for MJX's batched factorisations)
 from envs.base import Env, State
 
 _REGISTRY: dict[str, Callable[..., Env]] = {}
