@@ -27,5 +27,6 @@ def _jaxlib_version() -> tuple[int, ...]:
         return ()
 
 
-if _jaxlib_version() and _jaxlib_version() < (0, 11, 2) and _FLAG not in _os.environ.get("XLA_FLAGS", ""):
+_JAXLIB = _jaxlib_version()  # () when jaxlib is not installed: nothing to set
+if _JAXLIB and _JAXLIB < (0, 11, 2) and _FLAG not in _os.environ.get("XLA_FLAGS", ""):
     _os.environ["XLA_FLAGS"] = f"{_os.environ.get('XLA_FLAGS', '')} {_FLAG}=false".strip()
