@@ -245,6 +245,7 @@ def evaluate_run(workdir, episodes=0, batch_size=0, seed=-1, decoder="", weights
 
     from aloha_jax import io, runs
 
+    commit = io.git_commit()  # before the rollouts: the code that runs them, not HEAD at the end
     cfg = runs.read_config(workdir).eval
     config, env, policy, params, step = runs.load(workdir, weights or cfg.weights, None if step < 0 else step)
     dec_name = decoder or cfg.decoder
@@ -259,7 +260,7 @@ def evaluate_run(workdir, episodes=0, batch_size=0, seed=-1, decoder="", weights
     else:  # episodes that start from a training demo's state (same episode seed), None if unknown
         summary["train_seed_overlap"] = train_seed_overlap(config.get("dataset", ""), [seed], episodes)
     io.write_json(os.path.join(workdir, "eval_init_from.json" if init_from else "eval.json"),
-                  {"config": config.to_dict(), "git_commit": io.git_commit(), "summary": summary})
+                  {"config": config.to_dict(), "git_commit": commit, "summary": summary})
     return summary
 
 

@@ -72,6 +72,7 @@ def main(argv):
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    commit = io.git_commit()  # before the rollouts: the code that runs them, not HEAD at the end
     steps = FLAGS.max_steps or int(env.config.episode_length)
     run = jax.jit(rollout.make_rollout(env, policy, dec, steps, record=True))
     res = jax.device_get(run(params, episode_keys(FLAGS.seed, FLAGS.episodes)))
@@ -103,7 +104,7 @@ def main(argv):
     io.write_json(os.path.join(FLAGS.out, "chunk_sizes.json"), {
         "config": {"policy": FLAGS.policy, "policy_step": int(step), "env": config.env, "decoder": FLAGS.decoder,
                    "episodes": FLAGS.episodes, "seed": FLAGS.seed, "max_steps": steps, "sizes": list(sizes)},
-        "git_commit": io.git_commit(), "success_rate": float(success.mean()),
+        "git_commit": commit, "success_rate": float(success.mean()),
         "representative": {"episode": rep, "success": bool(success[rep]), "chunk_size": k[rep, :end].tolist(),
                            "reward": reward[rep, :end].round(4).tolist()},
         "by_stage": stages})

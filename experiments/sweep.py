@@ -103,6 +103,9 @@ def main(argv):
     sweep_config = dict(flag_values, seed=seed, train_seed_overlap=overlap, env=config.env, policy_step=int(step),
                         weak_step=int(weak_step),
                         policy_config=config.to_dict(), command=" ".join(sys.argv))
+    # Read once, before any cell runs: a commit made while a long sweep runs must not be
+    # recorded as the code that produced the cells.
+    commit = io.git_commit()
 
     def save(cells, complete: bool):
         """results.csv / results.json so far (atomic); `complete` is false until every cell ran, so
@@ -120,7 +123,7 @@ def main(argv):
             with open(tmp, "w") as f:
                 f.write(buf.getvalue())
         io.write_json(os.path.join(FLAGS.workdir, "results.json"),
-                      {"config": sweep_config, "git_commit": io.git_commit(), "complete": complete, "cells": cells})
+                      {"config": sweep_config, "git_commit": commit, "complete": complete, "cells": cells})
 
     try:
         cells = evaluate.sweep(env, policy, params, decoders, noise, FLAGS.episodes, FLAGS.seeds, seed,

@@ -18,8 +18,8 @@ TINY = ["--config.policy.down_dims=(16,32)", "--config.policy.step_embed_dim=16"
         "--config.eval.batch_size=4", "--config.eval.max_steps=30", "--progress=false"]
 
 
-def _run(module, *args):
-    env = dict(os.environ, JAX_PLATFORMS="cpu")
+def _run(module, *args, extra_env=None):
+    env = dict(os.environ, JAX_PLATFORMS="cpu", **(extra_env or {}))
     return subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, env=env, capture_output=True,
                           text=True, timeout=900)
 
@@ -87,14 +87,24 @@ def test_train_script_errors_are_one_line(tmp_path, pusht_demo_dir):
 def test_sweep_script_writes_table_files_and_rejects_bad_input(tmp_path):
     """experiments.sweep on the shipped small policies, a tiny grid: files, cells, CI bounds."""
     out = tmp_path / "sweep"
+    # A git_commit() that answers differently on every call, as HEAD would if a commit landed
+    # while a long sweep ran: results.json must hold the answer read before the first cell.
+    hook = tmp_path / "hook"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(
+        "from aloha_jax import io\n_calls = []\n"
+        "def git_commit():\n    _calls.append(1)\n    return f'commit-{len(_calls)}'\n"
+        "io.git_commit = git_commit\n")
     res = _run("experiments.sweep", "--policy=experiments/policies/pusht_small",
                "--weak_policy=experiments/policies/pusht_small_weak", "--decoders=open_loop@4",
                "--noise=0,1.5", "--episodes=3", "--batch_size=3", "--max_steps=6",
-               "--inference_steps=1", "--settings=nominal,pose", "--init_shift=20", f"--workdir={out}")
+               "--inference_steps=1", "--settings=nominal,pose", "--init_shift=20", f"--workdir={out}",
+               extra_env={"PYTHONPATH": os.pathsep.join([str(hook), os.environ.get("PYTHONPATH", "")])})
     assert res.returncode == 0, res.stderr[-3000:]
     r = json.load(open(out / "results.json"))
+    assert r["git_commit"] == "commit-1", r["git_commit"]
     # (BID through the script is the README's main job; its selection is tested in test_decoding.)
-    assert r["complete"] is True and r["git_commit"] and r["config"]["decoders"] == ["open_loop@4"]
+    assert r["complete"] is True and r["config"]["decoders"] == ["open_loop@4"]
     assert [(c["decoder"], c["setting"], c["noise"]) for c in r["cells"]] == [
         ("open_loop@4", s, n) for s in ("nominal", "pose") for n in (0.0, 1.5)]
     for c in r["cells"]:
