@@ -99,7 +99,7 @@ def test_sweep_script_writes_table_files_and_rejects_bad_input(tmp_path):
                "--weak_policy=experiments/policies/pusht_small_weak", "--decoders=open_loop@4",
                "--noise=0,1.5", "--episodes=3", "--batch_size=3", "--max_steps=6",
                "--inference_steps=1", "--settings=nominal,pose", "--init_shift=20", f"--workdir={out}",
-               extra_env={"PYTHONPATH": os.pathsep.join([str(hook), os.environ.get("PYTHONPATH", "")])})
+               extra_env={"PYTHONPATH": os.pathsep.join(filter(None, [str(hook), os.environ.get("PYTHONPATH")]))})
     assert res.returncode == 0, res.stderr[-3000:]
     r = json.load(open(out / "results.json"))
     assert r["git_commit"] == "commit-1", r["git_commit"]
