@@ -52,6 +52,8 @@ def default_config() -> ml_collections.ConfigDict:
     c.async_checkpoints = True
     c.max_seconds = 0.0  # > 0: stop (with a checkpoint) after this much training wall time, e.g. a
     # lease; counted from the end of the first call, which compiles (its time: `first_call_s`)
+    c.stop_step = 0  # > 0: stop (with a checkpoint) at this step, the lr schedule still spanning
+    # num_steps: replays exactly a run that max_seconds cut there (its checkpoint's step)
     return c
 
 
@@ -89,6 +91,9 @@ def check_config(config: ml_collections.ConfigDict) -> None:
             raise ValueError(f"train.{key} ({config[key]}) must be a multiple of steps_per_call ({config.steps_per_call})")
     if config.num_steps % config.steps_per_call:
         raise ValueError(f"train.num_steps ({config.num_steps}) must be a multiple of steps_per_call ({config.steps_per_call})")
+    if config.stop_step and (config.stop_step % config.steps_per_call or not 0 < config.stop_step <= config.num_steps):
+        raise ValueError(f"train.stop_step ({config.stop_step}) must be 0 or a multiple of steps_per_call "
+                         f"({config.steps_per_call}) in (0, num_steps = {config.num_steps}]")
 
 
 class Trainer:
@@ -181,7 +186,7 @@ class Trainer:
         t0, last = time.perf_counter(), start
         t_start, compile_s = None, None
         try:
-            while int(state.step) < c.num_steps:
+            while int(state.step) < (c.stop_step or c.num_steps):
                 state, metrics = self.update(state)
                 step = int(state.step)
                 if t_start is None:
@@ -205,7 +210,8 @@ class Trainer:
                         bar.set_postfix(loss=f"{metrics['loss']:.4f}", steps_s=f"{metrics['steps_per_s']:.1f}")
                     last_metric = metrics[c.best_metric]
                 stopping = (stop_after is not None and step - start >= stop_after) or (
-                    c.max_seconds > 0 and time.perf_counter() - t_start > c.max_seconds)
+                    c.max_seconds > 0 and time.perf_counter() - t_start > c.max_seconds) or (
+                    0 < c.stop_step <= step)
                 if step % c.ckpt_every == 0 or step == c.num_steps or stopping:
                     if step % c.log_every and step != c.num_steps:  # metric of this very call
                         last_metric = float(metrics[c.best_metric])

@@ -161,6 +161,16 @@ def test_max_seconds_stops_with_a_checkpoint_and_the_compile_is_logged(tmp_path)
     assert str(stopped) in os.listdir(tmp_path / "r" / "checkpoints")
     first = json.loads((tmp_path / "r" / "metrics.jsonl").read_text().splitlines()[0])
     assert first["first_call_s"] > 0 and "steps_per_s" in first
+    # stop_step replays that time-cut run exactly (the same Trainer: the update is compiled once;
+    # its lr schedule still spans num_steps), and a resume past stop_step trains no further.
+    t.config.max_seconds, t.config.stop_step = 0.0, stopped
+    replay = t.run(str(tmp_path / "s"), {"x": 1}, progress=False)
+    assert int(replay.step) == stopped
+    for a, b in zip(jax.tree.leaves(state.params), jax.tree.leaves(replay.params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert int(t.run(str(tmp_path / "s"), {"x": 1}, progress=False).step) == stopped
+    with pytest.raises(ValueError, match="stop_step"):
+        train.check_config(tconfig(num_steps=400, stop_step=401))
 
 
 def test_checkpoints_round_trip_and_bad_ones_fail_clearly(tmp_path):
