@@ -1,7 +1,13 @@
-"""A training run on disk: build its parts from an experiment config, or load a finished one.
+"""A run folder: what training writes and evaluation reads, and nothing else is needed to
+evaluate a run (never its training data).
 
-Workdir files (written by `experiments.train`): config.json ({"config", "git_commit"}),
-norm_stats.npz, checkpoints/<step>/ (orbax). See WORKSPACE.md.
+    config.json     {"config": the experiment config, "git_commit", "train_episode_seeds": [E]
+                     (the demos' episode seeds, to tell evaluation episodes that start from a
+                     training demo's initial state), "command", ...}
+    norm_stats.npz  the normaliser's statistics (`Normalizer.to_arrays`)
+    checkpoints/<step>/   orbax: `state` (a TrainState or, exported, {"ema_params"|"params": ...})
+
+    config, env, policy, params, step = runs.load("RUN")          # latest checkpoint, eval weights
 """
 
 from __future__ import annotations
@@ -12,12 +18,14 @@ import os
 import jax
 import ml_collections
 import numpy as np
+import orbax.checkpoint as ocp
 
 from aloha_jax import policies
-from aloha_jax.data import dataset as dataset_lib
 from aloha_jax.data.normalize import Normalizer
+from aloha_jax.utils import io
 
 WEIGHTS = ("ema", "params")
+CONFIG, STATS, CHECKPOINTS = "config.json", "norm_stats.npz", "checkpoints"
 
 
 def make_env(config: ml_collections.ConfigDict):
@@ -26,86 +34,100 @@ def make_env(config: ml_collections.ConfigDict):
     return envs.load(config.env, obs_type=config.obs_type)
 
 
-def build(config: ml_collections.ConfigDict, workdir: str | None = None):
-    """-> (env, dataset, normalizer, policy). A resumed run (workdir holding norm_stats.npz) keeps
-    the statistics it started with."""
-    env = make_env(config)
-    p = config.policy
-    data, norm = dataset_lib.load(config.dataset, p.obs_horizon, p.horizon, p.get("norm_mode", "minmax"),
-                                  config.max_episodes, chunk_label_config(config))
-    dataset_lib.check_compatible(data, env)
-    stored = os.path.join(workdir, "norm_stats.npz") if workdir else None
-    if stored and os.path.exists(stored):
-        norm = read_normalizer(stored)
-    return env, data, norm, policies.make(p, norm, env.action_size)
+def write(workdir: str, config: ml_collections.ConfigDict, normalizer: Normalizer, **meta) -> dict:
+    """config.json ({"config", "git_commit", **meta}) and norm_stats.npz, each atomically."""
+    meta = {"config": json.loads(config.to_json()), "git_commit": io.git_commit(), **meta}
+    io.write_json(os.path.join(workdir, CONFIG), meta)
+    io.write_npz(os.path.join(workdir, STATS), normalizer.to_arrays())
+    return meta
 
 
-def chunk_label_config(config: ml_collections.ConfigDict):
-    """The chunk-label heuristic's config for a policy with a chunk-size head (else None): the
-    experiment's `chunk_labels` (default: `chunk_labels.default_config(env)`), whose sizes must be
-    the policy's `chunk_sizes`."""
-    from aloha_jax.data import chunk_labels
+def read_meta(workdir: str) -> dict:
+    """The whole of config.json; a missing or corrupt file raises a one-line ValueError."""
+    path = os.path.join(workdir, CONFIG)
+    if not os.path.exists(path):
+        raise ValueError(f"no trained run at {workdir}: {path} is missing (written by experiments.train)")
+    try:
+        with open(path) as f:
+            meta = json.load(f)
+        meta["config"] = ml_collections.ConfigDict(meta["config"])
+        return meta
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError) as e:
+        raise ValueError(f"cannot read run config {path}: {type(e).__name__}: {str(e)[:200]}") from None
 
-    sizes = tuple(config.policy.get("chunk_sizes", ()) or ())
-    if not sizes:
-        return None
-    labels = config.get("chunk_labels") or chunk_labels.default_config(config.env)
-    if tuple(labels.sizes) != sizes:
-        raise ValueError(f"chunk_labels.sizes {tuple(labels.sizes)} differ from policy.chunk_sizes {sizes}")
-    return labels
+
+def read_config(workdir: str) -> ml_collections.ConfigDict:
+    return read_meta(workdir)["config"]
 
 
 def read_normalizer(path: str) -> Normalizer:
     try:
         with np.load(path, allow_pickle=False) as f:
             return Normalizer.from_arrays({k: f[k] for k in f.files})
-    except Exception as e:
-        raise ValueError(f"cannot read normalisation statistics {path}: {type(e).__name__}: {e}") from None
+    except FileNotFoundError:
+        raise ValueError(f"normalisation statistics {path} are missing") from None
+    except Exception as e:  # zip / format errors, object arrays (not read without pickle), bad keys
+        reason = "not a file of plain numeric arrays" if "pickle" in str(e) else f"{type(e).__name__}: {e}"
+        raise ValueError(f"cannot read normalisation statistics {path}: {reason}") from None
 
 
-def read_config(workdir: str) -> ml_collections.ConfigDict:
-    path = os.path.join(workdir, "config.json")
-    if not os.path.exists(path):
-        raise ValueError(f"no trained run at {workdir}: {path} is missing (written by experiments.train)")
+def open_manager(directory: str, options: ocp.CheckpointManagerOptions) -> ocp.CheckpointManager:
+    """An orbax CheckpointManager; unreadable checkpoint metadata raises a one-line ValueError."""
     try:
-        with open(path) as f:
-            return ml_collections.ConfigDict(json.load(f)["config"])
-    except (ValueError, KeyError) as e:
-        raise ValueError(f"cannot read run config {path}: {type(e).__name__}: {e}") from None
+        mgr = ocp.CheckpointManager(directory, options=options)
+        mgr.all_steps()
+        return mgr
+    except Exception as e:
+        raise ValueError(f"cannot open checkpoints in {directory}: {first_line(e)}") from None
 
 
-def load(workdir: str, weights: str = "ema", step: int | None = None):
-    """-> (config, env, policy, params, step) of the run in `workdir` (its latest checkpoint by
-    default). Missing or corrupt files raise ValueError naming them."""
-    import orbax.checkpoint as ocp
+def first_line(e: BaseException, limit: int = 240) -> str:
+    """'Type: message' of the innermost cause of `e` (orbax wraps TensorStore's error, which names
+    the unreadable file, in a generic one), its first line cut at a word boundary."""
+    while (e.__cause__ or e.__context__) is not None and str(e.__cause__ or e.__context__).strip():
+        e = e.__cause__ or e.__context__
+    text = str(e).strip().splitlines()[0] if str(e).strip() else ""
+    if len(text) > limit:
+        text = text[:limit].rsplit(" ", 1)[0] + " ..."
+    return f"{type(e).__name__}: {text}"
 
+
+def restore(mgr: ocp.CheckpointManager, step: int, target):
+    """Restores `state` of checkpoint `step` into the structure and shardings of `target` (a
+    resumed TrainState); a missing or corrupt checkpoint raises a one-line ValueError naming it."""
+    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
+    try:
+        out = mgr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract)))
+    except Exception as e:
+        raise ValueError(f"cannot restore checkpoint step {step} in {mgr.directory}: {first_line(e)}") from None
+    return out["state"]
+
+
+def load(workdir: str, weights: str = "", step: int | None = None):
+    """-> (config, env, policy, params, step) of the run in `workdir`: `weights` "ema" or "params"
+    (default: the run's eval.weights), its latest checkpoint unless `step` is given. Missing or
+    corrupt files raise a one-line ValueError naming them."""
+    config = read_config(workdir)
+    weights = weights or config.eval.weights
     if weights not in WEIGHTS:
         raise ValueError(f"unknown weights {weights!r}; valid: {list(WEIGHTS)}")
-    config = read_config(workdir)
-    norm = read_normalizer(os.path.join(workdir, "norm_stats.npz"))
+    norm = read_normalizer(os.path.join(workdir, STATS))
     env = make_env(config)
     policy = policies.make(config.policy, norm, env.action_size)
-    ckpt_dir = os.path.join(os.path.abspath(workdir), "checkpoints")
+    ckpt_dir = os.path.join(os.path.abspath(workdir), CHECKPOINTS)
     if not os.path.isdir(ckpt_dir):
         raise ValueError(f"no checkpoints in {workdir} ({ckpt_dir} is missing)")
-    from aloha_jax.train import open_manager
-
-    mgr = open_manager(ckpt_dir, ocp.CheckpointManagerOptions(read_only=True, create=False))
+    steps = ocp.utils.checkpoint_steps(ckpt_dir)
+    if not steps:
+        raise ValueError(f"no checkpoints in {ckpt_dir}")
+    step = max(steps) if step is None else step
+    if step not in steps:
+        raise ValueError(f"no checkpoint at step {step} in {ckpt_dir}; have {sorted(steps)}")
     try:
-        steps = mgr.all_steps()
-        if not steps:
-            raise ValueError(f"no checkpoints in {ckpt_dir}")
-        step = max(steps) if step is None else step
-        if step not in steps:
-            raise ValueError(f"no checkpoint at step {step} in {ckpt_dir}; have {sorted(steps)}")
-        try:
-            out = mgr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore()))
-        except Exception as e:
-            raise ValueError(f"cannot restore checkpoint step {step} in {ckpt_dir}: "
-                             f"{type(e).__name__}: {str(e).splitlines()[0][:200]}") from None
-    finally:
-        mgr.close()
-    state = out["state"]
+        with ocp.Checkpointer(ocp.StandardCheckpointHandler()) as checkpointer:
+            state = checkpointer.restore(os.path.join(ckpt_dir, str(step), "state"))
+    except Exception as e:
+        raise ValueError(f"cannot restore checkpoint step {step} in {ckpt_dir}: {first_line(e)}") from None
     key = "ema_params" if weights == "ema" else "params"
     if not isinstance(state, dict) or key not in state:
         raise ValueError(f"checkpoint step {step} in {ckpt_dir} holds no {key!r}")

@@ -11,26 +11,18 @@ Rows:
   gym_pusht  gym-pusht 0.1.8 (pymunk) in a gymnasium AsyncVectorEnv, one process per core,
              random actions (only where gym-pusht is installed, i.e. on CPU machines).
 The ratio column is each row's throughput over the MuJoCo C row's of the same env and physics
-config (`--variants` get their own MuJoCo C row).
-
-Compiling an MJX row takes 35-45 s on the GPU box's CPU and timing it a second, so rows can be
-spread over processes that compile side by side and then time one at a time, none while any
-other still compiles (all CPU threads are free for MuJoCo C):
-
-    for b in 1024 4096; do python -m benchmarks.env_throughput --env=aloha_insertion --batches=$b \
-        --c=$([ $b = 1024 ] && echo true || echo false) --barrier=/tmp/thr:2 --rows_out=/tmp/thr & done; wait
-    python -m benchmarks.env_throughput --collect=/tmp/thr      # one table of every row
+config (`--variants` get their own MuJoCo C row). Every MJX row is compiled before any row is
+timed, so that no timing shares the CPU with a compile.
 """
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
-import json
 import os
 import time
 
-from absl import app, flags
+from absl import flags
+
+from experiments import cli
 
 FLAGS = flags.FLAGS
 flags.DEFINE_string("env", "pusht", "environment name (envs.ALL_ENVS)")
@@ -48,10 +40,6 @@ flags.DEFINE_list("variants", [], "extra rows (MJX at --variant_batch, state obs
                   "env overrides as key=value;key=value (e.g. 'n_substeps=10;timestep=0.002')")
 flags.DEFINE_integer("variant_batch", 0, "MJX batch of the --variants rows (0: the largest of --batches)")
 flags.DEFINE_bool("c", True, "time the MuJoCo C reference rows")
-flags.DEFINE_string("barrier", "", "DIR:N: after compiling, wait until N processes given the same DIR "
-                    "have compiled, then time under a lock in DIR (one process on the machine at a time)")
-flags.DEFINE_string("rows_out", "", "folder to append this run's rows to (JSON lines, for --collect)")
-flags.DEFINE_string("collect", "", "print one table of the rows in this folder (written by --rows_out) and exit")
 
 
 def action_range(env):
@@ -78,7 +66,7 @@ def compile_mjx(obs_type: str, batch: int, steps: int, **overrides):
 
     import envs
 
-    env = envs.load(FLAGS.env, obs_type=obs_type, **{**envs.parse_overrides(FLAGS.env, FLAGS.env_config), **overrides})
+    env = envs.load(FLAGS.env, obs_type=obs_type, **{**cli.env_overrides(FLAGS.env, FLAGS.env_config), **overrides})
     low, high = action_range(env)
 
     def run(rng):
@@ -116,7 +104,7 @@ def time_mujoco_c(batch: int, control_steps: int, **overrides) -> tuple[float, i
 
     import jax
 
-    env = envs.load(FLAGS.env, **{**envs.parse_overrides(FLAGS.env, FLAGS.env_config), **overrides})
+    env = envs.load(FLAGS.env, **{**cli.env_overrides(FLAGS.env, FLAGS.env_config), **overrides})
     model = env.mj_model
     nthread = os.cpu_count() or 1
     datas = [mujoco.MjData(model) for _ in range(nthread)]
@@ -170,40 +158,6 @@ def time_gym_pusht(steps: int) -> tuple[float, int] | None:
     return rate, n
 
 
-def barrier_folder() -> tuple[str, int]:
-    folder, _, n = FLAGS.barrier.rpartition(":")
-    if not folder or not n.isdigit():
-        raise app.UsageError(f"--barrier must be DIR:N, got {FLAGS.barrier!r}")
-    return folder, int(n)
-
-
-def mark_ready() -> None:
-    """Counts this process at the barrier (also when it failed before timing anything, so that
-    the others do not wait for it)."""
-    if FLAGS.barrier:
-        folder, _ = barrier_folder()
-        os.makedirs(folder, exist_ok=True)
-        open(os.path.join(folder, f"ready.{os.getpid()}"), "w").close()
-
-
-@contextlib.contextmanager
-def timing_slot():
-    """--barrier DIR:N: wait until N processes have compiled, then hold DIR's lock while timing."""
-    if not FLAGS.barrier:
-        yield
-        return
-    folder, n = barrier_folder()
-    mark_ready()
-    while sum(f.startswith("ready.") for f in os.listdir(folder)) < n:
-        time.sleep(0.5)
-    with open(os.path.join(folder, "lock"), "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
-
-
 def print_table(rows: list[dict]) -> None:
     """Rows of every env, each with its ratio to the MuJoCo C row of the same env and config."""
     c_rate = {(r["env"], r["config"]): r["rate"] for r in rows if r["impl"] == "mujoco_c"}
@@ -216,33 +170,13 @@ def print_table(rows: list[dict]) -> None:
         print(f"| {r['env']} | {r['impl']} | {r['obs']} | {r['config']} | {r['batch']} | {r['where']} | {r['rate']:,.0f} | {ratio} |")
 
 
-def collect(folder: str) -> list[dict]:
-    if not os.path.isdir(folder):
-        raise app.UsageError(f"--collect: no folder {folder}")
-    rows = []
-    for name in sorted(os.listdir(folder)):
-        if name.endswith(".jsonl"):
-            with open(os.path.join(folder, name)) as f:
-                rows += [json.loads(line) for line in f if line.strip()]
-    if not rows:
-        raise app.UsageError(f"--collect: no rows (*.jsonl) in {folder}")
-    return rows
-
-
 def main(argv):
     del argv
-    if FLAGS.collect:
-        print_table(collect(FLAGS.collect))
-        return
-    try:
-        measure()
-    except BaseException:
-        mark_ready()
-        raise
+    measure()
 
 
 def progress(what: str, batch: int, result: str) -> None:
-    """One row's line as it is timed ('  ... ENV WHAT batch B: RESULT'; measure.sh greps for it)."""
+    """One row's line as it is timed: '  ... ENV WHAT batch B: RESULT'."""
     print(f"  ... {FLAGS.env} {what} batch {batch}: {result}", flush=True)
 
 
@@ -250,16 +184,40 @@ def failed(e: Exception) -> str:
     return f"failed ({type(e).__name__}: {str(e)[:120]})"
 
 
+def time_rows(compiled, config, variants, row) -> list[dict]:
+    """Times the MuJoCo C references, then the compiled MJX rows, then gym-pusht -> table rows."""
+    import jax
+
+    device = jax.devices()[0]
+    rows = []
+    if FLAGS.c:
+        # the default config's reference only beside default-config MJX rows
+        for cfg, overrides in ([(config, {})] if FLAGS.batches else []) + variants:
+            rate, nthread = time_mujoco_c(FLAGS.c_batch, FLAGS.c_steps, **overrides)
+            rows.append(row("mujoco_c", "state(bare)", FLAGS.c_batch, f"{nthread} threads", cfg, rate))
+            progress(f"mujoco_c {cfg}", FLAGS.c_batch, f"{rate:,.0f} control steps/s")
+    for obs_type, b, cfg, timed in compiled:
+        try:
+            rate = timed()
+        except Exception as e:
+            progress(f"mjx {obs_type} {cfg}", b, failed(e))
+            continue
+        rows.append(row("mjx", obs_type, b, device.platform, cfg, rate))
+        progress(f"mjx {obs_type} {cfg}", b, f"{rate:,.0f} control steps/s")
+    if FLAGS.gym and FLAGS.env == "pusht":
+        g = time_gym_pusht(FLAGS.gym_steps)
+        if g is not None:
+            rows.append(row("gym_pusht", "state", g[1], f"{g[1]} processes", config, g[0]))
+    return rows
+
+
 def measure():
     import jax
 
     import envs
 
-    try:
-        base = envs.parse_overrides(FLAGS.env, FLAGS.env_config)
-        variants = [(v, envs.parse_overrides(FLAGS.env, v)) for v in FLAGS.variants]
-    except ValueError as e:
-        raise app.UsageError(str(e))
+    base = cli.env_overrides(FLAGS.env, FLAGS.env_config)
+    variants = [(v, cli.env_overrides(FLAGS.env, v)) for v in FLAGS.variants]
     device = jax.devices()[0]
     env = envs.load(FLAGS.env, **base)  # for the physics step named in every row's label
     step = f"{env.mj_model.opt.timestep * 1000:g} ms x {env.n_substeps}"
@@ -268,8 +226,7 @@ def measure():
           f"{os.cpu_count()} CPU threads, jax {jax.__version__}, env_config {config}")
     row = lambda impl, obs, b, where, cfg, rate: dict(env=FLAGS.env, impl=impl, obs=obs, batch=b, where=where,
                                                         config=cfg, rate=rate, device=getattr(device, "device_kind", ""))
-    # Compile every MJX row first: nothing is timed while this process (or, with --barrier,
-    # any other) still compiles.
+    # Compile every MJX row first: nothing is timed while this process still compiles.
     mjx_rows = []
     for obs_type in FLAGS.obs_types:
         for b in map(int, FLAGS.batches):
@@ -284,30 +241,7 @@ def measure():
             compiled.append((obs_type, b, cfg, compile_mjx(obs_type, b, FLAGS.steps, **overrides)))
         except Exception as e:  # e.g. out of device memory for big pixel batches
             progress(f"mjx {obs_type} {cfg}", b, failed(e))
-    rows = []
-    with timing_slot():
-        if FLAGS.c:
-            # the default config's reference only beside default-config MJX rows
-            for cfg, overrides in ([(config, {})] if FLAGS.batches else []) + variants:
-                rate, nthread = time_mujoco_c(FLAGS.c_batch, FLAGS.c_steps, **overrides)
-                rows.append(row("mujoco_c", "state(bare)", FLAGS.c_batch, f"{nthread} threads", cfg, rate))
-                progress(f"mujoco_c {cfg}", FLAGS.c_batch, f"{rate:,.0f} control steps/s")
-        for obs_type, b, cfg, timed in compiled:
-            try:
-                rate = timed()
-            except Exception as e:
-                progress(f"mjx {obs_type} {cfg}", b, failed(e))
-                continue
-            rows.append(row("mjx", obs_type, b, device.platform, cfg, rate))
-            progress(f"mjx {obs_type} {cfg}", b, f"{rate:,.0f} control steps/s")
-        if FLAGS.gym and FLAGS.env == "pusht":
-            g = time_gym_pusht(FLAGS.gym_steps)
-            if g is not None:
-                rows.append(row("gym_pusht", "state", g[1], f"{g[1]} processes", config, g[0]))
-    if FLAGS.rows_out:
-        os.makedirs(FLAGS.rows_out, exist_ok=True)
-        with open(os.path.join(FLAGS.rows_out, f"{FLAGS.env}.{os.getpid()}.jsonl"), "a") as f:
-            f.writelines(json.dumps(r) + "\n" for r in rows)
+    rows = time_rows(compiled, config, variants, row)
     print()
     print_table(rows)
     gym_rows = [r for r in rows if r["impl"] == "gym_pusht"]
@@ -317,4 +251,4 @@ def measure():
 
 
 if __name__ == "__main__":
-    app.run(main)
+    cli.run(main)

@@ -18,6 +18,8 @@ import time
 
 from absl import app, flags
 
+from experiments import cli
+
 FLAGS = flags.FLAGS
 flags.DEFINE_list("episodes", ["256", "1024", "4096"], "episode batch sizes E")
 flags.DEFINE_list("decoders", ["closed_loop", "bid"], "decoders")
@@ -67,7 +69,7 @@ def policy_flops(policy, params, batch: int, planning_calls: int) -> float:
     denoiser call; the observation encoder of state policies is a reshape and adds nothing)."""
     import jax.numpy as jnp
 
-    from aloha_jax.policies.diffusion import _Net
+    from aloha_jax.policies.diffusion.model import _Net
     from benchmarks.flops import hlo_flops
 
     cond_dim = policy.obs_horizon * 5
@@ -85,8 +87,9 @@ def row_programs(env, policy, params, name: str, e: int) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from aloha_jax import decoding, rollout
-    from aloha_jax.evaluate import episode_keys
+    from aloha_jax import decoding
+    from aloha_jax.eval import rollout
+    from aloha_jax.eval import episode_keys
 
     dec = decoding.make(name, policy)
     keys = episode_keys(0, e)
@@ -192,7 +195,7 @@ def main(argv):
         finally:
             del p["compiled"]  # the row's executables and buffers go before the next row runs
         r = rows[-1]
-        # every column now, so that a run cut before the table keeps this row whole
+        # every column as soon as the row is timed
         print(f"  ... {name} {sampler} E={e}: fused {r['fused']:,.0f} steps/s, host loop {r['host']:,.0f} "
               f"({r['fused'] / r['host']:.2f}x), policy share {r['pol']:.2f}, physics share {r['phys']:.2f}, "
               f"{r['tflops']:.1f} TFLOP/s", flush=True)  # nan: no FLOP count (benchmarks.flops)
@@ -206,4 +209,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    app.run(main)
+    cli.run(main)

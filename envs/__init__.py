@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from typing import Callable
 
-import aloha_jax  # noqa: F401  (first: the XLA:CPU flag it sets for MJX's batched factorisations)
 from envs.base import Env, State
 
 _REGISTRY: dict[str, Callable[..., Env]] = {}
@@ -31,15 +30,8 @@ def load(name: str, **overrides) -> Env:
     return _REGISTRY[name](**overrides)
 
 
-def parse_overrides(name: str, text: str) -> dict:
-    """Parses "key=value;key=value" into overrides for task `name`, each value cast to the type of
-    the default config's entry; unknown keys or unparsable values raise ValueError."""
-    from aloha_jax import overrides
-
-    return overrides.parse(get_default_config(name), text, name)
-
-
 def get_default_config(name: str):
+    """A fresh copy of task `name`'s default config."""
     if name not in _REGISTRY:
         raise ValueError(f"unknown environment {name!r}; valid names: {sorted(_REGISTRY)}")
     return _REGISTRY[name].default_config()
@@ -53,4 +45,4 @@ register("aloha_transfer_cube", TransferCube)
 register("aloha_insertion", Insertion)
 register("aloha_transport_place", TransportPlace)
 
-__all__ = ["ALL_ENVS", "Env", "State", "get_default_config", "load", "parse_overrides", "register"]
+__all__ = ["ALL_ENVS", "Env", "State", "get_default_config", "load", "register"]

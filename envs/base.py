@@ -1,13 +1,17 @@
 """The environment contract: a `State` pytree and the `Env` base class.
 
 Every task is a single, unbatched episode (brax / MuJoCo Playground style): batch it with
-`jax.vmap`, and add episode length or auto-reset with the wrappers in `envs.wrappers`.
+`jax.vmap`. Episode length, auto-reset and batching are brax's wrappers
+(`brax.envs.wrappers.training.wrap(env, episode_length)`), which take these envs as they are.
 `reset` and `step` are pure: they return a new `State` and never touch their input.
 """
 
 from __future__ import annotations
 
 import abc
+import contextlib
+import dataclasses
+import io
 from typing import Any, Mapping
 
 import jax
@@ -15,7 +19,11 @@ import jax.numpy as jnp
 import ml_collections
 import mujoco
 from flax import struct
-from mujoco import mjx
+
+# mujoco-mjx prints "Failed to import warp" on its first import where its optional Warp backend is
+# not installed; nothing here uses that backend, and a print cannot be switched off otherwise.
+with contextlib.redirect_stdout(io.StringIO()):
+    from mujoco import mjx
 
 
 @struct.dataclass
@@ -41,6 +49,16 @@ class State:
     def pipeline_state(self) -> mjx.Data:
         """Alias for `data`, the name brax's wrappers and agents use."""
         return self.data
+
+
+def _replace(self, **updates) -> State:
+    """A copy with fields replaced; `pipeline_state=` (brax's name) replaces `data`."""
+    if "pipeline_state" in updates:
+        updates["data"] = updates.pop("pipeline_state")
+    return dataclasses.replace(self, **updates)
+
+
+State.replace = _replace  # after the decorator, which installs its own replace
 
 
 def apply_overrides(config: ml_collections.ConfigDict, overrides: Mapping[str, Any], what: str):
@@ -133,6 +151,27 @@ class Env(abc.ABC):
     @property
     def unwrapped(self) -> "Env":
         return self
+
+
+def contacts(data: mjx.Data) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(geom1, geom2, dist), each [ncon]: the two geoms and the signed distance (< 0: penetrating)
+    of every contact slot of `data`. mujoco-mjx keeps contacts in its private `data._impl.contact`;
+    this is the one place that reads it, so that a change of that layout fails here, loudly
+    (tests/test_env_contract.py), instead of as a wrong reward."""
+    contact = getattr(getattr(data, "_impl", None), "contact", None)
+    if contact is None or not all(hasattr(contact, f) for f in ("geom1", "geom2", "dist")):
+        raise RuntimeError(f"mujoco-mjx {_mjx_version()} does not keep contacts in data._impl.contact "
+                           "(geom1, geom2, dist); envs.base.contacts must follow its new layout")
+    return contact.geom1, contact.geom2, contact.dist
+
+
+def _mjx_version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("mujoco-mjx")
+    except metadata.PackageNotFoundError:
+        return "(unknown version)"
 
 
 def nan_guard(prev: mjx.Data, new: mjx.Data) -> tuple[mjx.Data, jax.Array]:

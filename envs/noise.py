@@ -20,18 +20,18 @@ U[0.5, 1.5] with a random sign times the chunk's own step-to-step differences, b
 previous plan's per-position noise (`correlation` 0.9: 0.9 old + 0.1 new, so that the noise is
 correlated across replans and, its signs being redrawn each plan, much weaker than one draw),
 summed along the chunk and scaled by the level; the action executed from chunk position i gets
-the sum up to i. It reads the chunk through `Decoder.chunk_view`. ActionNoise above is the
-issue-spec model (differences of the executed actions, no correlation) and far stronger: at level
+the sum up to i. It reads the chunk through `Decoder.chunk_view`. ActionNoise above
+(differences of the executed actions, no correlation) is far stronger: at level
 1.0 it cut a Push-T Diffusion Policy's vanilla closed loop to 0.10 success, against 0.60 with
-ChunkNoise and 0.80 without noise (results/bid_pusht.md), so the sweep's comparison with the
+ChunkNoise and 0.80 without noise (results/bid_pusht/), so the sweep's comparison with the
 reference uses ChunkNoise.
 
     noise = ChunkNoise()
     ns = noise.init(rng, action_size, chunk_size)
     executed, ns = noise.apply(ns, action, level, replanned, plan=decoder.chunk_view(dec_state))
 
-BlockDrift (BID's "dynamic" setting): after every env step the pushed object is displaced by
-(p, p) px: `state = BlockDrift(p).apply(env, state)`.
+InitPerturbation and ObsNoise are the adaptive-chunking paper's robustness tests: the objects'
+initial pose moved, and Gaussian noise on what the policy observes.
 """
 
 from __future__ import annotations
@@ -157,18 +157,6 @@ def make_action_noise(name: str):
     if name not in NOISE_MODELS:
         raise ValueError(f"unknown noise model {name!r}; valid: {sorted(NOISE_MODELS)}")
     return NOISE_MODELS[name]()
-
-
-@dataclasses.dataclass(frozen=True)
-class BlockDrift:
-    """Displaces the object by (p, p) px after every step; needs `env.displace_block`."""
-
-    p: float = 0.0
-
-    def apply(self, env, state, p: jax.Array | float | None = None):
-        p = self.p if p is None else p
-        delta = jnp.full((2,), 1.0) * p
-        return env.displace_block(state, delta)
 
 
 @dataclasses.dataclass(frozen=True)

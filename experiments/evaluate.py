@@ -1,51 +1,42 @@
 """Rolls a trained policy out in the batched env and reports success with a 95% interval.
 
-    python -m experiments.evaluate --workdir=DIR --episodes=1000
+    python -m experiments.evaluate --policy=RUN --workdir=OUT --episodes=1000
 
-Open-loop chunk execution by default (the run's eval.decoder); writes DIR/eval.json
-({"config", "git_commit", "checkpoint_step", "decoder", "summary"}), atomically.
-`--init_from=DEMOS` starts the episodes from a dataset's stored initial states instead.
+The run's eval.decoder by default (open-loop chunks for Diffusion Policy, temporal ensembling for
+ACT); writes OUT/eval.json ({"config", "policy", "git_commit", "summary"}) atomically and reads
+nothing but the run folder. `--init_from=DEMOS` starts the episodes from a dataset's stored
+initial states instead (OUT/eval_init_from.json).
 """
 
 from __future__ import annotations
 
-import os
-import sys
+from absl import flags
 
-from absl import app, flags
+from experiments import cli
 
 FLAGS = flags.FLAGS
-flags.DEFINE_string("workdir", None, "a run folder written by experiments.train", required=True)
-flags.DEFINE_integer("episodes", 0, "episodes (0: the run config's eval.episodes)")
-flags.DEFINE_integer("batch_size", 0, "episodes per jitted rollout (0: the config's eval.batch_size)")
-flags.DEFINE_integer("seed", -1, "episode seed (-1: the config's eval.seed)")
+flags.DEFINE_string("policy", None, "a run folder written by experiments.train (or experiments.export)", required=True)
+flags.DEFINE_string("workdir", None, "output folder for eval.json", required=True)
+flags.DEFINE_integer("episodes", 0, "episodes (0: the run config's eval.episodes)", lower_bound=0)
+flags.DEFINE_integer("batch_size", 0, "episodes per jitted rollout (0: the config's eval.batch_size)", lower_bound=0)
+flags.DEFINE_integer("seed", -1, "episode seed (-1: the config's eval.seed)", lower_bound=-1)
 flags.DEFINE_string("decoder", "", "decoder (default: the config's eval.decoder)")
-flags.DEFINE_string("weights", "", "ema or params (default: the config's eval.weights)")
-flags.DEFINE_integer("step", -1, "checkpoint step (-1: the latest)")
+flags.DEFINE_enum("weights", "", ["", "ema", "params"], "ema or params (default: the config's eval.weights)")
+flags.DEFINE_integer("step", -1, "checkpoint step (-1: the latest)", lower_bound=-1)
 flags.DEFINE_string("init_from", "", "a demos folder: start episode i from its episode i's initial object state "
-                    "(e.g. the training demos, against fresh resets: how much the policy generalises); "
-                    "writes DIR/eval_init_from.json")
+                    "(e.g. the training demos, against fresh resets: how much the policy generalises)")
 
 
 def main(argv):
     del argv
-    from absl import logging
+    from aloha_jax import eval as evaluation
+    from aloha_jax import runs
 
-    logging.set_verbosity(logging.WARNING)  # orbax logs every save at INFO
-    from aloha_jax.evaluate import evaluate_run, format_summary
-
-    try:
-        s = evaluate_run(FLAGS.workdir, FLAGS.episodes, FLAGS.batch_size, FLAGS.seed, FLAGS.decoder,
-                         FLAGS.weights, FLAGS.step, FLAGS.init_from)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    import json
-
-    cfg = json.load(open(os.path.join(FLAGS.workdir, "config.json")))["config"]
-    print(format_summary(cfg["env"], s))
+    s = evaluation.evaluate_run(FLAGS.policy, FLAGS.workdir, FLAGS.episodes, FLAGS.batch_size, FLAGS.seed,
+                                FLAGS.decoder, FLAGS.weights, FLAGS.step, FLAGS.init_from)
+    print(evaluation.format_summary(runs.read_config(FLAGS.policy).env, s))
     return 0
 
 
 if __name__ == "__main__":
-    app.run(main)
+    cli.run(main)

@@ -1,7 +1,7 @@
 """Exports the evaluation weights of a training run as a small, self-contained run folder (no
 optimizer state): what `experiments.sweep` / `experiments.evaluate` load, a few MB for small models.
 
-    python -m experiments.export --workdir=RUN --step=2000 --out=policies/pusht_weak
+    python -m experiments.export --policy=RUN --step=2000 --workdir=experiments/policies/pusht_weak
 
 OUT/config.json, OUT/norm_stats.npz and OUT/checkpoints/<step>/ (orbax, `state` holding only the
 weights named by the run's eval.weights), written to a temporary folder and renamed at the end.
@@ -11,59 +11,49 @@ from __future__ import annotations
 
 import os
 import shutil
-import sys
 import tempfile
 
-from absl import app, flags
+from absl import flags
+
+from experiments import cli
 
 FLAGS = flags.FLAGS
-flags.DEFINE_string("workdir", None, "run folder written by experiments.train", required=True)
-flags.DEFINE_integer("step", -1, "checkpoint step (-1: the latest)")
-flags.DEFINE_string("out", None, "output run folder (must not exist)", required=True)
+flags.DEFINE_string("policy", None, "run folder written by experiments.train", required=True)
+flags.DEFINE_integer("step", -1, "checkpoint step (-1: the latest)", lower_bound=-1)
+flags.DEFINE_string("workdir", None, "output run folder (must not exist)", required=True)
 
 
 def main(argv):
     del argv
-    from absl import logging
-
-    logging.set_verbosity(logging.WARNING)
-    import json
-
     import orbax.checkpoint as ocp
 
-    from aloha_jax import io, runs
+    from aloha_jax import runs
+    from aloha_jax.utils import io
 
-    if os.path.exists(FLAGS.out):
-        print(f"error: {FLAGS.out} exists; choose a new folder", file=sys.stderr)
-        return 2
-    try:
-        config = runs.read_config(FLAGS.workdir)
-        weights = config.eval.weights
-        _, _, _, params, step = runs.load(FLAGS.workdir, weights, None if FLAGS.step < 0 else FLAGS.step)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    parent = os.path.dirname(os.path.abspath(FLAGS.out))
+    if os.path.exists(FLAGS.workdir):
+        raise ValueError(f"--workdir={FLAGS.workdir} exists; choose a new folder")
+    meta = runs.read_meta(FLAGS.policy)
+    weights = meta["config"].eval.weights
+    _, _, _, params, step = runs.load(FLAGS.policy, weights, None if FLAGS.step < 0 else FLAGS.step)
+    parent = os.path.dirname(os.path.abspath(FLAGS.workdir))
     os.makedirs(parent, exist_ok=True)
-    tmp = tempfile.mkdtemp(prefix="." + os.path.basename(FLAGS.out) + ".", dir=parent)
+    tmp = tempfile.mkdtemp(prefix="." + os.path.basename(FLAGS.workdir) + ".", dir=parent)
     try:
-        with open(os.path.join(FLAGS.workdir, "config.json")) as f:
-            meta = json.load(f)
-        meta["exported_from"] = {"workdir": os.path.abspath(FLAGS.workdir), "step": int(step), "weights": weights}
-        io.write_json(os.path.join(tmp, "config.json"), meta)
-        shutil.copy(os.path.join(FLAGS.workdir, "norm_stats.npz"), os.path.join(tmp, "norm_stats.npz"))
+        exported = {"workdir": os.path.abspath(FLAGS.policy), "step": int(step), "weights": weights}
+        io.write_json(os.path.join(tmp, runs.CONFIG), dict(meta, config=meta["config"].to_dict(), exported_from=exported))
+        shutil.copy(os.path.join(FLAGS.policy, runs.STATS), os.path.join(tmp, runs.STATS))
         key = "ema_params" if weights == "ema" else "params"
-        with ocp.CheckpointManager(os.path.join(tmp, "checkpoints")) as mgr:
+        with ocp.CheckpointManager(os.path.join(tmp, runs.CHECKPOINTS)) as mgr:
             mgr.save(int(step), args=ocp.args.Composite(state=ocp.args.StandardSave({key: params})))
             mgr.wait_until_finished()
-        os.replace(tmp, FLAGS.out)
+        os.replace(tmp, FLAGS.workdir)
     finally:
         if os.path.exists(tmp):
             shutil.rmtree(tmp)
-    size = sum(os.path.getsize(os.path.join(r, f)) for r, _, fs in os.walk(FLAGS.out) for f in fs)
-    print(f"exported {FLAGS.workdir} step {step} ({weights} weights) -> {FLAGS.out} ({size / 1e6:.1f} MB)")
+    size = sum(os.path.getsize(os.path.join(r, f)) for r, _, fs in os.walk(FLAGS.workdir) for f in fs)
+    print(f"exported {FLAGS.policy} step {step} ({weights} weights) -> {FLAGS.workdir} ({size / 1e6:.1f} MB)")
     return 0
 
 
 if __name__ == "__main__":
-    app.run(main)
+    cli.run(main)

@@ -1,8 +1,8 @@
 """Generates expert demonstrations for an environment and reports the expert's success rate.
 
-    python -m experiments.generate_demos --env=pusht --num_episodes=50 --workdir=/tmp/demos
+    python -m experiments.generate_demos --env=pusht --num_episodes=50 --workdir=DEMOS
 
-Writes DIR/demos.npz (successful episodes), DIR/meta.json and DIR/summary.json; see WORKSPACE.md.
+Writes DEMOS/demos.npz (successful episodes), DEMOS/meta.json and DEMOS/summary.json; see WORKSPACE.md.
 """
 
 from __future__ import annotations
@@ -10,37 +10,34 @@ from __future__ import annotations
 import sys
 import time
 
-from absl import app, flags
+from absl import flags
+
+from experiments import cli
 
 FLAGS = flags.FLAGS
 flags.DEFINE_string("env", "pusht", "environment name (see envs.ALL_ENVS)")
-flags.DEFINE_integer("num_episodes", 50, "episodes to attempt (kept: the successful ones)")
+flags.DEFINE_integer("num_episodes", 50, "episodes to attempt (kept: the successful ones)", lower_bound=1)
 flags.DEFINE_string("workdir", None, "output folder", required=True)
-flags.DEFINE_integer("seed", 0, "run seed; episode seeds derive from it")
-flags.DEFINE_integer("batch_size", 64, "episodes simulated at once")
-flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_length)")
+flags.DEFINE_integer("seed", 0, "run seed; episode seeds derive from it", lower_bound=0)
+flags.DEFINE_integer("batch_size", 64, "episodes simulated at once", lower_bound=1)
+flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_length)", lower_bound=0)
 flags.DEFINE_string("env_config", "", "env config overrides 'key=value;key=value' (e.g. 'n_substeps=5;timestep=0.004')")
-flags.DEFINE_string("obs_type", "state", "observation stored with each step (Push-T: state, keypoints, pixels, pixels_agent_pos; ALOHA: state, qpos_object)")
+flags.DEFINE_string("obs_type", "state", "observation stored with each step (Push-T: state, keypoints, pixels, "
+                    "pixels_agent_pos; ALOHA: state, qpos_object)")
 
 
 def main(argv):
     del argv
+    import numpy as np
+    from tqdm import tqdm
+
     import envs
     from aloha_jax import experts
     from aloha_jax.data import demos
-    from tqdm import tqdm
 
-    if FLAGS.num_episodes < 1 or FLAGS.batch_size < 1:
-        raise app.UsageError("--num_episodes and --batch_size must be >= 1")
-    try:
-        env = envs.load(FLAGS.env, obs_type=FLAGS.obs_type, **envs.parse_overrides(FLAGS.env, FLAGS.env_config))
-        expert = experts.make(FLAGS.env, env)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    env = envs.load(FLAGS.env, obs_type=FLAGS.obs_type, **cli.env_overrides(FLAGS.env, FLAGS.env_config))
+    expert = experts.make(FLAGS.env, env)
     max_steps = FLAGS.max_steps or int(env.config.episode_length)
-    batch = min(FLAGS.batch_size, FLAGS.num_episodes)
-
     bar = tqdm(total=FLAGS.num_episodes, desc=f"{FLAGS.env} expert", unit="ep")
 
     def progress(done, successes):
@@ -48,7 +45,8 @@ def main(argv):
         bar.set_postfix(success=f"{successes}/{done}")
 
     t0 = time.time()
-    arrays, counts = demos.collect(env, expert, FLAGS.seed, FLAGS.num_episodes, batch, max_steps, progress)
+    arrays, counts = demos.collect(env, expert, FLAGS.seed, FLAGS.num_episodes,
+                                   min(FLAGS.batch_size, FLAGS.num_episodes), max_steps, progress)
     bar.close()
     summary = demos.summary(FLAGS.env, counts)
     meta = {
@@ -65,12 +63,10 @@ def main(argv):
           f"{summary['success_rate']:.3f} (95% CI {lo:.3f}-{hi:.3f}); kept {counts['successes']} episodes, "
           f"{meta['kept_steps']} steps -> {FLAGS.workdir}  [{meta['wall_s']:.0f} s]")
     if counts["successes"]:
-        import numpy as np
-        names = expert.STRATEGIES
-        per = np.bincount(arrays["episode_strategy"], minlength=len(names))
-        print("strategies of kept episodes: " + ", ".join(f"{n} {c}" for n, c in zip(names, per)))
+        per = np.bincount(arrays["episode_strategy"], minlength=len(expert.STRATEGIES))
+        print("strategies of kept episodes: " + ", ".join(f"{n} {c}" for n, c in zip(expert.STRATEGIES, per)))
     return 0
 
 
 if __name__ == "__main__":
-    app.run(main)
+    cli.run(main)

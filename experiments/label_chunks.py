@@ -1,47 +1,54 @@
 """Computes the chunk-size labels of a demonstration folder (the heuristic of
-`aloha_jax.data.chunk_labels`), stores them beside the demos and prints their distribution per
-expert phase.
+`aloha_jax.data.chunk_labels`, the labels training computes for itself) and prints their
+distribution per expert phase.
 
-    python -m experiments.label_chunks --workdir=workdir/demos/aloha_transport_place
+    python -m experiments.label_chunks --demos=DEMOS --workdir=OUT
 
-Writes DIR/chunk_labels.npz (label [N] class indices, sizes, the heuristic config) and
-DIR/chunk_labels.json ({"sizes", "config", "distribution": {phase: {"steps", K: fraction}}}).
-Training an adaptive config computes the same labels on first use.
+Reads DEMOS (writing nothing there) and writes OUT/chunk_labels.npz (label [N] class indices,
+sizes, the heuristic config as JSON) and OUT/chunk_labels.json ({"demos", "sizes", "config",
+"distribution": {phase: {"steps", K: fraction}}}).
 """
 
 from __future__ import annotations
 
+import json
 import os
-import sys
 
-from absl import app, flags
+from absl import flags
+
+from experiments import cli
 
 FLAGS = flags.FLAGS
-flags.DEFINE_string("workdir", None, "a generate_demos folder", required=True)
+flags.DEFINE_string("demos", None, "a generate_demos folder", required=True)
+flags.DEFINE_string("workdir", None, "output folder", required=True)
 flags.DEFINE_list("sizes", [], "chunk sizes (default: 5,10,...,30)")
 flags.DEFINE_string("overrides", "", "heuristic overrides 'key=value;key=value' (see chunk_labels.default_config)")
 
 
 def main(argv):
     del argv
-    from aloha_jax import io, overrides
-    from aloha_jax.data import chunk_labels, dataset, demos
+    import numpy as np
 
-    try:
-        meta = dataset.load_meta(FLAGS.workdir)
-        arrays = demos.load(FLAGS.workdir)
-        config = chunk_labels.default_config(meta.get("env", ""))
-        if FLAGS.sizes:
+    from aloha_jax.data import chunk_labels, demos
+    from aloha_jax.utils import io, overrides
+
+    meta = demos.load_meta(FLAGS.demos)
+    arrays = demos.load(FLAGS.demos)
+    config = chunk_labels.default_config(meta.get("env", ""))
+    if FLAGS.sizes:
+        try:
             config.sizes = tuple(int(s) for s in FLAGS.sizes)
-        config.update(overrides.parse(config, FLAGS.overrides, "the chunk-label heuristic"))
-        phases = meta.get("phase_names", ())
-        labels = chunk_labels.load_or_compute(FLAGS.workdir, arrays, config, phases)
-    except (ValueError, OSError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        except ValueError:
+            raise ValueError(f"--sizes must be integers, got {FLAGS.sizes}") from None
+    config.update(overrides.parse(config, FLAGS.overrides, "the chunk-label heuristic"))
+    phases = meta.get("phase_names", ())
+    labels = chunk_labels.compute(arrays, config, phases)
     dist = chunk_labels.distribution(labels, config.sizes, arrays.get("phase"), phases)
+    io.write_npz(os.path.join(FLAGS.workdir, "chunk_labels.npz"),
+                 {"label": labels, "sizes": np.asarray(config.sizes, np.int32),
+                  "config": np.asarray(json.dumps(config.to_dict(), sort_keys=True, default=list))})
     io.write_json(os.path.join(FLAGS.workdir, "chunk_labels.json"),
-                  {"sizes": list(config.sizes), "config": config.to_dict(), "distribution": dist})
+                  {"demos": FLAGS.demos, "sizes": list(config.sizes), "config": config.to_dict(), "distribution": dist})
     sizes = list(config.sizes)
     print("| phase | steps | " + " | ".join(f"K={k}" for k in sizes) + " | mean K |")
     print("|---|---:|" + "---:|" * (len(sizes) + 1))
@@ -52,4 +59,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    app.run(main)
+    cli.run(main)

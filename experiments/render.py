@@ -1,31 +1,32 @@
 """Renders one episode to a GIF (or MP4, where imageio with ffmpeg is installed).
 
-    python -m experiments.render --env=aloha_transfer_cube --workdir=DIR --episode=0
-    python -m experiments.render --env=pusht --workdir=DIR --episode=3 --fresh
+    python -m experiments.render --env=aloha_transfer_cube --demos=DEMOS --episode=0 --workdir=OUT
+    python -m experiments.render --env=pusht --episode=3 --workdir=OUT      # a fresh expert episode
 
-A stored episode comes from DIR/demos.npz (written by experiments.generate_demos); with
---fresh, or when DIR holds no dataset, the task's expert rolls episode K of --seed out anew
-(the same episode generate_demos would attempt with that seed). ALOHA frames come from
-mujoco.Renderer (set MUJOCO_GL=egl on a GPU box, MUJOCO_GL=osmesa on a CPU one); Push-T frames
-from its JAX renderer. Writes DIR/episode_K.gif unless --out says otherwise.
+A stored episode comes from DEMOS/demos.npz (written by experiments.generate_demos); without
+--demos the task's expert rolls episode K of --seed out anew (the same episode generate_demos
+would attempt with that seed). ALOHA frames come from mujoco.Renderer (MUJOCO_GL=egl on a GPU
+machine, MUJOCO_GL=osmesa on a CPU one); Push-T frames from its JAX renderer. Writes
+OUT/episode_K.gif (or --out, a .gif or .mp4 path).
 """
 
 from __future__ import annotations
 
 import os
-import sys
 
-from absl import app, flags
+from absl import flags
+
+from experiments import cli
 
 FLAGS = flags.FLAGS
 flags.DEFINE_string("env", "pusht", "environment name (envs.ALL_ENVS)")
-flags.DEFINE_string("workdir", None, "dataset folder; the video is written here", required=True)
-flags.DEFINE_integer("episode", 0, "episode index (stored: kept-episode index; fresh: attempt index)")
-flags.DEFINE_bool("fresh", False, "roll the expert out instead of reading the dataset")
-flags.DEFINE_integer("seed", 0, "run seed for --fresh")
-flags.DEFINE_string("out", "", "output path (.gif or .mp4); default DIR/episode_K.gif")
+flags.DEFINE_string("demos", "", "a generate_demos folder to read the episode from (empty: a fresh expert episode)")
+flags.DEFINE_string("workdir", None, "output folder", required=True)
+flags.DEFINE_integer("episode", 0, "episode index (stored: kept-episode index; fresh: attempt index)", lower_bound=0)
+flags.DEFINE_integer("seed", 0, "run seed of a fresh episode", lower_bound=0)
+flags.DEFINE_string("out", "", "output path (.gif or .mp4); default OUT/episode_K.gif")
 flags.DEFINE_string("camera", "angle", "MuJoCo camera (ALOHA)")
-flags.DEFINE_integer("size", 256, "frame height in pixels (ALOHA width is 4/3 of it)")
+flags.DEFINE_integer("size", 256, "frame height in pixels (ALOHA width is 4/3 of it)", lower_bound=8)
 
 
 def _episode_states(env_name, env):
@@ -37,16 +38,13 @@ def _episode_states(env_name, env):
     from aloha_jax import experts
     from aloha_jax.data import demos
 
-    has_data = os.path.exists(os.path.join(FLAGS.workdir, "demos.npz"))
-    if has_data and not FLAGS.fresh:
-        data = demos.load(FLAGS.workdir)
+    if FLAGS.demos:
+        data = demos.load(FLAGS.demos)
         n = len(data["episode_ends"])
-        if not 0 <= FLAGS.episode < n:
-            raise ValueError(f"--episode={FLAGS.episode} out of range: the dataset has {n} episodes (0..{n - 1})")
+        if not FLAGS.episode < n:
+            raise ValueError(f"--episode={FLAGS.episode} out of range: {FLAGS.demos} has {n} episodes (0..{n - 1})")
         rows = data["episode_index"] == FLAGS.episode
         return data["state"][rows], data["initial_state"][FLAGS.episode]
-    if FLAGS.episode < 0:
-        raise ValueError(f"--episode must be >= 0, got {FLAGS.episode}")
     seeds = demos.episode_seeds(FLAGS.seed, FLAGS.episode + 1)[FLAGS.episode:]
     rollout = demos.make_rollout(env, experts.make(env_name, env), int(env.config.episode_length))
     traj = jax.device_get(rollout(jnp.asarray(seeds)))
@@ -89,7 +87,7 @@ def _frames_mujoco(env, states, initial_state):
 
 
 def _write(frames, path, fps):
-    from aloha_jax import io
+    from aloha_jax.utils import io
 
     if path.endswith(".gif"):
         from PIL import Image
@@ -114,21 +112,16 @@ def main(argv):
     del argv
     import envs
 
-    try:
-        env = envs.load(FLAGS.env)
-        states, initial_state = _episode_states(FLAGS.env, env)
-        if FLAGS.env == "pusht":
-            frames = _frames_pusht(env, states)
-        else:
-            frames = _frames_mujoco(env, states, initial_state)
-        out = FLAGS.out or os.path.join(FLAGS.workdir, f"episode_{FLAGS.episode}.gif")
-        _write(frames, out, fps=1.0 / env.dt)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    out = FLAGS.out or os.path.join(FLAGS.workdir, f"episode_{FLAGS.episode}.gif")
+    if not out.endswith((".gif", ".mp4")):
+        raise ValueError(f"--out must end in .gif or .mp4, got {out!r}")
+    env = envs.load(FLAGS.env)
+    states, initial_state = _episode_states(FLAGS.env, env)
+    frames = _frames_pusht(env, states) if FLAGS.env == "pusht" else _frames_mujoco(env, states, initial_state)
+    _write(frames, out, fps=1.0 / env.dt)
     print(f"wrote {len(frames)} frames to {out}")
     return 0
 
 
 if __name__ == "__main__":
-    app.run(main)
+    cli.run(main)

@@ -15,10 +15,14 @@ import tempfile
 # never used; set JAX_COMPILATION_CACHE_DIR to choose another place.
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(tempfile.gettempdir(), f"aloha_jax_tests_xla_{getpass.getuser()}"))
 
-import jax  # noqa: E402  (after the cache setting, which jax reads on import)
-import pytest
+from aloha_jax.utils import xla  # noqa: E402
 
-import envs
+xla.configure()  # the suite is an entry point: the XLA flags before the first computation
+
+import jax  # noqa: E402  (after the cache setting, which jax reads on import)
+import pytest  # noqa: E402
+
+import envs  # noqa: E402
 
 
 @functools.lru_cache(maxsize=None)
@@ -52,18 +56,58 @@ def gym_pusht():
 
 
 @pytest.fixture(scope="session")
-def pusht_demo_dir(tmp_path_factory):
-    """A small real Push-T dataset (6 expert episodes, state observations) written by the library."""
-    from aloha_jax import experts
-    from aloha_jax.data import demos
+def pusht_vmapped(pusht):
+    """Jitted vmapped reset and step of the same Push-T env (one compile for every batch test)."""
+    env = pusht[0]
+    return jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
 
-    env = envs.load("pusht")
-    arrays, counts = demos.collect(env, experts.make("pusht", env), seed=3, num_episodes=6,
-                                   batch_size=6, max_steps=300)
-    assert counts["successes"] >= 3, counts
-    out = tmp_path_factory.mktemp("pusht_demos")
-    demos.write(str(out), arrays, {"env": "pusht"}, demos.summary("pusht", counts))
-    return str(out)
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DEMO_FLAGS = ["--env=pusht", "--num_episodes=8", "--batch_size=8", "--seed=3"]
+
+
+@pytest.fixture(scope="session")
+def pusht_demo_run(tmp_path_factory):
+    """A small real Push-T dataset made as a user makes one, by `experiments.generate_demos`
+    (8 expert episodes at seed 3, state observations) -> (folder, the finished process)."""
+    import subprocess
+    import sys
+
+    out = str(tmp_path_factory.mktemp("pusht_demos"))
+    res = subprocess.run([sys.executable, "-m", "experiments.generate_demos", *DEMO_FLAGS, f"--workdir={out}"],
+                         cwd=ROOT, env=dict(os.environ, JAX_PLATFORMS="cpu"), capture_output=True, text=True,
+                         timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    return out, res
+
+
+@pytest.fixture(scope="session")
+def pusht_demo_dir(pusht_demo_run):
+    return pusht_demo_run[0]
+
+
+def expert_episodes(reset, step, act, init, seeds, num_steps: int) -> list[dict]:
+    """The episodes `demos.make_rollout` collects for these episode seeds (the same keys), stepped
+    on the host with the session's jitted reset / step and a jitted `act`, so a test of an expert
+    compiles only the expert. -> per episode {"action" [T, A], "phase" [T] (if any), "state"
+    (the last State), "success" (ever solved, never NaN)}."""
+    import numpy as np
+
+    out = []
+    for seed in seeds:
+        k_env, k_exp = jax.random.split(jax.random.PRNGKey(seed))
+        state, es = reset(k_env), init(k_exp)
+        actions, phases, solved, nan = [], [], False, False
+        for _ in range(num_steps):
+            action, es, phase = act(es, state)
+            state = step(state, action)
+            actions.append(np.asarray(action))
+            phases.append(int(phase))
+            solved |= bool(state.metrics["success"] > 0)
+            nan |= bool(state.metrics["nan"] > 0)
+        out.append({"action": np.stack(actions), "phase": np.asarray(phases), "state": state,
+                    "success": solved and not nan})
+    return out
 
 
 # The ALOHA tasks' (env, reset, step), one fixture each. pytest-xdist (pyproject's addopts:

@@ -137,7 +137,7 @@ def test_gate_executes_exactly_k_actions_before_replanning():
 
 def test_robustness_perturbations_move_objects_and_blur_observations():
     import envs
-    from aloha_jax import rollout
+    from aloha_jax.eval import rollout
     from envs.noise import InitPerturbation, ObsNoise
 
     pert = InitPerturbation(max_shift=0.05, max_yaw_deg=10.0)
@@ -191,7 +191,7 @@ def test_robustness_perturbations_move_objects_and_blur_observations():
 
 def test_robustness_settings_from_flags():
     from envs.noise import InitPerturbation, ObsNoise
-    from aloha_jax.evaluate import robustness_settings
+    from aloha_jax.eval import robustness_settings
 
     got = robustness_settings(["nominal", "pose", "obs"], 0.05, 10.0, 0.002)
     assert got == {"nominal": {}, "pose": {"init_perturbation": InitPerturbation(0.05, 10.0)},
@@ -205,7 +205,7 @@ def test_robustness_settings_from_flags():
 
 
 def test_chosen_k_per_stage_counts_steps_before_success_only():
-    from experiments.plot_chunks import by_stage
+    from aloha_jax.eval.report import chunk_sizes_by_stage as by_stage
 
     k = np.array([[30, 30, 10, 5, 5, 30], [30, 10, 10, 10, 10, 10]])
     reward = np.array([[0, 0, 1, 1, 4, 4], [0, 1, 1, 2, 2, 2]], np.float32)

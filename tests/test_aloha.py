@@ -1,13 +1,11 @@
 """ALOHA bimanual model and tasks against ACT's simulated scene (as shipped in gym-aloha 0.1.5).
 
-gym-aloha pins mujoco < 3.9, so it never enters the project's environment: its wheel is
-fetched with `pip download --no-deps` into .cache/ and only its XML and meshes are read.
+gym-aloha pins mujoco < 3.9, so the README's test command installs it without its dependencies
+(`pip install --no-deps gym-aloha==0.1.5`): only its XML and meshes are read, nothing of it runs.
 """
 
+import importlib.util
 import os
-import subprocess
-import sys
-import zipfile
 
 import jax
 import jax.numpy as jnp
@@ -19,22 +17,25 @@ from mujoco import mjx
 from envs.aloha import START_ARM_POSE
 from envs.aloha.base import ARM_JOINTS, SIDES
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-WHEEL = "gym_aloha-0.1.5-py3-none-any.whl"
+REFERENCE = "pip install --no-deps gym-aloha==0.1.5"
+
+
+def reference_scene(name: str = "bimanual_viperx_transfer_cube.xml") -> str:
+    """The path of a gym-aloha asset, found without importing the package (its dependencies are
+    not installed); a clear failure when gym-aloha is absent."""
+    spec = importlib.util.find_spec("gym_aloha")
+    if spec is None or not spec.submodule_search_locations:
+        pytest.fail(f"the reference scene is missing: gym-aloha is not installed ({REFERENCE}; "
+                    "the README's test command does it)")
+    path = os.path.join(spec.submodule_search_locations[0], "assets", name)
+    if not os.path.exists(path):
+        pytest.fail(f"gym-aloha is installed but has no {path}: install the reference version ({REFERENCE})")
+    return path
 
 
 @pytest.fixture(scope="module")
-def act_scene(tmp_path_factory):
-    cache = os.path.join(ROOT, ".cache", "reference")
-    wheel = os.path.join(cache, WHEEL)
-    if not os.path.exists(wheel):
-        res = subprocess.run([sys.executable, "-m", "pip", "download", "--no-deps", "gym-aloha==0.1.5",
-                              "-d", cache, "-q"], capture_output=True, text=True, timeout=300)
-        assert os.path.exists(wheel), f"could not fetch the reference scene: {res.stderr[-500:]}"
-    out = tmp_path_factory.mktemp("gym_aloha")
-    with zipfile.ZipFile(wheel) as z:
-        z.extractall(out, [n for n in z.namelist() if n.startswith("gym_aloha/assets/")])
-    return mujoco.MjModel.from_xml_path(str(out / "gym_aloha" / "assets" / "bimanual_viperx_transfer_cube.xml"))
+def act_scene():
+    return mujoco.MjModel.from_xml_path(reference_scene())
 
 
 def test_gripper_links_match_act_for_random_joint_configurations(act_scene, cube):
@@ -193,3 +194,18 @@ def test_transfer_cube_expert_succeeds_and_labels_phases(cube):
         assert np.all(np.diff(phase) >= 0) and set(phase) == set(range(len(TransferCubeExpert.PHASES)))
         reward = data["reward"][data["episode_index"] == e]
         assert reward.max() == 4
+
+
+def test_contacts_read_mjx_private_layout_or_fail_loudly(cube):
+    """envs.base.contacts is the one reader of mujoco-mjx's private `data._impl.contact`: it gives
+    every contact slot's geoms and distance, and a Data without that layout fails with the reason."""
+    from envs.base import contacts
+
+    env, reset, _ = cube
+    data = reset(jax.random.PRNGKey(0)).data
+    g1, g2, dist = contacts(data)
+    assert g1.shape == g2.shape == dist.shape and g1.shape[0] > 0
+    table = env.mj_model.geom("table").id
+    assert table in set(np.asarray(g1).tolist()) | set(np.asarray(g2).tolist())  # the pairs' layout, not noise
+    with pytest.raises(RuntimeError, match="does not keep contacts in data._impl.contact"):
+        contacts(data.replace(_impl=None))

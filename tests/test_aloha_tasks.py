@@ -31,16 +31,27 @@ def test_insertion_stages_on_hand_built_states(insertion):
     assert at([-0.07, 0.5, 0.2], [-0.12, 0.5, 0.2]) == 4  # peg reaches the pin
 
 
+def _act(expert):
+    """The expert's step as one jitted call: (action, new expert state, its phase), the phase as
+    generate_demos records it."""
+    def act(es, state):
+        action, es = expert.act(es, state)
+        return action, es, expert.phase(es)
+    return jax.jit(act)
+
+
 def test_insertion_expert_solves_two_episodes(insertion):
     from aloha_jax.data import demos
     from aloha_jax.experts import InsertionExpert
+    from conftest import expert_episodes
 
-    env, _, _ = insertion
-    rollout = demos.make_rollout(env, InsertionExpert(env), max_steps=400)
-    traj = jax.device_get(rollout(jnp.asarray(demos.episode_seeds(0, 2))))
-    # Measured 985/1000 on the GPU (benchmarks/RESULTS.md); both of two is the floor here.
-    assert np.all(traj["succeeded"]) and np.all(traj["length"] == 400)
-    assert np.all(np.diff(traj["phase"], axis=1) >= 0)
+    env, reset, step = insertion
+    expert = InsertionExpert(env)
+    episodes = expert_episodes(reset, step, _act(expert), jax.jit(expert.init), demos.episode_seeds(0, 2), 400)
+    # 1000/1000 on 1000 resets (benchmarks/RESULTS.md); both of two is the floor here.
+    assert all(e["success"] for e in episodes)
+    for e in episodes:  # every phase, in order
+        assert np.all(np.diff(e["phase"]) >= 0) and set(e["phase"]) == set(range(len(expert.PHASES)))
 
 
 def test_transport_place_stages_and_goal_observation(transport):
@@ -68,14 +79,18 @@ def test_transport_place_stages_and_goal_observation(transport):
 def test_transport_place_expert_solves_two_episodes(transport):
     from aloha_jax.data import demos
     from aloha_jax.experts import TransportPlaceExpert
+    from conftest import expert_episodes
 
-    env, _, _ = transport
-    rollout = demos.make_rollout(env, TransportPlaceExpert(env), max_steps=400)
-    traj = jax.device_get(rollout(jnp.asarray(demos.episode_seeds(0, 2))))
-    assert np.all(traj["succeeded"])
-    start, end = traj["initial_state"][:, :2], traj["state"][:, -1, -7:-5]  # bar xy at the end
-    assert np.all(np.linalg.norm(end - start, axis=1) > 0.25)  # carried at least 25 cm
+    env, reset, step = transport
+    expert = TransportPlaceExpert(env)
+    seeds = demos.episode_seeds(0, 2)
+    episodes = expert_episodes(reset, step, _act(expert), jax.jit(expert.init), seeds, 400)
+    assert all(e["success"] for e in episodes)
+    for e in episodes:  # the bar carried at least 25 cm from where it started
+        start = np.asarray(e["state"].info["init_state"][:2])
+        end = np.asarray(env.object_state(e["state"].data)[:2])
+        assert np.linalg.norm(end - start) > 0.25, (start, end)
     # The wrist stays on the branch near the start pose (forearm roll and wrist rotate near 0),
     # not the equivalent one at their +-3.14 joint limits (ik_posture_weight).
-    roll_rotate = traj["action"][..., [3, 5, 10, 12]]
+    roll_rotate = np.stack([e["action"] for e in episodes])[..., [3, 5, 10, 12]]
     assert np.abs(roll_rotate).max() < 1.5, np.abs(roll_rotate).max()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -62,26 +64,27 @@ def test_normalizer_ranges_and_round_trip():
 
 
 def test_dataset_loads_real_demos_and_sampler_is_seeded(pusht_demo_dir):
-    data, norm = dataset.load(pusht_demo_dir, obs_horizon=2, horizon=16)
+    before = sorted(os.listdir(pusht_demo_dir))
+    data, norm, seeds = dataset.load(pusht_demo_dir, obs_horizon=2, horizon=16)
     dataset.check_compatible(data, envs.load("pusht"))
+    np.testing.assert_array_equal(seeds, np.load(os.path.join(pusht_demo_dir, "demos.npz"))["episode_seed"])
     n = data.num_windows
     sampler = jax.jit(dataset.make_sampler(data, 32, seed=5), static_argnums=())
     b0, b0_again, b1 = sampler(data, 0), sampler(data, 0), sampler(data, 1)
     assert b0["obs"].shape == (32, 2, 5) and b0["action"].shape == (32, 16, 2) and b0["action_is_pad"].shape == (32, 16)
     np.testing.assert_array_equal(np.asarray(b0["action"]), np.asarray(b0_again["action"]))
     assert not np.array_equal(np.asarray(b0["action"]), np.asarray(b1["action"]))
-    # The statistics are stored beside the dataset on first use and reused after.
-    import os
-
-    assert os.path.exists(os.path.join(pusht_demo_dir, "norm_stats_minmax.npz"))
-    _, norm2 = dataset.load(pusht_demo_dir, obs_horizon=2, horizon=16)
-    assert norm2.to_arrays().keys() == norm.to_arrays().keys()
+    # Loading writes nothing beside the demos; the statistics are a function of the data.
+    assert sorted(os.listdir(pusht_demo_dir)) == before
+    _, norm2, _ = dataset.load(pusht_demo_dir, obs_horizon=2, horizon=16)
+    for k, v in norm.to_arrays().items():
+        np.testing.assert_array_equal(norm2.to_arrays()[k], v)
     with pytest.raises(ValueError, match="exceeds"):
         dataset.make_sampler(data, n + 1, 0)
 
 
 def test_dataset_that_does_not_fit_the_env_is_rejected(pusht_demo_dir):
-    data, _ = dataset.load(pusht_demo_dir, obs_horizon=1, horizon=4)
+    data, _, _ = dataset.load(pusht_demo_dir, obs_horizon=1, horizon=4)
     with pytest.raises(ValueError, match="observations have shape"):
         dataset.check_compatible(data, envs.load("pusht", obs_type="keypoints"))
     with pytest.raises(ValueError, match="actions have size"):
@@ -97,33 +100,33 @@ def test_wrong_action_rank_is_rejected(tmp_path, pusht_demo_dir):
     arrays["action"] = arrays["action"][:, 0]
     d = tmp_path / "bad"
     shutil.copytree(pusht_demo_dir, d)
-    from aloha_jax import io
+    from aloha_jax.utils import io
 
     io.write_npz(str(d / "demos.npz"), arrays)
     with pytest.raises(ValueError, match=r"'action' must be \[steps, action_size\]"):
         dataset.load(str(d), 1, 4)
 
 
-def test_train_seed_overlap_counts_evaluation_episodes_that_start_from_training_states(tmp_path):
+def test_train_seed_overlap_counts_evaluation_episodes_that_start_from_training_states():
     """generate_demos --seed S and an evaluation at seed S start from the same states: the demo's
     reset key split(PRNGKey(s))[0] is the rollout's fold_in(PRNGKey(s), 0). The sweep warns with
     this count; its default seed (the run's eval.seed) gives none."""
     from aloha_jax.data.demos import episode_seeds
-    from aloha_jax.evaluate import train_seed_overlap
+    from aloha_jax.eval.evaluator import train_seed_overlap
 
     s = int(episode_seeds(0, 1)[0])
     k = jax.random.PRNGKey(s)
     np.testing.assert_array_equal(jax.random.split(k)[0], jax.random.fold_in(k, 0))
-    np.savez(tmp_path / "demos.npz", episode_seed=episode_seeds(0, 5))
-    assert train_seed_overlap(str(tmp_path), range(0, 1), 10) == 5
-    assert train_seed_overlap(str(tmp_path), range(0, 2), 3) == 3
-    assert train_seed_overlap(str(tmp_path), range(100_000, 100_003), 1000) == 0
-    assert train_seed_overlap(str(tmp_path / "missing"), range(0, 1), 10) is None
+    train = episode_seeds(0, 5).tolist()  # what a run records of its demos (config.json)
+    assert train_seed_overlap(train, range(0, 1), 10) == 5
+    assert train_seed_overlap(train, range(0, 2), 3) == 3
+    assert train_seed_overlap(train, range(100_000, 100_003), 1000) == 0
+    assert train_seed_overlap(None, range(0, 1), 10) is None  # a run that does not record them
 
 
 def test_init_from_reads_a_datasets_initial_states_or_says_what_is_wrong(pusht_demo_dir, tmp_path):
     """evaluate --init_from: the first N stored initial states, one-line errors otherwise."""
-    from aloha_jax.evaluate import dataset_initial_states
+    from aloha_jax.eval.evaluator import dataset_initial_states
 
     env = envs.load("pusht")
     stored = np.load(f"{pusht_demo_dir}/demos.npz")["initial_state"]

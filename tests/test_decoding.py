@@ -26,7 +26,9 @@ def test_open_loop_executes_chunks_in_order_and_replans():
     s = dec.init(1, 3)
     out = []
     for t in range(6):
-        a, s = dec.step(s, at(t), jax.random.PRNGKey(t), jnp.asarray(t))
+        if bool(dec.needs_plan(s, jnp.asarray(t))):
+            s = dec.plan(s, at(t), jax.random.PRNGKey(t))
+        a, s = dec.act(s)
         out.append(float(a[0]))
     assert out == [0, 1, 6, 7, 12, 13]  # chunks planned at t = 0, 2, 4, two actions each
     with pytest.raises(ValueError, match="exceeds"):

@@ -56,12 +56,24 @@ def test_contract(case):
     assert any(not np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(c)))
 
 
-def test_vmapped_batch_matches_single(pusht):
+def test_vmapped_batch_matches_single(pusht, pusht_vmapped):
     env, reset, step = pusht
+    vreset, vstep = pusht_vmapped
     keys = jax.random.split(jax.random.PRNGKey(3), 4)
-    batch = jax.jit(jax.vmap(env.reset))(keys)
     actions = jnp.array([[100.0, 100.0], [300.0, 200.0], [256.0, 256.0], [400.0, 50.0]])
-    batch = jax.jit(jax.vmap(env.step))(batch, actions)
+    batch = vstep(vreset(keys), actions)
     for i in range(4):
         single = step(reset(keys[i]), actions[i])
         np.testing.assert_allclose(batch.obs[i], single.obs, rtol=1e-5, atol=1e-3)
+
+
+def test_nan_ends_one_episode_and_the_batch_goes_on(pusht_vmapped):
+    vreset, vstep = pusht_vmapped
+    states = vreset(jax.random.split(jax.random.PRNGKey(0), 4))
+    actions = jnp.asarray([[200.0, 200.0], [jnp.nan, 100.0], [300.0, 300.0], [256.0, 256.0]])
+    for _ in range(2):
+        states = vstep(states, actions)
+    np.testing.assert_array_equal(np.asarray(states.metrics["nan"]), [0, 1, 0, 0])
+    assert np.asarray(states.done)[1] == 1 and np.asarray(states.metrics["success"])[1] == 0
+    assert np.all(np.isfinite(np.asarray(states.obs)))
+    assert np.all(np.isfinite(np.asarray(states.data.qpos)))

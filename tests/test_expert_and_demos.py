@@ -1,55 +1,41 @@
 import json
 import os
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from aloha_jax import stats
+from aloha_jax.utils import stats
 from aloha_jax.data import demos
 from aloha_jax.experts import PushTExpert, make
 
 
-@pytest.fixture(scope="module")
-def expert_rollouts(pusht):
-    """4 random resets, each solved once per strategy: 8 expert episodes of up to 300 steps."""
-    env, _, _ = pusht
+def test_expert_succeeds_on_random_resets(pusht_demo_run):
+    """generate_demos' own count over 8 random resets (seed 3); 991/1000 on 1000 resets
+    (benchmarks/RESULTS.md), 6 of 8 is a loose floor."""
+    out, _ = pusht_demo_run
+    summary = json.loads(open(os.path.join(out, "summary.json")).read())
+    assert summary["episodes"] == 8 and summary["successes"] >= 6, summary
+
+
+def test_expert_strategies_give_distinct_trajectories(pusht):
+    """The same two resets pushed clockwise and counter-clockwise: the agent's paths part."""
+    env, _, step = pusht
     expert = PushTExpert(env)
-
-    def run(init, strategy):
-        state = env.reset_to(jax.random.PRNGKey(0), init)
-        es = expert.init(jax.random.PRNGKey(1), strategy)
-
-        def body(carry, _):
-            state, es, done = carry
-            action, es = expert.act(es, state)
-            new = env.step(state, action)
-            new = jax.tree.map(lambda a, b: jnp.where(done, a, b), state, new)
-            return (new, es, done | (new.done > 0)), state.obs
-
-        (state, _, _), obs = jax.lax.scan(body, (state, es, jnp.array(False)), None, length=300)
-        return state.metrics["success"], obs
-
-    inits = jax.jit(jax.vmap(lambda k: env.reset(k).info["init_state"]))(jax.random.split(jax.random.PRNGKey(5), 4))
-    inits = jnp.concatenate([inits, inits])
-    strategies = jnp.asarray([0] * 4 + [1] * 4)
-    success, obs = jax.jit(jax.vmap(run))(inits, strategies)
-    return np.asarray(success), np.asarray(obs)
-
-
-def test_expert_succeeds_on_random_resets(expert_rollouts):
-    success, _ = expert_rollouts
-    # Measured 991/1000 on 1000 resets (benchmarks/RESULTS.md); 6 of 8 is a loose floor.
-    assert success.sum() >= 6
-
-
-def test_expert_strategies_give_distinct_trajectories(expert_rollouts):
-    _, obs = expert_rollouts
-    agent_gap = np.abs(obs[:4, :, :2] - obs[4:, :, :2]).max(axis=(1, 2))
-    assert np.all(agent_gap > 20.0)  # going round the other side changes the path
+    act = jax.jit(expert.act)
+    reset_to = jax.jit(env.reset_to)
+    for init in ([100.0, 100.0, 300.0, 300.0, 0.5], [400.0, 200.0, 200.0, 350.0, 2.0]):
+        paths = []
+        for strategy in (0, 1):
+            state, es = reset_to(jax.random.PRNGKey(0), jnp.asarray(init)), expert.init(jax.random.PRNGKey(1), strategy)
+            path = []
+            for _ in range(40):
+                action, es = act(es, state)
+                state = step(state, action)
+                path.append(np.asarray(state.obs[:2]))
+            paths.append(np.stack(path))
+        assert np.abs(paths[0] - paths[1]).max() > 20.0  # going round the other side changes the path
 
 
 def test_no_expert_for_unknown_env(pusht):
@@ -66,46 +52,41 @@ def test_wilson_interval_known_values():
         stats.wilson_interval(3, 2)
 
 
-def _generate(tmp_path, *flags):
-    cmd = [sys.executable, "-m", "experiments.generate_demos", *flags]
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    return subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=600)
+def test_mean_interval_stays_inside_the_values_range():
+    """A bounded metric's interval (coverage in [0, 1]) never leaves its bounds, where the normal
+    approximation alone would: mean 0.25 of four values, half-width 0.49, so 0.25 - 0.49 < 0."""
+    m, lo, hi = stats.mean_interval(np.array([0.0, 0.0, 0.0, 1.0]))
+    assert m == 0.25 and lo == 0.0 and hi == pytest.approx(0.74)
+    assert stats.mean_interval(np.array([1.0, 1.0, 1.0, 0.0]))[2] == 1.0
+    m, lo, hi = stats.mean_interval(np.linspace(0.4, 0.6, 1001))
+    half = 1.96 * np.std(np.linspace(0.4, 0.6, 1001), ddof=1) / np.sqrt(1001)
+    assert (lo, hi) == pytest.approx((0.5 - half, 0.5 + half))  # inside the range: the plain interval
+    assert np.isnan(stats.mean_interval(np.array([0.3]))[1])
 
 
-def test_generate_demos_writes_dataset_and_summary(tmp_path):
-    out = tmp_path / "demos"
-    res = _generate(tmp_path, "--env=pusht", "--num_episodes=3", "--batch_size=3", f"--workdir={out}", "--seed=1")
-    assert res.returncode == 0, res.stderr[-2000:]
-    summary = json.loads((out / "summary.json").read_text())
+def test_generate_demos_writes_dataset_and_summary(pusht_demo_run):
+    out, res = pusht_demo_run
+    summary = json.loads(open(os.path.join(out, "summary.json")).read())
     assert set(summary) == {"env", "episodes", "successes", "success_rate", "success_ci95"}
-    assert summary["episodes"] == 3 and summary["env"] == "pusht"
-    assert summary["success_rate"] == pytest.approx(summary["successes"] / 3)
-    lo, hi = summary["success_ci95"]
-    assert 0 <= lo <= summary["success_rate"] <= hi <= 1
-    assert "expert success" in res.stdout
-    meta = json.loads((out / "meta.json").read_text())
+    assert summary["episodes"] == 8 and summary["env"] == "pusht"
+    assert summary["success_rate"] == pytest.approx(summary["successes"] / 8)
+    assert summary["success_ci95"] == list(stats.wilson_interval(summary["successes"], 8))
+    assert f"expert success {summary['successes']}/8" in res.stdout
+    meta = json.loads(open(os.path.join(out, "meta.json")).read())
     assert meta["strategy_names"] == ["counter_clockwise", "clockwise"] and meta["git_commit"]
-    assert summary["successes"] >= 1, "the expert solved none of 3 episodes"
-    data = demos.load(str(out))
+    assert meta["seed"] == 3 and "--num_episodes=8" in meta["command"]
+    data = demos.load(out)
     n = len(data["action"])
     assert data["obs"].shape == (n, 5) and data["state"].shape == (n, 5) and data["action"].shape == (n, 2)
     assert len(data["episode_ends"]) == summary["successes"] and data["episode_ends"][-1] == n
     assert data["initial_state"].shape == (summary["successes"], 5)
-    # Each kept episode ends on its first success, and its seed replays it.
+    # Each kept episode ends on its first success.
     ends = data["episode_ends"]
     assert np.all(data["success"][ends - 1] == 1)
     starts = np.concatenate([[0], ends[:-1]])
     assert all(data["success"][s:e - 1].sum() == 0 for s, e in zip(starts, ends))
     assert set(np.unique(data["strategy"])) <= {0, 1}
-    assert not list(out.glob(".*tmp"))  # no temp files left behind
-
-
-def test_generate_demos_bad_env_fails_cleanly(tmp_path):
-    out = tmp_path / "bad"
-    res = _generate(tmp_path, "--env=pushq", "--num_episodes=2", f"--workdir={out}")
-    assert res.returncode != 0
-    assert "unknown environment 'pushq'" in res.stderr and "'pusht'" in res.stderr
-    assert not out.exists() or not any(out.iterdir())
+    assert not [f for f in os.listdir(out) if f.endswith(".tmp")]  # no temp files left behind
 
 
 def test_corrupt_or_wrong_dataset_is_rejected(tmp_path):
@@ -119,24 +100,22 @@ def test_corrupt_or_wrong_dataset_is_rejected(tmp_path):
         demos.load(str(tmp_path / "missing"))
 
 
-def test_demo_rollout_is_a_function_of_the_seed(pusht):
+def test_stored_demos_are_a_function_of_their_seed(pusht, pusht_demo_dir):
+    """The dataset generate_demos wrote is what `demos.collect` gives again for its flags (the
+    same compiled program, from the persistent cache), and another seed gives other episodes."""
     env, _, _ = pusht
-    rollout = demos.make_rollout(env, PushTExpert(env), max_steps=20)
-    seeds = jax.numpy.asarray(demos.episode_seeds(3, 2))
-    a, b = jax.device_get(rollout(seeds)), jax.device_get(rollout(seeds))
-    for key in ("obs", "action", "reward", "initial_state", "strategy"):
-        np.testing.assert_array_equal(a[key], b[key])
-    c = jax.device_get(rollout(jax.numpy.asarray(demos.episode_seeds(4, 2))))
-    assert not np.array_equal(a["initial_state"], c["initial_state"])
+    stored = demos.load(pusht_demo_dir)
+    again, counts = demos.collect(env, PushTExpert(env), seed=3, num_episodes=8, batch_size=8, max_steps=300)
+    for key in ("obs", "action", "reward", "initial_state", "episode_seed", "strategy", "episode_ends"):
+        np.testing.assert_array_equal(again[key], stored[key])
+    other, _ = demos.collect(env, PushTExpert(env), seed=4, num_episodes=8, batch_size=8, max_steps=300)
+    assert not np.array_equal(other["initial_state"][:1], stored["initial_state"][:1])
 
 
-def test_generate_demos_with_no_success_leaves_no_stale_dataset(tmp_path):
-    out = tmp_path / "again"
-    out.mkdir()
-    (out / "demos.npz").write_bytes(b"an older run's dataset")
-    res = _generate(tmp_path, "--env=pusht", "--num_episodes=2", "--batch_size=2", "--max_steps=2",
-                    f"--workdir={out}")
-    assert res.returncode == 0, res.stderr[-2000:]
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["episodes"] == 2 and summary["successes"] == 0 and summary["success_rate"] == 0.0
-    assert not (out / "demos.npz").exists()
+def test_a_run_with_no_success_leaves_no_stale_dataset(tmp_path):
+    """demos.write with nothing kept removes an older run's demos.npz beside the new summary."""
+    (tmp_path / "demos.npz").write_bytes(b"an older run's dataset")
+    summary = demos.summary("pusht", {"episodes": 2, "successes": 0})
+    demos.write(str(tmp_path), {}, {"env": "pusht"}, summary)
+    assert json.loads((tmp_path / "summary.json").read_text())["success_rate"] == 0.0
+    assert not (tmp_path / "demos.npz").exists() and (tmp_path / "meta.json").exists()

@@ -2,8 +2,8 @@
 
 import pytest
 
-import envs
-from aloha_jax import overrides
+from aloha_jax.utils import overrides
+from experiments import cli
 from aloha_jax.data import chunk_labels
 
 
@@ -28,9 +28,9 @@ def test_bad_overrides_name_what_is_wrong(text, msg):
 
 
 def test_env_configs_and_the_label_heuristic_share_it():
-    assert envs.parse_overrides("aloha_transfer_cube", "n_substeps=5;timestep=0.004") == {"n_substeps": 5, "timestep": 0.004}
+    assert cli.env_overrides("aloha_transfer_cube", "n_substeps=5;timestep=0.004") == {"n_substeps": 5, "timestep": 0.004}
     with pytest.raises(ValueError, match="unknown config key 'substeps' for pusht"):
-        envs.parse_overrides("pusht", "substeps=5")
+        cli.env_overrides("pusht", "substeps=5")
     config = chunk_labels.default_config("aloha_transport_place")
     got = overrides.parse(config, "gripper_window=3;gripper_dims=(6,)", "the chunk-label heuristic")
     assert got == {"gripper_window": 3, "gripper_dims": (6,)}

@@ -87,8 +87,8 @@ def test_chunk_shapes_and_sampling(name):
 def test_act_dropout_switches_act_where_they_say():
     """`dropout` (residual / feed-forward) and `attention_dropout` (attention weights) each make
     the training-mode forward differ from the evaluation one; with both 0 the two agree, which is
-    what the ALOHA state configs train with (RESULTS.md: the deterministic network otherwise
-    missed its own training demos)."""
+    what the ALOHA state configs train with (experiments/configs/act_aloha.py: the deterministic
+    network otherwise missed its own training demos)."""
     obs, action, ends = synthetic()
     for over, differs in [(dict(), False), (dict(dropout=0.3), True), (dict(attention_dropout=0.3), True)]:
         policy, data = make("act", obs, action, ends, **over)
@@ -138,12 +138,20 @@ def _tiny_trainer(**over):
     return train.Trainer(tconfig(**over), policy, data), policy
 
 
-def test_resume_matches_an_uninterrupted_run(tmp_path):
-    # One Trainer (one compile); each run starts from what is on disk, as a fresh process would.
-    t, _ = _tiny_trainer(num_steps=12)
-    straight = t.run(str(tmp_path / "a"), {"x": 1}, progress=False)
-    t.run(str(tmp_path / "b"), {"x": 1}, progress=False, stop_after=6)  # "killed" after step 6
-    resumed = t.run(str(tmp_path / "b"), {"x": 1}, progress=False)
+@pytest.fixture(scope="module")
+def trainer():
+    """One Trainer (one compile of its update) for the resume, time-budget and checkpoint tests,
+    with a policy sized for Push-T (5-D obs, 2-D actions) so that its run folder loads as one.
+    Each test runs it on its own folder, starting from what is on disk, as a fresh process would."""
+    obs, action, ends = synthetic(obs_dim=5)
+    policy, data = make("diffusion", obs, action, ends)
+    return train.Trainer(tconfig(num_steps=12, keep=2, keep_steps=(4,)), policy, data)
+
+
+def test_resume_matches_an_uninterrupted_run(trainer, tmp_path):
+    straight = trainer.run(str(tmp_path / "a"), {"x": 1}, progress=False)
+    trainer.run(str(tmp_path / "b"), {"x": 1}, progress=False, stop_after=6)  # "killed" after step 6
+    resumed = trainer.run(str(tmp_path / "b"), {"x": 1}, progress=False)
     assert int(resumed.step) == int(straight.step) == 12
     for a, b in zip(jax.tree.leaves(straight.params), jax.tree.leaves(resumed.params)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
@@ -153,37 +161,36 @@ def test_resume_matches_an_uninterrupted_run(tmp_path):
     assert len(lines) == 6 and '"loss"' in lines[0]
 
 
-def test_max_seconds_stops_with_a_checkpoint_and_the_compile_is_logged(tmp_path):
-    t, _ = _tiny_trainer(num_steps=400, max_seconds=1e-6)
-    state = t.run(str(tmp_path / "r"), {"x": 1}, progress=False)
-    stopped = int(state.step)
-    assert stopped < 400  # the budget, counted after the first (compiling) call, ran out early
-    assert str(stopped) in os.listdir(tmp_path / "r" / "checkpoints")
-    first = json.loads((tmp_path / "r" / "metrics.jsonl").read_text().splitlines()[0])
-    assert first["first_call_s"] > 0 and "steps_per_s" in first
-    # stop_step replays that time-cut run exactly (the same Trainer: the update is compiled once;
-    # its lr schedule still spans num_steps), and a resume past stop_step trains no further.
-    t.config.max_seconds, t.config.stop_step = 0.0, stopped
-    replay = t.run(str(tmp_path / "s"), {"x": 1}, progress=False)
-    assert int(replay.step) == stopped
-    for a, b in zip(jax.tree.leaves(state.params), jax.tree.leaves(replay.params)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    assert int(t.run(str(tmp_path / "s"), {"x": 1}, progress=False).step) == stopped
+def test_max_seconds_stops_with_a_checkpoint_and_the_compile_is_logged(trainer, tmp_path):
+    c = trainer.config
+    try:
+        c.max_seconds = 1e-6
+        state = trainer.run(str(tmp_path / "r"), {"x": 1}, progress=False)
+        stopped = int(state.step)
+        assert stopped < c.num_steps  # the budget, counted after the first (compiling) call, ran out early
+        assert str(stopped) in os.listdir(tmp_path / "r" / "checkpoints")
+        first = json.loads((tmp_path / "r" / "metrics.jsonl").read_text().splitlines()[0])
+        assert first["first_call_s"] > 0 and "steps_per_s" in first
+        # stop_step replays that time-cut run exactly (its lr schedule still spans num_steps),
+        # and a resume past stop_step trains no further.
+        c.max_seconds, c.stop_step = 0.0, stopped
+        replay = trainer.run(str(tmp_path / "s"), {"x": 1}, progress=False)
+        assert int(replay.step) == stopped
+        for a, b in zip(jax.tree.leaves(state.params), jax.tree.leaves(replay.params)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        assert int(trainer.run(str(tmp_path / "s"), {"x": 1}, progress=False).step) == stopped
+    finally:
+        c.max_seconds, c.stop_step = 0.0, 0
     with pytest.raises(ValueError, match="stop_step"):
         train.check_config(tconfig(num_steps=400, stop_step=401))
 
 
-def test_checkpoints_round_trip_and_bad_ones_fail_clearly(tmp_path):
-    trainer, policy = _tiny_trainer(num_steps=12, keep=2)
+def test_checkpoints_round_trip_and_bad_ones_fail_clearly(trainer, tmp_path):
+    policy = trainer.policy
     cfg = ml_collections.ConfigDict({"env": "pusht", "obs_type": "state", "policy": policy.config.to_dict(),
                                      "eval": {"weights": "ema"}})
-    # A run folder as experiments.train writes it, with a policy sized for Push-T (5-D obs, 2-D actions).
-    obs, action, ends = synthetic(obs_dim=5)
-    policy, data = make("diffusion", obs, action, ends)
-    trainer = train.Trainer(tconfig(num_steps=12, keep=2, keep_steps=(4,)), policy, data)
-    run = str(tmp_path / "run")
-    os.makedirs(run)
-    train.write_run_files(run, cfg, policy.normalizer)
+    run = str(tmp_path / "run")  # a run folder as experiments.train writes it
+    runs.write(run, cfg, policy.normalizer)
     state = trainer.run(run, {"x": 1}, progress=False)
     kept = sorted(int(d) for d in os.listdir(os.path.join(run, "checkpoints")) if d.isdigit())
     # the last two, the best by loss, and step 4 for good (keep_steps: BID's early checkpoint)
@@ -232,33 +239,9 @@ def test_bad_train_config_is_rejected():
         policies.default_config("vqbet9")
 
 
-SHARDED = r"""
-import jax, numpy as np
-assert len(jax.devices()) == 8, jax.devices()
-from tests.test_policies_train import _tiny_trainer
-out = []
-for devices in (jax.devices()[:1], jax.devices()):
-    trainer, _ = _tiny_trainer(batch_size=16)
-    trainer = type(trainer)(trainer.config, trainer.policy, trainer.dataset, devices=devices)
-    state = trainer.init_state()
-    for _ in range(3):
-        state, m = trainer.update(state)
-    out.append((jax.device_get(state.params), float(m["loss"]), len(state.params["params"]["unet"]["Conv_0"]["kernel"].sharding.device_set)))
-(p1, l1, n1), (p8, l8, n8) = out
-assert n1 == 1 and n8 == 8, (n1, n8)
-for a, b in zip(jax.tree.leaves(p1), jax.tree.leaves(p8)):
-    np.testing.assert_allclose(a, b, rtol=2e-4, atol=2e-5)
-assert abs(l1 - l8) < 1e-4 * max(1, abs(l1)), (l1, l8)
-print("STEP OK", l1, l8)
-"""
-# The check runs in a subprocess with 8 virtual CPU devices, shared with the sharded-rollout
-# check (tests/test_rollout_sharding.py::test_sharded_step_equals_single_device_step): one
-# interpreter start and one set of compiles for both.
-
-
 def test_flop_count_falls_back_to_the_jaxpr_when_the_hlo_has_none(monkeypatch):
-    """The benchmarks' TFLOP/s columns: a backend whose cost analysis has no FLOPs (the H200 run
-    of 2026-12-16 printed 0.0 TFLOP/s) still gets the matmul's 2*M*N*K."""
+    """The benchmarks' TFLOP/s columns: a backend whose cost analysis has no FLOPs (jax 0.11's GPU
+    lowering) still gets the matmul's 2*M*N*K."""
     import jax.numpy as jnp
     from jax import stages
 

@@ -6,8 +6,9 @@ import envs
 from envs.base import State
 
 
-def test_all_envs_lists_pusht():
-    assert "pusht" in envs.ALL_ENVS
+def test_all_envs_lists_every_registered_task_once():
+    assert envs.ALL_ENVS == ["pusht", "aloha_transfer_cube", "aloha_insertion", "aloha_transport_place"]
+    assert envs.ALL_ENVS == list(envs._REGISTRY)
 
 
 def test_unknown_env_name_lists_valid_names():

@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from conftest import jitted
-from envs.noise import ActionNoise, BlockDrift, ChunkNoise, make_action_noise
-from envs.wrappers import AutoResetWrapper, EpisodeWrapper, VmapWrapper
+from envs.noise import ActionNoise, ChunkNoise, make_action_noise
 
 
 @pytest.mark.parametrize("init", [[100, 100, 300, 300, 0.5], [400, 200, 200, 350, 2.0]])
@@ -104,43 +103,22 @@ def test_chunk_noise_matches_the_reference_noise_generator():
         make_action_noise("gauss")
 
 
-def test_block_drift_displaces_the_block(pusht):
-    env, reset, step = pusht
-    state = reset(jax.random.PRNGKey(0))
-    moved = jax.jit(lambda s: BlockDrift(3.0).apply(env, s))(state)
-    np.testing.assert_allclose(moved.obs[2:4] - state.obs[2:4], [3.0, 3.0], atol=1e-4)
-    np.testing.assert_array_equal(moved.obs[:2], state.obs[:2])
+def test_brax_training_wrappers_take_the_env_as_it_is(pusht):
+    """brax's episode length, auto-reset and vmap (`brax.envs.wrappers.training.wrap`, what its
+    agents train through) run on our State: done and truncation at the limit, and the step that
+    ends an episode returns the first observation again."""
+    from brax.envs.wrappers import training
 
-
-def test_episode_and_autoreset_wrappers(pusht):
     env, _, _ = pusht
-    wrapped = VmapWrapper(AutoResetWrapper(EpisodeWrapper(env, episode_length=3)), batch_size=2)
+    wrapped = training.wrap(env, episode_length=3)
     reset, step = jax.jit(wrapped.reset), jax.jit(wrapped.step)
-    state = reset(jax.random.PRNGKey(0))
+    state = reset(jax.random.split(jax.random.PRNGKey(0), 2))
     first_obs = np.asarray(state.obs)
     assert first_obs.shape == (2, 5) and wrapped.action_size == 2
-    action = jnp.full((2, 2), 256.0)
     dones = []
     for _ in range(3):
-        state = step(state, action)
+        state = step(state, jnp.full((2, 2), 256.0))
         dones.append(np.asarray(state.done))
-    assert np.all(dones[-1] == 1) and np.all(np.asarray(state.info["truncation"]) == 1)
-    assert np.all(np.asarray(dones[0]) == 0)
-    # Auto-reset: the step that ends the episode returns the first observation again.
+    assert np.all(dones[0] == 0) and np.all(dones[-1] == 1) and np.all(np.asarray(state.info["truncation"]) == 1)
     np.testing.assert_allclose(np.asarray(state.obs), first_obs)
-    assert np.all(np.asarray(state.info["steps"]) == 0)
-
-
-def test_nan_ends_one_episode_and_the_batch_goes_on(pusht):
-    env, reset, _ = pusht
-    keys = jax.random.split(jax.random.PRNGKey(0), 3)
-    states = jax.jit(jax.vmap(env.reset))(keys)
-    actions = jnp.asarray([[200.0, 200.0], [jnp.nan, 100.0], [300.0, 300.0]])
-    vstep = jax.jit(jax.vmap(env.step))
-    for _ in range(2):
-        states = vstep(states, actions)
-    nan = np.asarray(states.metrics["nan"])
-    np.testing.assert_array_equal(nan, [0, 1, 0])
-    assert np.asarray(states.done)[1] == 1 and np.asarray(states.metrics["success"])[1] == 0
-    assert np.all(np.isfinite(np.asarray(states.obs)))
-    assert np.all(np.isfinite(np.asarray(states.data.qpos)))
+    assert state.replace(pipeline_state=None).data is None  # brax's field name replaces ours

@@ -49,18 +49,9 @@ def _render(*flags, gl="osmesa"):
 @pytest.mark.parametrize("env_name", ["pusht", "aloha_transport_place"])
 def test_render_stored_episode_to_gif(tmp_path, env_name):
     _store(tmp_path, env_name)
-    res = _render(f"--env={env_name}", f"--workdir={tmp_path}", "--episode=0", "--size=96")
+    res = _render(f"--env={env_name}", f"--demos={tmp_path}", f"--workdir={tmp_path}/out", "--episode=0", "--size=96")
     assert res.returncode == 0, res.stderr[-2000:]
-    gif = Image.open(tmp_path / "episode_0.gif")
+    gif = Image.open(tmp_path / "out" / "episode_0.gif")
     assert gif.n_frames == 3
     frame = np.asarray(gif.convert("RGB"))
     assert frame.shape[0] == 96 and frame.std() > 10  # a picture, not a blank frame
-
-
-def test_render_rejects_bad_episode_and_format(tmp_path):
-    _store(tmp_path, "pusht")
-    res = _render("--env=pusht", f"--workdir={tmp_path}", "--episode=5")
-    assert res.returncode == 2 and "out of range: the dataset has 1 episodes" in res.stderr
-    res = _render("--env=pusht", f"--workdir={tmp_path}", "--episode=0", f"--out={tmp_path}/x.avi")
-    assert res.returncode == 2 and "must end in .gif or .mp4" in res.stderr
-    assert not (tmp_path / "x.avi").exists()

@@ -33,7 +33,7 @@ def tiny_pusht_policy(env):
     return policy, jax.jit(policy.init)(jax.random.PRNGKey(0), batch)  # one compile, not one per op
 
 
-STEPS = 10
+STEPS, EPISODES = 10, 8  # 8 episodes: one per device of the sharded check, on the same program
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +41,8 @@ def open_loop_rollout():
     """The tiny policy's fused rollout of STEPS steps for open loop's static form (its action
     horizon traced), compiled once for this file's tests: -> (env, reset, step, policy, params,
     fn, sample)."""
-    from aloha_jax import decoding, rollout
+    from aloha_jax import decoding
+    from aloha_jax.eval import rollout
     from conftest import jitted
 
     env, reset, step = jitted("pusht")  # Push-T, state: compiled once per session
@@ -53,24 +54,25 @@ def open_loop_rollout():
 
 def test_fused_rollout_equals_a_step_by_step_python_loop(open_loop_rollout):
     """The one-jit rollout against a host loop: jitted policy call per replan, env.step per step."""
-    from aloha_jax import decoding, rollout
-    from aloha_jax.evaluate import episode_keys
+    from aloha_jax import decoding
+    from aloha_jax.eval import rollout
+    from aloha_jax.eval import episode_keys
 
     env, reset, step, policy, params, fn, sample = open_loop_rollout
     dec = decoding.make("open_loop", policy)
-    steps, keys, horizon = STEPS, episode_keys(1, 2), dec.traced()
+    steps, keys, horizon = STEPS, episode_keys(1, EPISODES), dec.traced()
     fused = jax.device_get(fn(params, keys, 0.0, None, None, horizon))
     again = jax.device_get(fn(params, keys, 0.0, None, None, horizon))
     for k in fused:  # a function of the keys
         np.testing.assert_array_equal(fused[k], again[k])
-    assert fused["action"].shape == (2, steps, 2) and fused["state"].shape == (2, steps, 5)
-    assert fused["success"].shape == (2,) and fused["max_coverage"].shape == (2,)
-    host_loop(env, reset, step, policy, params, dec, sample, keys, steps, fused)
+    assert fused["action"].shape == (EPISODES, steps, 2) and fused["state"].shape == (EPISODES, steps, 5)
+    assert fused["success"].shape == (EPISODES,) and fused["max_coverage"].shape == (EPISODES,)
+    host_loop(env, reset, step, policy, params, dec, sample, keys[:2], steps, fused)  # two suffice
     # Episodes started from given initial states (evaluate --init_from): the host loop with reset_to.
-    init = jnp.asarray([[100.0, 400.0, 250.0, 260.0, 0.5], [300.0, 120.0, 200.0, 300.0, -1.0]])
+    init = jnp.asarray([[100.0, 400.0, 250.0, 260.0, 0.5], [300.0, 120.0, 200.0, 300.0, -1.0]] * (EPISODES // 2))
     given = jax.device_get(fn(params, keys, 0.0, None, init, horizon))
     assert not np.allclose(given["state"], fused["state"])
-    host_loop(env, jax.jit(env.reset_to), step, policy, params, dec, sample, keys, steps, given, init)
+    host_loop(env, jax.jit(env.reset_to), step, policy, params, dec, sample, keys[:2], steps, given, init)
     # A finished episode stops changing: the rollout's per-episode select keeps a done state.
     s0 = reset(keys[0])
     pair = jax.tree.map(lambda x: jnp.stack([x, x]), s0)
@@ -84,22 +86,23 @@ def test_fused_rollout_equals_a_step_by_step_python_loop(open_loop_rollout):
 def test_open_loop_horizons_share_one_compiled_rollout(open_loop_rollout):
     """Open loop at any action horizon (and frozenK, closed loop) runs on one compiled rollout
     with K traced, and each K still matches a host loop that replans every K steps."""
-    from aloha_jax import decoding, evaluate
-    from aloha_jax.evaluate import episode_keys
+    from aloha_jax import decoding
+    from aloha_jax import eval as evaluate
+    from aloha_jax.eval import episode_keys
 
     env, reset, step, policy, params, fn, sample = open_loop_rollout
-    steps, keys = STEPS, episode_keys(3, 2)
+    steps, keys = STEPS, episode_keys(3, EPISODES)
     ol3, ol2 = decoding.make("open_loop@3", policy), decoding.make("open_loop@2", policy)
     # The fixture's rollout may already hold programs of the other test (its init=None one,
     # which these calls share, and its init=array one): count only what these calls add.
     sizes = [fn._cache_size()]
     for dec in (ol3, ol2):
         out = jax.device_get(fn(params, keys, 0.0, None, None, dec.traced()))
-        host_loop(env, reset, step, policy, params, dec, sample, keys, steps, out)
+        host_loop(env, reset, step, policy, params, dec, sample, keys[:2], steps, out)
         np.testing.assert_array_equal(out["chunk_size"], dec.action_horizon)
         sizes.append(fn._cache_size())
     assert sizes[2] == sizes[1] <= sizes[0] + 1  # at most one program for both horizons
-    ev = evaluate.Evaluator(env, policy, ol3, steps, batch_size=2)
+    ev = evaluate.Evaluator(env, policy, ol3, steps, batch_size=EPISODES)
     assert ev.serves(decoding.make("frozen@5", policy)) and ev.serves(decoding.make("closed_loop", policy))
     assert not ev.serves(decoding.make("ema", policy))
     with pytest.raises(ValueError, match="exceeds"):
@@ -129,42 +132,71 @@ def host_loop(env, reset, step, policy, params, dec, sample, keys, steps, fused,
                                        rtol=1e-4, atol=1e-3)
 
 
-SHARDED_ROLLOUT = r"""
+SHARDED = r"""
+import sys
+from aloha_jax.utils import xla
+xla.configure()
 import jax, numpy as np
+assert len(jax.devices()) == 8, jax.devices()
 import envs
-from aloha_jax import decoding, evaluate
-from tests.test_rollout_sharding import tiny_pusht_policy
+from aloha_jax import decoding
+from aloha_jax.eval import episode_keys, make_rollout
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+from tests.test_policies_train import _tiny_trainer
+from tests.test_rollout_sharding import EPISODES, STEPS, tiny_pusht_policy
+out = {}
+# the trainer: params replicated, the batch of 16 sharded over the 8 devices
+trainer, _ = _tiny_trainer(batch_size=16)
+state = trainer.init_state()
+for _ in range(3):
+    state, m = trainer.update(state)
+assert len(state.params["params"]["unet"]["Conv_0"]["kernel"].sharding.device_set) == 8
+out.update({f"param{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(state.params))}, loss=float(m["loss"]))
+# the fused rollout: the episode keys sharded over the 8 devices
 env = envs.load("pusht")
 policy, params = tiny_pusht_policy(env)
 dec = decoding.make("open_loop", policy)
-keys = evaluate.episode_keys(0, 8)
-out = [evaluate.Evaluator(env, policy, dec, 8, devices=d, batch_size=8).episodes(params, keys)[0]
-       for d in (jax.devices()[:1], jax.devices())]
-for k in out[0]:
-    np.testing.assert_allclose(out[0][k], out[1][k], rtol=1e-4, atol=1e-4)
-print("ROLLOUT OK", len(jax.devices()))
+fn = jax.jit(make_rollout(env, policy, dec.static_form(), STEPS, record=True))
+keys = jax.device_put(episode_keys(1, EPISODES), NamedSharding(Mesh(np.asarray(jax.devices()), ("batch",)), P("batch")))
+res = fn(params, keys, 0.0, None, None, dec.traced())
+assert len(res["action"].sharding.device_set) == 8
+out.update({f"rollout_{k}": np.asarray(v) for k, v in res.items()})
+np.savez(sys.argv[1], **out)
 """
 
 
 @pytest.fixture(scope="module")
-def sharded_checks():
-    """One subprocess with 8 virtual CPU devices runs the trainer's and the rollout's sharding
-    checks, each reporting on its own (a failure in one still lets the other run)."""
-    from tests.test_policies_train import SHARDED
-
-    script = ("import traceback, sys\n"
-              f"for name, code in (('step', {SHARDED!r}), ('rollout', {SHARDED_ROLLOUT!r})):\n"
-              "    try:\n        exec(compile(code, name, 'exec'), {'__name__': name})\n"
-              "    except Exception:\n        print(name.upper(), 'FAILED'); traceback.print_exc()\n")
+def sharded(tmp_path_factory):
+    """The trainer's update and the fused rollout, run in one subprocess with 8 virtual CPU
+    devices (the device count is fixed when JAX starts) -> their results, to set beside the
+    same computations on this process's one device."""
+    path = str(tmp_path_factory.mktemp("sharded") / "out.npz")
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=8", JAX_PLATFORMS="cpu")
-    return subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=env, capture_output=True,
-                          text=True, timeout=900)
+    res = subprocess.run([sys.executable, "-c", SHARDED, path], cwd=ROOT, env=env, capture_output=True,
+                         text=True, timeout=900)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-3000:]
+    return dict(np.load(path))
 
 
-def test_sharded_step_equals_single_device_step(sharded_checks):
+def test_sharded_step_equals_single_device_step(sharded):
     """Params replicated, batch sharded over 8 devices: the same update as on one device."""
-    assert "STEP OK" in sharded_checks.stdout, sharded_checks.stdout[-2000:] + sharded_checks.stderr[-3000:]
+    from tests.test_policies_train import _tiny_trainer
+
+    trainer, _ = _tiny_trainer(batch_size=16)
+    state = trainer.init_state()
+    for _ in range(3):
+        state, m = trainer.update(state)
+    for i, a in enumerate(jax.tree.leaves(state.params)):
+        np.testing.assert_allclose(np.asarray(a), sharded[f"param{i}"], rtol=2e-4, atol=2e-5)
+    assert abs(float(m["loss"]) - float(sharded["loss"])) < 1e-4 * max(1, abs(float(m["loss"])))
 
 
-def test_sharded_rollout_equals_unsharded(sharded_checks):
-    assert "ROLLOUT OK 8" in sharded_checks.stdout, sharded_checks.stdout[-2000:] + sharded_checks.stderr[-3000:]
+def test_sharded_rollout_equals_unsharded(sharded, open_loop_rollout):
+    from aloha_jax import decoding
+    from aloha_jax.eval import episode_keys
+
+    _, _, _, policy, params, fn, _ = open_loop_rollout
+    out = jax.device_get(fn(params, episode_keys(1, EPISODES), 0.0, None, None,
+                            decoding.make("open_loop", policy).traced()))
+    for k, v in out.items():
+        np.testing.assert_allclose(v, sharded[f"rollout_{k}"], rtol=1e-4, atol=1e-4)

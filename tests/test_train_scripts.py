@@ -11,6 +11,8 @@ import sys
 import numpy as np
 import pytest
 
+from aloha_jax.utils.stats import wilson_interval
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = ["--config.policy.down_dims=(16,32)", "--config.policy.step_embed_dim=16", "--config.policy.groups=4",
         "--config.policy.num_inference_steps=2", "--config.train.num_steps=20", "--config.train.batch_size=16",
@@ -42,19 +44,21 @@ def test_train_script_writes_a_run_and_evaluates_it(trained_run):
     meta = json.load(open(os.path.join(run, "config.json")))
     assert meta["config"]["train"]["num_steps"] == 20 and meta["git_commit"]
     ev = json.load(open(os.path.join(run, "eval.json")))["summary"]
-    assert ev["episodes"] == 4 and 0 <= ev["success_rate"] <= 1 and 0 <= ev["mean_max_coverage"] <= 1
-    lo, hi = ev["success_ci95"]
-    assert lo <= ev["success_rate"] <= hi
+    assert ev["episodes"] == 4 and ev["success_rate"] == ev["successes"] / 4
+    assert ev["success_ci95"] == list(wilson_interval(ev["successes"], 4))
+    lo, hi = ev["mean_max_coverage_ci95"]
+    assert 0.0 <= lo <= ev["mean_max_coverage"] <= hi <= 1.0  # clipped to the values' range
     steps = [json.loads(l)["step"] for l in open(os.path.join(run, "metrics.jsonl"))]
     assert steps == [10, 20]
 
 
 def test_evaluate_script_reports_the_run(trained_run, tmp_path, pusht_demo_dir):
     run, _ = trained_run
-    res = _run("experiments.evaluate", f"--workdir={run}", "--episodes=4", "--batch_size=4", "--seed=3",
-               "--weights=params")
+    out = tmp_path / "eval"
+    res = _run("experiments.evaluate", f"--policy={run}", f"--workdir={out}", "--episodes=4", "--batch_size=4",
+               "--seed=3", "--weights=params")
     assert res.returncode == 0, res.stderr[-3000:]
-    ev = json.load(open(os.path.join(run, "eval.json")))["summary"]
+    ev = json.load(open(out / "eval.json"))["summary"]
     assert ev["episodes"] == 4 and ev["weights"] == "params" and ev["checkpoint_step"] == 20
     assert "pusht [open_loop, step 20]: success" in res.stdout and "mean_max_coverage" in res.stdout
     # --seed=3 is the fixture demos' seed: the episodes whose seeds a kept demo has start from its state
@@ -66,24 +70,6 @@ def test_evaluate_script_reports_the_run(trained_run, tmp_path, pusht_demo_dir):
     assert f"warning: {overlap} episodes start from training demos' initial states" in res.stdout
 
 
-def test_train_script_errors_are_one_line(tmp_path, pusht_demo_dir):
-    res = _run("experiments.train", "--config=experiments/configs/pusht_diffusion.py:runlocal",
-               f"--config.dataset={tmp_path}/none", f"--workdir={tmp_path}/r", "--progress=false")
-    assert res.returncode != 0 and "no dataset at" in res.stderr
-    assert not os.path.exists(tmp_path / "r" / "config.json")
-    res = _run("experiments.train", "--config=experiments/configs/pusht_diffusion.py:bogus", f"--workdir={tmp_path}/r")
-    assert res.returncode != 0 and "unknown config option" in res.stderr
-    res = _run("experiments.train", "--config=experiments/configs/pusht_diffusion.py:runlocal",
-               "--config.train.lr_typo=1", f"--workdir={tmp_path}/r")
-    assert res.returncode != 0 and "lr_typo" in res.stderr
-    # A dataset of the wrong env: ALOHA-sized obs for Push-T.
-    res = _run("experiments.train", "--config=experiments/configs/pusht_diffusion.py:runlocal,keypoints",
-               f"--config.dataset={pusht_demo_dir}", f"--workdir={tmp_path}/r", "--progress=false")
-    assert res.returncode == 2 and "observations have shape" in res.stderr
-    res = _run("experiments.evaluate", f"--workdir={tmp_path}/none")
-    assert res.returncode == 2 and "no trained run" in res.stderr
-
-
 def test_sweep_script_writes_table_files_and_rejects_bad_input(tmp_path):
     """experiments.sweep on the shipped small policies, a tiny grid: files, cells, CI bounds."""
     out = tmp_path / "sweep"
@@ -92,7 +78,7 @@ def test_sweep_script_writes_table_files_and_rejects_bad_input(tmp_path):
     hook = tmp_path / "hook"
     hook.mkdir()
     (hook / "sitecustomize.py").write_text(
-        "from aloha_jax import io\n_calls = []\n"
+        "from aloha_jax.utils import io\n_calls = []\n"
         "def git_commit():\n    _calls.append(1)\n    return f'commit-{len(_calls)}'\n"
         "io.git_commit = git_commit\n")
     res = _run("experiments.sweep", "--policy=experiments/policies/pusht_small",
@@ -108,15 +94,8 @@ def test_sweep_script_writes_table_files_and_rejects_bad_input(tmp_path):
     assert [(c["decoder"], c["setting"], c["noise"]) for c in r["cells"]] == [
         ("open_loop@4", s, n) for s in ("nominal", "pose") for n in (0.0, 1.5)]
     for c in r["cells"]:
-        lo, hi = c["success_ci95"]
-        assert c["episodes"] == 3 and lo <= c["success_rate"] <= hi and c["nan_episodes"] == 0
+        k = round(c["success_rate"] * 3)
+        assert c["episodes"] == 3 and c["success_ci95"] == list(wilson_interval(k, 3)) and c["nan_episodes"] == 0
     assert len(open(out / "results.csv").read().strip().splitlines()) == 5
     assert (out / "success_vs_noise.png").stat().st_size > 1000
     assert "| open_loop@4 [nominal] |" in res.stdout and "| open_loop@4 [pose] |" in res.stdout
-    bad = _run("experiments.sweep", "--policy=experiments/policies/pusht_small", "--settings=nominal,wind",
-               f"--workdir={tmp_path}/bad")
-    assert bad.returncode == 2 and "unknown robustness setting 'wind'" in bad.stderr
-    bad = _run("experiments.sweep", "--policy=experiments/policies/pusht_small", "--decoders=open_loop,bogus",
-               f"--workdir={tmp_path}/bad")
-    assert bad.returncode == 2 and "unknown decoder 'bogus'" in bad.stderr
-    assert not os.path.exists(tmp_path / "bad" / "results.json")

@@ -12,20 +12,17 @@ the longest chunk K of `sizes` that ends before the next precise step:
     K_t  = max {K in sizes : K <= d(t)}, or min(sizes) when d(t) < min(sizes)
 
 so chunks are long in free motion, shrink as a contact approaches and stay short through it.
-Labels are class indices into `sizes` ([N] int32), stored beside the demos as
-`chunk_labels.npz` with the heuristic's config, and recomputed when the config changes.
+Labels are class indices into `sizes` ([N] int32), computed in memory when a policy with a
+chunk-size head trains (the heuristic's config travels in the run's config);
+`experiments.label_chunks` writes them, with their distribution per phase, where it is told.
 """
 
 from __future__ import annotations
-
-import json
-import os
 
 import ml_collections
 import numpy as np
 
 DEFAULT_SIZES = (5, 10, 15, 20, 25, 30)
-FILE = "chunk_labels.npz"
 # Expert phases that involve contact or placement precision, by phase name (any task).
 PRECISE_PHASES = ("grasp", "handover", "insert", "place", "release")
 
@@ -110,33 +107,6 @@ def compute(arrays: dict, config, phase_names=()) -> np.ndarray:
     mask = precise_mask(arrays["action"], arrays["episode_ends"], config, arrays.get("phase"), phase_names,
                         arrays.get("reward"))
     return labels_from_mask(mask, arrays["episode_ends"], sizes)
-
-
-def _config_key(config) -> str:
-    return json.dumps(config.to_dict(), sort_keys=True, default=list)
-
-
-def load_or_compute(workdir: str, arrays: dict, config, phase_names=()) -> np.ndarray:
-    """The labels stored in DIR/chunk_labels.npz if made with this config, else computed and
-    stored (atomically; a read-only folder just skips the store)."""
-    from aloha_jax import io
-
-    path = os.path.join(workdir, FILE)
-    key = _config_key(config)
-    if os.path.exists(path):
-        try:
-            with np.load(path, allow_pickle=False) as f:
-                stored_key, labels = str(f["config"]), f["label"]
-        except Exception as e:
-            raise ValueError(f"cannot read chunk labels {path}: {type(e).__name__}: {e}") from None
-        if stored_key == key and len(labels) == len(arrays["action"]):
-            return labels.astype(np.int32)
-    labels = compute(arrays, config, phase_names)
-    try:
-        io.write_npz(path, {"label": labels, "sizes": np.asarray(config.sizes, np.int32), "config": np.asarray(key)})
-    except OSError:
-        pass
-    return labels
 
 
 def distribution(labels: np.ndarray, sizes, phase: np.ndarray | None = None, phase_names=()) -> dict:

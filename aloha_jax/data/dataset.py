@@ -14,8 +14,6 @@ function of (seed, k): a resumed run sees exactly the data an uninterrupted one 
 
 from __future__ import annotations
 
-import json
-import os
 from typing import Any, Callable
 
 import jax
@@ -25,8 +23,6 @@ from flax import struct
 
 from aloha_jax.data import chunk_labels as labels_mod
 from aloha_jax.data import demos, normalize
-
-STATS_FILE = "norm_stats.npz"
 
 
 def window_indices(episode_ends: np.ndarray, obs_horizon: int, horizon: int):
@@ -58,32 +54,6 @@ def obs_arrays(arrays: dict[str, np.ndarray]):
     return {k[4:]: v for k, v in arrays.items() if k.startswith("obs.")}
 
 
-def load_normalizer(workdir: str, arrays: dict[str, np.ndarray], mode: str) -> normalize.Normalizer:
-    """Statistics fitted to the dataset and stored beside demos.npz (`norm_stats_<mode>.npz`, a
-    record of what runs on it use; each run also keeps its own copy). The fit is deterministic and
-    cheap, so it is redone on every load: a stored file that an older fit wrote (e.g. before the
-    meanstd std floor) is replaced (atomically) rather than silently reused."""
-    from aloha_jax import io
-
-    path = os.path.join(workdir, f"norm_stats_{mode}.npz")
-    norm = normalize.fit(obs_arrays(arrays), arrays["action"], mode)
-    fresh = norm.to_arrays()
-    if os.path.exists(path):
-        try:
-            with np.load(path, allow_pickle=False) as f:
-                stored = {k: f[k] for k in f.files}
-        except Exception:
-            stored = None  # unreadable: rewritten below
-        if stored is not None and stored.keys() == fresh.keys() and all(
-                np.array_equal(stored[k], fresh[k]) for k in fresh):
-            return norm
-    try:
-        io.write_npz(path, fresh)
-    except OSError:  # a read-only dataset folder: use the fitted statistics without storing them
-        pass
-    return norm
-
-
 @struct.dataclass
 class Dataset:
     """Stored steps on device plus their window indices: a pytree, passed to jitted functions as
@@ -110,10 +80,6 @@ class Dataset:
     def action_size(self) -> int:
         return int(self.action.shape[-1])
 
-    def example(self) -> dict:
-        """One window, with a leading batch axis of 1 (for shape-driven `init`)."""
-        return self.gather(jnp.zeros((1,), jnp.int32))
-
     def gather(self, idx: jax.Array) -> dict:
         """Windows `idx` [B] -> batch {"obs": [B, obs_horizon, ...], "action": [B, horizon, A],
         "action_is_pad": [B, horizon], "phase": [B, horizon], "chunk_label": [B] (the current
@@ -128,29 +94,17 @@ class Dataset:
         }
 
 
-def load_meta(workdir: str) -> dict:
-    """DIR/meta.json of a generate_demos run ({} when absent)."""
-    path = os.path.join(workdir, "meta.json")
-    if not os.path.exists(path):
-        return {}
-    try:
-        with open(path) as f:
-            return json.load(f)
-    except ValueError as e:
-        raise ValueError(f"cannot read {path}: {e}") from None
-
-
 def load(workdir: str, obs_horizon: int, horizon: int, norm_mode: str = "minmax",
-         max_episodes: int = 0, chunk_labels=None) -> tuple[Dataset, normalize.Normalizer]:
-    """Loads DIR/demos.npz as training windows (first `max_episodes` episodes if > 0) and its
-    normalisation statistics; bad files raise ValueError naming the problem. `chunk_labels`: a
-    `chunk_labels.default_config()` to attach chunk-size labels (computed over the whole
+         max_episodes: int = 0, chunk_labels=None) -> tuple[Dataset, normalize.Normalizer, np.ndarray]:
+    """Reads DIR/demos.npz (nothing is written there) -> (training windows of its first
+    `max_episodes` episodes (all if 0), the normalisation statistics fitted to them, their
+    episode seeds [E] uint32); bad files raise ValueError naming the problem. `chunk_labels`: a
+    `chunk_labels.default_config()` to attach chunk-size labels (computed in memory over the whole
     dataset, then cut like the rest)."""
     arrays = demos.load(workdir)
     ends = arrays["episode_ends"]
     if chunk_labels is not None:
-        arrays["chunk_label"] = labels_mod.load_or_compute(
-            workdir, arrays, chunk_labels, load_meta(workdir).get("phase_names", ()))
+        arrays["chunk_label"] = labels_mod.compute(arrays, chunk_labels, demos.load_meta(workdir).get("phase_names", ()))
     if max_episodes and max_episodes < len(ends):  # a prefix of the episodes (data-size studies)
         n = int(ends[max_episodes - 1])
         per_step = {k for k, v in arrays.items() if k not in ("episode_ends",) and len(v) == ends[-1]}
@@ -158,9 +112,10 @@ def load(workdir: str, obs_horizon: int, horizon: int, norm_mode: str = "minmax"
         arrays["episode_ends"] = ends = ends[:max_episodes]
     if arrays["action"].ndim != 2:
         raise ValueError(f"dataset {workdir}: 'action' must be [steps, action_size], got shape {arrays['action'].shape}")
-    norm = load_normalizer(workdir, arrays, norm_mode)
-    return from_arrays(obs_arrays(arrays), arrays["action"], ends, obs_horizon, horizon,
-                       arrays.get("phase"), arrays.get("chunk_label")), norm
+    norm = normalize.fit(obs_arrays(arrays), arrays["action"], norm_mode)
+    data = from_arrays(obs_arrays(arrays), arrays["action"], ends, obs_horizon, horizon,
+                       arrays.get("phase"), arrays.get("chunk_label"))
+    return data, norm, arrays["episode_seed"][:len(ends)]
 
 
 def from_arrays(obs, action, episode_ends, obs_horizon: int, horizon: int, phase=None,

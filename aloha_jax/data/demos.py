@@ -17,6 +17,7 @@ Dataset layout (one folder, documented in WORKSPACE.md):
 
 from __future__ import annotations
 
+import json
 import os
 from typing import Callable
 
@@ -24,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from aloha_jax import io, stats
+from aloha_jax.utils import io, stats
 
 REQUIRED_KEYS = ("action", "reward", "success", "strategy", "episode_index", "step_index",
                  "episode_ends", "episode_seed", "initial_state", "episode_strategy", "episode_length")
@@ -154,6 +155,18 @@ def write(workdir: str, arrays: dict, meta: dict, summary_: dict) -> None:
         os.remove(path)
     io.write_json(os.path.join(workdir, "meta.json"), dict(meta, git_commit=io.git_commit()))
     io.write_json(os.path.join(workdir, "summary.json"), summary_)
+
+
+def load_meta(workdir: str) -> dict:
+    """DIR/meta.json of a generate_demos run ({} when absent); a corrupt file raises ValueError."""
+    path = os.path.join(workdir, "meta.json")
+    if not os.path.exists(path):
+        return {}
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (ValueError, UnicodeDecodeError) as e:
+        raise ValueError(f"cannot read {path}: {type(e).__name__}: {e}") from None
 
 
 def load(workdir: str) -> dict[str, np.ndarray]:

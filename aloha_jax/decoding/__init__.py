@@ -20,12 +20,56 @@ from __future__ import annotations
 
 import re
 
-from aloha_jax import overrides
 from aloha_jax.decoding.base import Decoder, Gate, OpenLoop
 from aloha_jax.decoding.strategies import BID, EMA, Sampled, TemporalEnsemble, shift
+from aloha_jax.utils import overrides
 
-NAMES = ("open_loop", "closed_loop", "temporal_ensemble", "ema", "warmstart", "lowvar", "bid", "adaptive", "frozen")
 DIFFUSION_ONLY = ("warmstart", "lowvar")
+
+
+# name -> policy -> (decoder class, reference defaults (overridable), fixed arguments)
+_REFERENCE = {
+    "open_loop": lambda p: (OpenLoop, {"action_horizon": p.action_horizon}, {}),
+    "closed_loop": lambda p: (OpenLoop, {"action_horizon": 1}, {}),
+    "temporal_ensemble": lambda p: (TemporalEnsemble, {"m": 0.01, "noise_scale": 1.0}, {}),
+    "ema": lambda p: (EMA, {"beta": 0.5, "action_horizon": 1}, {}),
+    "warmstart": lambda p: (Sampled, {"action_horizon": 1, "noise_scale": 1.0},
+                            {"warmstart": True, "to_init": getattr(p, "init_noise_from", None)}),
+    "lowvar": lambda p: (Sampled, {"action_horizon": 1, "noise_scale": 0.5}, {}),
+    "bid": lambda p: (BID, {"num_samples": 15, "num_mode": 3, "rho": 0.5, "action_horizon": 1}, {}),
+    # the paper's Ours-Frozen: the gate with K fixed, i.e. K actions of each chunk open loop and
+    # then a replan; as OpenLoop it shares the fixed-chunk rows' compiled rollout
+    "frozen": lambda p: (OpenLoop, {"action_horizon": 25}, {}),
+    "adaptive": lambda p: (Gate, {}, {}),
+}
+NAMES = tuple(_REFERENCE)
+
+
+def parse_name(name: str) -> tuple[str, int | None, str]:
+    """'open_loop@10', 'frozen25', 'bid:rho=0.9' -> (base name, action horizon or None, suffix)."""
+    name, _, suffix = name.partition(":")
+    m = re.fullmatch(r"([a-z_]+?)(?:@(\d+)|(?<=frozen)(\d+))?", name)
+    if m is None or m.group(1) not in NAMES:
+        raise ValueError(f"unknown decoder {name!r}; valid: {list(NAMES)} (open_loop@K, frozenK)")
+    base, horizon, frozen_k = m.groups()
+    horizon = horizon if frozen_k is None else frozen_k  # frozenK: K actions open loop
+    return base, None if horizon is None else int(horizon), suffix
+
+
+def _arguments(name: str, reference: dict, defaults: dict | None, kw: dict, suffix: str) -> dict:
+    """The reference defaults, replaced by `defaults` (keys the decoder takes), `kw` and the
+    `:key=value` suffixes (each cast to the type of the default it replaces), in that order."""
+    base = {**reference, **{k: v for k, v in (defaults or {}).items() if k in reference}}
+    unknown = sorted(set(kw) - set(base))
+    if unknown:
+        raise ValueError(f"unknown argument(s) {unknown} for decoder {name!r}; valid: {sorted(base)}")
+    keys = [pair.partition("=")[0] for pair in suffix.split(":") if suffix]
+    if len(set(keys)) < len(keys):
+        raise ValueError(f"decoder {name!r}: suffix {suffix!r} names a key twice; give each key once")
+    given = overrides.parse(base, suffix.replace(":", ";"), f"decoder {name!r}")
+    if set(given) & set(kw):
+        raise ValueError(f"decoder {name!r}: argument(s) {sorted(set(given) & set(kw))} given twice")
+    return {**base, **kw, **given}
 
 
 def make(name: str, policy, defaults: dict | None = None, **kw) -> Decoder:
@@ -38,61 +82,23 @@ def make(name: str, policy, defaults: dict | None = None, **kw) -> Decoder:
     list can name them. `defaults` replaces reference defaults of whichever decoder takes those
     keys (the sweep's `--bid_samples`), below `kw` and the suffixes; keys the decoder does not
     take are ignored there. Unknown names or arguments raise."""
-    name, _, suffix = name.partition(":")
-    m = re.fullmatch(r"([a-z_]+?)(?:@(\d+)|(?<=frozen)(\d+))?", name)
-    if m is None or m.group(1) not in NAMES:
-        raise ValueError(f"unknown decoder {name!r}; valid: {list(NAMES)} (open_loop@K, frozenK)")
-    name, horizon, frozen_k = m.groups()
-    horizon = horizon if frozen_k is None else frozen_k  # frozenK: K actions open loop (below)
+    base, horizon, suffix = parse_name(name)
     if horizon is not None:
         if "action_horizon" in kw:
-            raise ValueError(f"decoder {name}@{horizon}: the action horizon is given twice")
-        kw = {**kw, "action_horizon": int(horizon)}
-
-    def take(**reference):
-        base = {**reference, **{k: v for k, v in (defaults or {}).items() if k in reference}}
-        unknown = sorted(set(kw) - set(base))
-        if unknown:
-            raise ValueError(f"unknown argument(s) {unknown} for decoder {name!r}; valid: {sorted(base)}")
-        # `:key=value` suffixes, cast to the type of the default they replace
-        keys = [pair.partition("=")[0] for pair in suffix.split(":") if suffix]
-        if len(set(keys)) < len(keys):
-            raise ValueError(f"decoder {name!r}: suffix {suffix!r} names a key twice; give each key once")
-        given = overrides.parse(base, suffix.replace(":", ";"), f"decoder {name!r}")
-        if set(given) & set(kw):
-            raise ValueError(f"decoder {name!r}: argument(s) {sorted(set(given) & set(kw))} given twice")
-        args = {**base, **kw, **given}
-        # warm starts and scaled initial noise act on a diffusion sampler's noise (ACT's prior
-        # draws have no such knob): one rule for the decoders built on them and any noise_scale
-        if (name in DIFFUSION_ONLY or args.get("noise_scale", 1.0) != 1.0) and not hasattr(policy, "init_noise_from"):
-            what = f"decoder {name!r}" if name in DIFFUSION_ONLY else f"{name} noise_scale"
-            raise ValueError(f"{what} needs a diffusion policy; got {type(policy).__name__}")
-        return args
-
-    if name == "open_loop":
-        return OpenLoop(**take(action_horizon=policy.action_horizon))
-    if name == "closed_loop":
-        return OpenLoop(**take(action_horizon=1))
-    if name == "temporal_ensemble":
-        return TemporalEnsemble(**take(m=0.01, noise_scale=1.0))
-    if name == "ema":
-        return EMA(**take(beta=0.5, action_horizon=1))
-    if name == "warmstart":
-        return Sampled(**take(action_horizon=1, noise_scale=1.0), warmstart=True, to_init=policy.init_noise_from)
-    if name == "lowvar":
-        return Sampled(**take(action_horizon=1, noise_scale=0.5))
-    if name == "bid":
-        return BID(**take(num_samples=15, num_mode=3, rho=0.5, action_horizon=1))
-    if name == "frozen":
-        # the paper's Ours-Frozen: the gate with K fixed, i.e. K actions of each chunk open loop
-        # and then a replan; as OpenLoop it shares the fixed-chunk rows' compiled rollout
-        return OpenLoop(**take(action_horizon=25))
-    if name == "adaptive":
-        if not getattr(policy, "sizes", ()):
-            raise ValueError(f"decoder 'adaptive' needs a policy with a chunk-size head (adaptive, or ACT with "
-                             f"chunk_sizes); got {type(policy).__name__}")
-        return Gate(**take())
-    raise ValueError(f"unknown decoder {name!r}; valid: {list(NAMES)}")
+            raise ValueError(f"decoder {base}@{horizon}: the action horizon is given twice")
+        kw = {**kw, "action_horizon": horizon}
+    if base == "adaptive" and not getattr(policy, "sizes", ()):
+        raise ValueError(f"decoder 'adaptive' needs a policy with a chunk-size head (adaptive, or ACT with "
+                         f"chunk_sizes); got {type(policy).__name__}")
+    cls, reference, fixed = _REFERENCE[base](policy)
+    args = _arguments(base, reference, defaults, kw, suffix)
+    # warm starts and scaled initial noise act on a diffusion sampler's noise (ACT's prior
+    # draws have no such knob): one rule for the decoders built on them and any noise_scale
+    if (base in DIFFUSION_ONLY or args.get("noise_scale", 1.0) != 1.0) and not hasattr(policy, "init_noise_from"):
+        what = f"decoder {base!r}" if base in DIFFUSION_ONLY else f"{base} noise_scale"
+        raise ValueError(f"{what} needs a diffusion policy; got {type(policy).__name__}")
+    return cls(**args, **fixed)
 
 
-__all__ = ["BID", "Decoder", "EMA", "Gate", "NAMES", "OpenLoop", "Sampled", "TemporalEnsemble", "make", "shift"]
+__all__ = ["BID", "Decoder", "EMA", "Gate", "NAMES", "OpenLoop", "Sampled", "TemporalEnsemble", "make", "parse_name",
+           "shift"]

@@ -48,12 +48,6 @@ class Decoder:
         the action's position in it (what envs.noise.ChunkNoise perturbs). Call before `act`."""
         raise NotImplementedError(f"{type(self).__name__} has no chunk_view; the chunk noise model needs it")
 
-    def step(self, dec_state, sample_fn: SampleFn, rng: jax.Array, t: jax.Array, weak_fn=None):
-        """DESIGN.md's one-call form for a single episode at step t: plan if due, then act."""
-        dec_state = jax.lax.cond(self.needs_plan(dec_state, t),
-                                 lambda s: self.plan(s, sample_fn, rng, weak_fn), lambda s: s, dec_state)
-        return self.act(dec_state)
-
 
 @dataclasses.dataclass(frozen=True)
 class ChunkDecoder(Decoder):

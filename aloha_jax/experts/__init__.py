@@ -7,8 +7,8 @@ experts with phases also have `expert.phase(es)` (an index into `expert.PHASES`)
 
 from __future__ import annotations
 
-from aloha_jax.experts.aloha_scripted import InsertionExpert, TransferCubeExpert, TransportPlaceExpert
-from aloha_jax.experts.pusht_expert import PushTExpert
+from aloha_jax.experts.aloha import InsertionExpert, TransferCubeExpert, TransportPlaceExpert
+from aloha_jax.experts.pusht import PushTExpert
 
 _EXPERTS = {"pusht": PushTExpert, "aloha_transfer_cube": TransferCubeExpert,
             "aloha_insertion": InsertionExpert, "aloha_transport_place": TransportPlaceExpert}

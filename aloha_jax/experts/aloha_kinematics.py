@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from brax import math
 
 from envs.aloha.base import ARM_JOINTS
 
@@ -21,13 +22,6 @@ def _quat_to_mat(q):
     m = np.zeros(9)
     mujoco.mju_quat2Mat(m, np.asarray(q, np.float64))
     return m.reshape(3, 3)
-
-
-def _axis_rot(axis, angle):
-    """Rotation matrix about a unit `axis` [3] by `angle` (Rodrigues)."""
-    k = jnp.asarray(axis)
-    kx = jnp.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return jnp.eye(3) + jnp.sin(angle) * kx + (1 - jnp.cos(angle)) * (kx @ kx)
 
 
 class ArmKinematics:
@@ -56,7 +50,7 @@ class ArmKinematics:
         pos, rot = jnp.asarray(self.base_pos), jnp.asarray(self.base_rot)
         for i, (p, r, axis) in enumerate(self.links):
             pos = pos + rot @ p
-            rot = rot @ r @ _axis_rot(axis, q[i])
+            rot = rot @ r @ math.quat_to_3x3(math.quat_rot_axis(jnp.asarray(axis), q[i]))
         return pos + rot @ jnp.asarray(TOOL_OFFSET), rot
 
     def ik(self, q0: jax.Array, target_pos: jax.Array, target_rot: jax.Array, iters: int = 8,

@@ -1,5 +1,12 @@
-"""Policies behind one interface (see `aloha_jax.policies.base`); `make(config, ...)` builds the
-one `config.name` names."""
+"""Policies behind one interface (`aloha_jax.policies.base.Policy`), one folder each with its
+config beside its model; `make(config, normalizer, action_size)` builds the one `config.name`
+names.
+
+    act/        ACT: CVAE + transformer over joints (+ cameras), chunks of k actions
+    diffusion/  Diffusion Policy: a conditional 1-D U-Net, DDPM / DDIM sampling
+    adaptive/   adaptive action chunking: shared encoder, action head, chunk-size head
+    nets/       networks they share (ResNet-18, transformer layers, U-Net, ViT, chunk-size head)
+"""
 
 from __future__ import annotations
 

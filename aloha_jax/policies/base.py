@@ -6,10 +6,14 @@ observation pytree to network inputs.
     policy.sample_chunk(params, obs_history, rng, num_samples) -> [num_samples, chunk_size, A]
 
 `batch` is what `aloha_jax.data.dataset` yields, in raw units: obs leaves [B, obs_horizon, ...],
-action [B, horizon, A], action_is_pad [B, horizon]. `obs_history` is one episode's last
-`obs_horizon` observations (leaves [obs_horizon, ...]); the returned chunk starts at the current
-step and is in the env's action units. Normalisation happens inside the policy, so nothing
-outside it needs the statistics.
+action [B, horizon, A], action_is_pad [B, horizon], chunk_label [B]. `obs_history` is one
+episode's last `obs_horizon` observations (leaves [obs_horizon, ...]); the returned chunk starts
+at the current step and is in the env's action units. Normalisation happens inside the policy, so
+nothing outside it needs the statistics.
+
+A policy with a chunk-size head (`sizes` non-empty: the adaptive policy, or ACT / Diffusion
+Policy with `chunk_sizes` set) adds its cross-entropy to the loss and, with
+`sample_chunk(..., return_chunk_size=True)`, also returns K_t.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import jax.numpy as jnp
 import ml_collections
 
 from aloha_jax.data.normalize import Normalizer
+from aloha_jax.policies.nets import chunk_head
 
 DTYPES = {"float32": jnp.float32, "bfloat16": jnp.bfloat16}
 
@@ -56,6 +61,20 @@ class Policy:
         self.config = config
         self.normalizer = normalizer
         self.action_size = int(action_size)
+        sizes = config.get("chunk_sizes", ())
+        self.sizes = chunk_head.check_sizes(sizes, self.chunk_size) if sizes else ()
+
+    def finish_loss(self, loss: jax.Array, metrics: dict, logits, batch: Mapping) -> tuple[jax.Array, dict]:
+        """The policy's own loss and metrics, plus the chunk-size head's weighted cross-entropy
+        where it has one -> (loss, {"loss", **metrics})."""
+        if self.sizes:
+            loss, metrics = chunk_head.add_loss(loss, metrics, logits, batch["chunk_label"], self.config.ce_weight)
+        return loss, {"loss": loss, **metrics}
+
+    def check_chunk_size_head(self) -> None:
+        """Raises ValueError where K_t is asked of a policy without a chunk-size head."""
+        if not self.sizes:
+            raise ValueError(f"this {type(self).__name__} has no chunk-size head (policy.chunk_sizes is empty)")
 
     @property
     def obs_horizon(self) -> int:

@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from envs.base import Env, State, apply_overrides, nan_guard
+from envs.base import Env, State, apply_overrides, contacts, nan_guard
 
 XML_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "xmls")
 ARM_JOINTS = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
@@ -47,7 +47,7 @@ def default_config(timestep: float = 0.002, n_substeps: int = 10) -> ml_collecti
     config.obs_type = "state"
     config.timestep = timestep  # physics step, s
     config.n_substeps = n_substeps  # physics steps per control step
-    config.episode_length = 400  # applied by envs.wrappers.EpisodeWrapper
+    config.episode_length = 400  # steps per episode, applied by the rollout (or a brax EpisodeWrapper), not the task
     config.solver_iterations = 4
     config.ls_iterations = 8
     config.lock()
@@ -89,7 +89,7 @@ class AlohaEnv(Env):
         # Which geoms each contact slot belongs to is fixed by the model (a block of slots per
         # explicit pair); it is read once here. Jitted, XLA keeps only those index arrays, so
         # this compiles in well under a second.
-        layout = jax.jit(lambda d: (lambda c: (c.geom1, c.geom2))(mjx.collision(self.mjx_model, d)._impl.contact))
+        layout = jax.jit(lambda d: contacts(mjx.collision(self.mjx_model, d))[:2])
         self._contact_geoms = tuple(np.asarray(x) for x in layout(mjx.make_data(self.mjx_model)))
 
     @classmethod
@@ -147,12 +147,11 @@ class AlohaEnv(Env):
     def touching(self, data: mjx.Data, geom_a: str, geom_b: str) -> jax.Array:
         """Whether geoms a and b are in contact (a penetrating contact of their pair)."""
         a, b = self._geom(geom_a), self._geom(geom_b)
-        contact = data._impl.contact
         g1, g2 = self._contact_geoms
         mask = ((g1 == a) & (g2 == b)) | ((g1 == b) & (g2 == a))
         if not mask.any():
             raise ValueError(f"no contact pair between {geom_a!r} and {geom_b!r} in {self.xml}")
-        return jnp.any(jnp.where(jnp.asarray(mask), contact.dist < 0, False))
+        return jnp.any(jnp.where(jnp.asarray(mask), contacts(data)[2] < 0, False))
 
     # ---- the contract ---------------------------------------------------------------------
 

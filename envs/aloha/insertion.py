@@ -19,7 +19,7 @@ class Insertion(AlohaEnv):
 
     xml = "insertion.xml"
     object_joints = ("red_peg_joint", "blue_socket_joint")
-    # 4 ms x 5: the expert succeeds as often as with 2 ms x 10 (1000 resets, RESULTS.md) at
+    # 4 ms x 5: the expert succeeds as often as with 2 ms x 10 (1000 resets, benchmarks/RESULTS.md) at
     # half the physics cost per control step.
     physics = (0.004, 5)
 

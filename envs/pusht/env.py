@@ -16,7 +16,6 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 import mujoco
-import numpy as np
 from mujoco import mjx
 
 from envs.base import Env, State, apply_overrides, nan_guard
@@ -36,7 +35,7 @@ def default_config() -> ml_collections.ConfigDict:
     config.kp = 100.0
     config.kv = 20.0
     config.success_threshold = 0.95
-    config.episode_length = 300  # applied by envs.wrappers.EpisodeWrapper, not by the task
+    config.episode_length = 300  # steps per episode, applied by the rollout (or a brax EpisodeWrapper), not the task
     config.image_size = 96
     config.render_supersample = 2
     # Speed knobs (benchmarks/env_throughput.py measures them): constraint-solver iterations,
@@ -181,9 +180,3 @@ class PushT(Env):
         # A NaN ends the episode as a failure; the last finite state is kept.
         is_nan = is_nan | (state.metrics["nan"] > 0)
         return self._finish(new, state.info, is_nan)
-
-    def displace_block(self, state: State, delta: jax.Array) -> State:
-        """Moves the T by `delta` [2] px without physics (the 'dynamic' perturbation)."""
-        data = state.data
-        data = data.replace(qpos=data.qpos.at[0:2].add(jnp.asarray(delta, jnp.float32)))
-        return self._finish(data, state.info, state.metrics["nan"] > 0)

@@ -36,7 +36,7 @@ def get_config(arg: str = "transfer_cube"):
     # output on its own training demos (normalised L1 0.44 against 0.25 for single dropout
     # passes at a demo's first step; most of the gap from the first decoder layer's
     # cross-attention residual), and the paper-size policy succeeded 0/1000 on transfer cube,
-    # also from its training resets (RESULTS.md, "ACT on transfer cube and insertion: targets met").
+    # also from its training resets (results/train_act_aloha/).
     c.policy.dropout = 0.0
     c.policy.attention_dropout = 0.0
     c.eval.weights = "params"

@@ -6,8 +6,7 @@
     --config=experiments/configs/adaptive.py:pusht,diffusion        the head on a Diffusion Policy (multimodal)
     (add ",image" for camera observations through the ViT, ",runlocal" for a CPU minute)
 The paper's training settings: AdamW, lr 3e-4, weight decay 0.1, batch 64, lambda 1. Labels:
-`aloha_jax.data.chunk_labels` (config `chunk_labels`, computed on first use and stored beside the
-demos).
+`aloha_jax.data.chunk_labels` (config `chunk_labels`, computed from the demos when training starts).
 """
 
 from aloha_jax.data import chunk_labels

@@ -13,7 +13,6 @@ from typing import Sequence
 import flax.linen as nn
 import jax.numpy as jnp
 
-from aloha_jax.policies.nets.transformer import sinusoidal  # noqa: F401  (same table family)
 
 
 def mish(x):

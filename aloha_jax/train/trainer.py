@@ -5,15 +5,13 @@ Everything random is a function of (config.seed, step): batch k is `sampler(data
 update's key is `fold_in(key, k)`, so a run killed after step k and resumed from its checkpoint
 produces the same parameters as one that never stopped.
 
-Workdir layout (WORKSPACE.md): config.json, norm_stats.npz, checkpoints/<step>/ (orbax: train
-state + JSON metadata), metrics.jsonl, tensorboard/ (tensorboardX event files).
+Workdir layout (WORKSPACE.md): config.json, norm_stats.npz (`aloha_jax.runs`), checkpoints/<step>/
+(orbax: train state + JSON metadata), metrics.jsonl, tensorboard/ (`aloha_jax.train.metrics`).
 """
 
 from __future__ import annotations
 
-import json
 import os
-import time
 from typing import Any, Callable
 
 import jax
@@ -26,9 +24,9 @@ from flax import struct
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 from orbax.checkpoint.checkpoint_managers import preservation_policy
 
-from aloha_jax import io
+from aloha_jax import policies, runs
 from aloha_jax.data import dataset as dataset_lib
-from aloha_jax.data.normalize import Normalizer
+from aloha_jax.train import metrics as metrics_lib
 
 
 def default_config() -> ml_collections.ConfigDict:
@@ -50,8 +48,8 @@ def default_config() -> ml_collections.ConfigDict:
     c.keep_steps = ()  # and these steps for good, e.g. an early checkpoint as BID's weak policy
     c.best_metric = "loss"  # minimised; a metric the policy's loss returns
     c.async_checkpoints = True
-    c.max_seconds = 0.0  # > 0: stop (with a checkpoint) after this much training wall time, e.g. a
-    # lease; counted from the end of the first call, which compiles (its time: `first_call_s`)
+    c.max_seconds = 0.0  # > 0: stop (with a checkpoint) after this much training wall time,
+    # counted from the end of the first call, which compiles (its time: `first_call_s`)
     c.stop_step = 0  # > 0: stop (with a checkpoint) at this step, the lr schedule still spanning
     # num_steps: replays exactly a run that max_seconds cut there (its checkpoint's step)
     return c
@@ -115,15 +113,15 @@ class Trainer:
         self.init_key, self.key = jax.random.split(jax.random.PRNGKey(config.seed))
         self.data = jax.device_put(dataset, self.replicated)
         self._update = jax.jit(self._updates, donate_argnums=0)
+        # Jitted: run eagerly, a network's initialisers compile one small program per op and
+        # shape (some 200, ~10 s on the CPU); jitted they are one, compiled once per trainer.
+        self._init_params, self._init_opt = jax.jit(policy.init), jax.jit(self.tx.init)
 
     def init_state(self) -> TrainState:
-        example = self.sampler(self.dataset, 0)
-        # Jitted: run eagerly, a network's initialisers compile one small program per op and
-        # shape (some 200, ~10 s on the CPU); jitted they are one.
-        params = jax.jit(self.policy.init)(self.init_key, example)
+        params = self._init_params(self.init_key, self.sampler(self.dataset, 0))
         # A separate EMA copy: donating the state must not donate one buffer twice.
         state = TrainState(step=jnp.zeros((), jnp.int32), params=params, ema_params=jax.tree.map(jnp.copy, params),
-                           opt_state=jax.jit(self.tx.init)(params))
+                           opt_state=self._init_opt(params))
         return jax.device_put(state, self.replicated)
 
     def _one(self, state: TrainState, data) -> tuple[TrainState, dict]:
@@ -162,10 +160,10 @@ class Trainer:
         options = ocp.CheckpointManagerOptions(
             preservation_policy=policy, best_fn=lambda m: m[c.best_metric], best_mode="min",
             enable_async_checkpointing=bool(c.async_checkpoints), read_only=read_only, create=not read_only)
-        return open_manager(os.path.join(os.path.abspath(workdir), "checkpoints"), options)
+        return runs.open_manager(os.path.join(os.path.abspath(workdir), runs.CHECKPOINTS), options)
 
     def run(self, workdir: str, meta: dict, progress: bool = True, stop_after: int | None = None) -> TrainState:
-        """Trains to config.num_steps, resuming from the latest checkpoint in workdir if any.
+        """Trains to config.num_steps (or stop_step), resuming from the latest checkpoint in workdir.
 
         meta: JSON-serialisable run description (configs, dataset, git commit) stored with every
         checkpoint. stop_after: return early after this many steps (tests of resume).
@@ -175,114 +173,62 @@ class Trainer:
         mgr = self.manager(workdir)
         state = self.init_state()
         if mgr.latest_step() is not None:
-            state = restore(mgr, state, mgr.latest_step())
+            state = runs.restore(mgr, mgr.latest_step(), state)
         start = int(state.step)
-        writer = _metrics_writer(workdir)
-        bar = None
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=c.num_steps, initial=start, unit="step", desc="train")
-        t0, last = time.perf_counter(), start
-        t_start, compile_s = None, None
+        log = metrics_lib.Logger(workdir, c.batch_size, c.num_steps, start, progress)
         try:
             while int(state.step) < (c.stop_step or c.num_steps):
                 state, metrics = self.update(state)
                 step = int(state.step)
-                if t_start is None:
-                    # The first call compiles the update (a minute for ACT on a GPU host): keep it
-                    # out of the rates and of max_seconds, which budget training, and log it once.
-                    jax.block_until_ready(metrics)
-                    compile_s = time.perf_counter() - t0
-                    t0 = t_start = time.perf_counter()
-                    last = step
+                if log.first_call_s is None:
+                    log.first_call(step, metrics)
                 if step % c.log_every == 0 or step == c.num_steps:
-                    metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
-                    if compile_s is not None:
-                        metrics["first_call_s"], compile_s = compile_s, None
-                    dt = max(time.perf_counter() - t0, 1e-9)
-                    metrics["steps_per_s"] = (step - last) / dt
-                    metrics["samples_per_s"] = metrics["steps_per_s"] * c.batch_size
-                    t0, last = time.perf_counter(), step
-                    writer(step, metrics)
-                    if bar is not None:
-                        bar.update(step - bar.n)
-                        bar.set_postfix(loss=f"{metrics['loss']:.4f}", steps_s=f"{metrics['steps_per_s']:.1f}")
-                    last_metric = metrics[c.best_metric]
-                stopping = (stop_after is not None and step - start >= stop_after) or (
-                    c.max_seconds > 0 and time.perf_counter() - t_start > c.max_seconds) or (
-                    0 < c.stop_step <= step)
+                    log(step, metrics)
+                stopping = self._stopping(step, start, stop_after, log.training_s())
                 if step % c.ckpt_every == 0 or step == c.num_steps or stopping:
-                    if step % c.log_every and step != c.num_steps:  # metric of this very call
-                        last_metric = float(metrics[c.best_metric])
-                    mgr.save(step, args=ocp.args.Composite(
-                        state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta)),
-                        metrics={c.best_metric: last_metric})
+                    mgr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta)),
+                             metrics={c.best_metric: float(metrics[c.best_metric])})
                 if stopping:
                     break
         finally:
             mgr.wait_until_finished()
             mgr.close()
-            writer.close()
-            if bar is not None:
-                bar.close()
+            log.close()
         return state
 
-
-class _Writer:
-    """metrics.jsonl (appended, one JSON object per log step) + tensorboardX scalars."""
-
-    def __init__(self, workdir):
-        self.path = os.path.join(workdir, "metrics.jsonl")
-        try:
-            from tensorboardX import SummaryWriter
-
-            self.tb = SummaryWriter(os.path.join(workdir, "tensorboard"))
-        except ImportError:  # tensorboardX is a dependency; tolerate its absence on bare boxes
-            self.tb = None
-
-    def __call__(self, step, metrics):
-        with open(self.path, "a") as f:
-            f.write(json.dumps({"step": step, **metrics}) + "\n")
-        if self.tb is not None:
-            for k, v in metrics.items():
-                self.tb.add_scalar(f"train/{k}", v, step)
-
-    def close(self):
-        if self.tb is not None:
-            self.tb.close()
+    def _stopping(self, step: int, start: int, stop_after: int | None, training_s: float) -> bool:
+        """Whether to stop (with a checkpoint) after this step: stop_after steps done this run,
+        max_seconds of training spent, or stop_step reached."""
+        c = self.config
+        return ((stop_after is not None and step - start >= stop_after)
+                or (c.max_seconds > 0 and training_s > c.max_seconds) or 0 < c.stop_step <= step)
 
 
-def _metrics_writer(workdir):
-    return _Writer(workdir)
+def label_config(config: ml_collections.ConfigDict):
+    """The chunk-label heuristic's config for a policy with a chunk-size head (else None): the
+    experiment's `chunk_labels` (default: `chunk_labels.default_config(env)`), whose sizes must be
+    the policy's `chunk_sizes`."""
+    from aloha_jax.data import chunk_labels
+
+    sizes = tuple(config.policy.get("chunk_sizes", ()) or ())
+    if not sizes:
+        return None
+    labels = config.get("chunk_labels") or chunk_labels.default_config(config.env)
+    if tuple(labels.sizes) != sizes:
+        raise ValueError(f"chunk_labels.sizes {tuple(labels.sizes)} differ from policy.chunk_sizes {sizes}")
+    return labels
 
 
-def open_manager(directory: str, options: ocp.CheckpointManagerOptions) -> ocp.CheckpointManager:
-    """An orbax CheckpointManager; unreadable checkpoint metadata raises a one-line ValueError."""
-    try:
-        mgr = ocp.CheckpointManager(directory, options=options)
-        mgr.all_steps()
-        return mgr
-    except Exception as e:
-        raise ValueError(f"cannot open checkpoints in {directory}: {type(e).__name__}: "
-                         f"{str(e).splitlines()[0][:200] if str(e) else ''}") from None
-
-
-def restore(mgr: ocp.CheckpointManager, target: TrainState, step: int) -> TrainState:
-    """Restores `step` into the structure (and shardings) of `target`; a missing or corrupt
-    checkpoint raises ValueError naming it."""
-    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
-    try:
-        out = mgr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract)))
-    except Exception as e:
-        raise ValueError(f"cannot restore checkpoint step {step} in {mgr.directory}: "
-                         f"{type(e).__name__}: {str(e).splitlines()[0][:200]}") from None
-    return out["state"]
-
-
-def write_run_files(workdir: str, config: ml_collections.ConfigDict, normalizer: Normalizer) -> dict:
-    """config.json and norm_stats.npz (atomically): what evaluation needs besides the weights."""
-    meta = {"config": json.loads(config.to_json()), "git_commit": io.git_commit()}
-    io.write_json(os.path.join(workdir, "config.json"), meta)
-    io.write_npz(os.path.join(workdir, "norm_stats.npz"), normalizer.to_arrays())
-    return meta
+def build(config: ml_collections.ConfigDict, workdir: str | None = None):
+    """An experiment config -> (env, dataset, normalizer, policy, episode seeds of the training
+    demos [E]). Reads config.dataset and writes nothing; a resumed run (workdir holding its
+    norm_stats.npz) keeps the statistics it started with."""
+    env = runs.make_env(config)
+    p = config.policy
+    data, norm, seeds = dataset_lib.load(config.dataset, p.obs_horizon, p.horizon, p.get("norm_mode", "minmax"),
+                                         config.max_episodes, label_config(config))
+    dataset_lib.check_compatible(data, env)
+    stored = os.path.join(workdir, runs.STATS) if workdir else None
+    if stored and os.path.exists(stored):
+        norm = runs.read_normalizer(stored)
+    return env, data, norm, policies.make(p, norm, env.action_size), seeds

@@ -1,8 +1,9 @@
-"""The chunk-size head shared by the adaptive policy and ACT's adaptive variant (Wen et al. 2026):
-a classifier over a discrete set of chunk sizes, its cross-entropy loss, and the chosen size.
+"""The chunk-size head of adaptive action chunking (Wen et al. 2026), shared by the adaptive
+policy and the ACT and Diffusion Policy variants: a classifier over a discrete set of chunk sizes,
+its cross-entropy term, and the chosen size.
 
-    logits = ChunkSizeHead(num_sizes, hidden)(features [B, F])  -> [B, num_sizes]
-    chunk_ce(logits, labels [B] int) -> scalar
+    logits = ChunkSizeHead(num_sizes, hidden)(features [B, F])        -> [B, num_sizes]
+    loss, metrics = add_loss(loss, metrics, logits, labels [B], weight)  # + weight * CE
     chosen_size(logits [..., S], sizes) -> int32 [...] (the argmax class's K)
 """
 
@@ -30,8 +31,13 @@ class ChunkSizeHead(nn.Module):
         return nn.Dense(self.num_sizes)(x)
 
 
-def chunk_ce(logits: jax.Array, labels: jax.Array) -> jax.Array:
-    return jnp.mean(optax.softmax_cross_entropy_with_integer_labels(logits, labels))
+def add_loss(loss: jax.Array, metrics: dict, logits: jax.Array, labels: jax.Array,
+             weight: float) -> tuple[jax.Array, dict]:
+    """loss + weight * CE(logits [B, S], labels [B] class indices), with the CE and the head's
+    accuracy added to metrics as "ce" and "chunk_acc"."""
+    ce = jnp.mean(optax.softmax_cross_entropy_with_integer_labels(logits, labels))
+    acc = jnp.mean(jnp.argmax(logits, -1) == labels)
+    return loss + weight * ce, {**metrics, "ce": ce, "chunk_acc": acc}
 
 
 def chosen_size(logits: jax.Array, sizes: Sequence[int]) -> jax.Array:

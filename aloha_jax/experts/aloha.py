@@ -19,26 +19,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
+from jax.scipy.spatial.transform import Rotation
 
 from aloha_jax.experts.aloha_kinematics import ArmKinematics
 from envs.aloha.base import START_ARM_POSE
-
-
-
-def _log_rot(r):
-    """Rotation matrix [3, 3] -> axis * angle [3] (angle < pi)."""
-    cos = jnp.clip((jnp.trace(r) - 1.0) / 2.0, -1.0, 1.0)
-    angle = jnp.arccos(cos)
-    v = jnp.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    s = jnp.sin(angle)
-    return jnp.where(s > 1e-6, v * angle / (2.0 * jnp.where(s > 1e-6, s, 1.0)), 0.5 * v)
-
-
-def _exp_rot(w):
-    angle = jnp.linalg.norm(w)
-    k = w / jnp.maximum(angle, 1e-9)
-    kx = jnp.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return jnp.eye(3) + jnp.sin(angle) * kx + (1 - jnp.cos(angle)) * (kx @ kx)
 
 
 def _frame(x, y):
@@ -61,7 +45,9 @@ def interpolate(plan: Plan, t: jax.Array):
     t0, t1 = plan.times[i], plan.times[i + 1]
     a = jnp.clip((t - t0) / jnp.maximum(t1 - t0, 1e-6), 0.0, 1.0)
     pos = plan.pos[i] + a * (plan.pos[i + 1] - plan.pos[i])
-    rot = plan.rot[i] @ _exp_rot(a * _log_rot(plan.rot[i].T @ plan.rot[i + 1]))
+    start = Rotation.from_matrix(plan.rot[i])
+    turn = (start.inv() * Rotation.from_matrix(plan.rot[i + 1])).as_rotvec()  # geodesic, in the start's frame
+    rot = (start * Rotation.from_rotvec(a * turn)).as_matrix()
     grip = plan.grip[i] + a * (plan.grip[i + 1] - plan.grip[i])
     return pos, rot, grip
 
@@ -70,7 +56,6 @@ def interpolate(plan: Plan, t: jax.Array):
 class ExpertState:
     t: jax.Array  # int32 control step
     q: jax.Array  # [2, 6] last joint targets (IK warm start)
-    plans: tuple  # (left Plan, right Plan)
     phase_times: jax.Array  # [len(PHASES)] first step of each phase
     strategy: jax.Array  # int32 (one strategy for transfer cube)
     rng: jax.Array
@@ -91,7 +76,7 @@ class ScriptedAlohaExpert:
     # pitch -p, rotate -+3.14: both at their joint limits) instead of pitching the wrist (0, +p,
     # 0), the same orientation; measured in the demos of all three tasks. Policies trained on
     # the transport demos commanded targets past those limits and, near contact, whipped the
-    # light wrist joints until the physics diverged (results/adaptive.md).
+    # light wrist joints until the physics diverged (results/adaptive_transport_place/).
     ik_posture_weight = (0.0, 0.0, 0.0, 0.02, 0.0, 0.02)
 
     def __init__(self, env, variation: float = 1.0, ik_iters: int = 5):
@@ -117,7 +102,7 @@ class ScriptedAlohaExpert:
 
     def init(self, rng: jax.Array, state=None) -> ExpertState:
         del state
-        return ExpertState(t=jnp.zeros((), jnp.int32), q=self.q_start, plans=None,
+        return ExpertState(t=jnp.zeros((), jnp.int32), q=self.q_start,
                            phase_times=jnp.zeros(len(self.PHASES)), strategy=jnp.zeros((), jnp.int32), rng=rng)
 
     def act(self, es: ExpertState, state) -> tuple[jax.Array, ExpertState]:

@@ -4,8 +4,8 @@
 episode axis, which callers shard over devices by placing the episode keys with a
 `NamedSharding(mesh, P("batch"))`. Sampling is a `lax.cond` on whether any episode needs a plan
 (`decoder.needs_plan`; for fixed-rate decoders the same for every episode), so an open-loop
-decoder runs the policy once per chunk; the planned state replaces the
-old one only in the episodes that asked for it (the adaptive gate's K_t differs per episode).
+decoder runs the policy once per chunk; the planned state replaces the old one only in the
+episodes that asked for it (the adaptive gate's K_t differs per episode).
 
 Episodes whose env says `done` (Push-T: solved; any task: physics NaN) stop changing: their
 state is frozen by a select, so their outcome is the one they reached.
@@ -20,10 +20,14 @@ step [T].
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from typing import Callable
 
+import chex
 import jax
 import jax.numpy as jnp
+
+# fold_in indices of the per-episode key streams (fixed: the episodes of a seed never change)
+_RESET, _NOISE, _LOOP, _PERTURB, _OBS = 0, 2, 3, 7, 11
 
 
 def _where(mask, new, old):
@@ -32,6 +36,11 @@ def _where(mask, new, old):
         m = mask.reshape(mask.shape + (1,) * (n.ndim - 1))
         return jnp.where(m, n, o)
     return jax.tree.map(sel, new, old)
+
+
+def _fold(keys: jax.Array, i) -> jax.Array:
+    """[E, 2] keys -> each folded with i."""
+    return jax.vmap(lambda k: jax.random.fold_in(k, i))(keys)
 
 
 def with_magnitudes(models: dict, robust: dict) -> dict:
@@ -49,6 +58,58 @@ def with_magnitudes(models: dict, robust: dict) -> dict:
             raise ValueError(f"{type(models[name]).__name__} has no field {unknown}; valid: {sorted(fields)}")
         out[name] = dataclasses.replace(models[name], **values)
     return out
+
+
+def reset_episodes(env, keys: jax.Array, init=None, init_perturbation=None):
+    """keys [E, 2], init (optional) [E, init_state_size] -> the E initial states: the task's
+    randomisation (or `init`), then the objects moved by `init_perturbation` (optional)."""
+    k_reset = _fold(keys, _RESET)
+    state = jax.vmap(env.reset)(k_reset) if init is None else jax.vmap(env.reset_to)(k_reset, init)
+    if init_perturbation is None:
+        return state
+    moved = jax.vmap(lambda k, s: init_perturbation.apply(env, k, s))(_fold(k_reset, _PERTURB), state.info["init_state"])
+    return jax.vmap(env.reset_to)(k_reset, moved)
+
+
+def init_decoder(decoder, episodes: int, action_size: int, chunk_size: int, dec_args=None):
+    """The decoder state of every episode [E, ...], with the entries `dec_args` names replaced
+    (traced; see `Decoder.traced`)."""
+    dec = jax.vmap(lambda _: decoder.init(action_size, chunk_size))(jnp.arange(episodes))
+    if not dec_args:
+        return dec
+    unknown = sorted(set(dec_args) - set(decoder.traced()))
+    if unknown:
+        raise ValueError(f"dec_args {unknown} are not traced by {type(decoder).__name__}; "
+                         f"valid: {sorted(decoder.traced())}")
+    return {**dec, **{k: jnp.broadcast_to(jnp.asarray(v, dec[k].dtype), dec[k].shape) for k, v in dec_args.items()}}
+
+
+def init_outcome(metrics: dict, episodes: int, num_steps: int) -> dict:
+    """The running per-episode outcome [E] before the first step."""
+    zero = jnp.zeros((episodes,), jnp.float32)
+    return {"success": zero, "max_reward": jnp.full((episodes,), -jnp.inf), "nan": zero,
+            "steps_to_success": jnp.full((episodes,), num_steps, jnp.int32),
+            "metrics": jax.tree.map(lambda m: jnp.full((episodes,), -jnp.inf), metrics)}
+
+
+def update_outcome(acc: dict, state, t: jax.Array) -> dict:
+    """The outcome after step t (0-based) left the episodes in `state`."""
+    solved = state.metrics["success"] > 0.5
+    return {"success": jnp.maximum(acc["success"], solved.astype(jnp.float32)),
+            "max_reward": jnp.maximum(acc["max_reward"], state.reward),
+            "nan": jnp.maximum(acc["nan"], state.metrics.get("nan", jnp.zeros_like(acc["nan"]))),
+            "steps_to_success": jnp.where(solved & (acc["success"] < 0.5), t + 1, acc["steps_to_success"]),
+            "metrics": jax.tree.map(jnp.maximum, acc["metrics"], state.metrics)}
+
+
+def finish_outcome(acc: dict) -> dict:
+    """The outcome as results: metric maxima as `max_<metric>`, NaN episodes failed."""
+    result = {k: v for k, v in acc.items() if k != "metrics"}
+    result.update({f"max_{k}": v for k, v in acc["metrics"].items()
+                   if k not in ("success", "nan") and f"max_{k}" not in result and not k.startswith("max_")})
+    # A NaN episode is a failure whatever its metrics said before.
+    result["success"] = jnp.where(result["nan"] > 0, 0.0, result["success"])
+    return result
 
 
 def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool = False,
@@ -70,82 +131,44 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
     init_perturbation: optional `envs.noise.InitPerturbation` (objects moved after the task's own
     randomisation); obs_noise: optional `envs.noise.ObsNoise` on what the policy sees.
     """
-    to = policy.obs_horizon
-    a_size = env.action_size
-
     models = {"init_perturbation": init_perturbation, "obs_noise": obs_noise}
+    a_size, chunk = env.action_size, policy.chunk_size
 
     def run(params, keys, noise_level=0.0, weak_params=None, init=None, dec_args=None, robust=None):
+        chex.assert_shape(keys, (None, 2))
         e = keys.shape[0]
         traced = with_magnitudes(models, robust or {})
-        init_pert, obs_pert = traced["init_perturbation"], traced["obs_noise"]
-        k_reset, k_dec, k_noise, k_loop = (jax.vmap(lambda k, i=i: jax.random.fold_in(k, i))(keys)
-                                           for i in range(4))
-        state = jax.vmap(env.reset)(k_reset) if init is None else jax.vmap(env.reset_to)(k_reset, init)
-        if init_pert is not None:
-            k_pert = jax.vmap(lambda k: jax.random.fold_in(k, 7))(k_reset)
-            init = jax.vmap(lambda k, s: init_pert.apply(env, k, s))(k_pert, state.info["init_state"])
-            state = jax.vmap(env.reset_to)(k_reset, init)
+        obs_pert = traced["obs_noise"]
 
-        def observe(obs, t):  # what the policy sees after step t (t = -1: the reset; keys disjoint from the loop's)
+        def observe(obs, t):  # what the policy sees after step t (t = -1: the reset)
             if obs_pert is None:
                 return obs
-            k_obs = jax.vmap(lambda k: jax.random.fold_in(jax.random.fold_in(k, 11), t + 1))(keys)
-            return jax.vmap(obs_pert.apply)(k_obs, obs)
+            return jax.vmap(obs_pert.apply)(_fold(_fold(keys, _OBS), t + 1), obs)
 
-        hist = jax.tree.map(lambda o: jnp.repeat(o[:, None], to, axis=1), observe(state.obs, -1))
-        dec = jax.vmap(lambda _: decoder.init(a_size, policy.chunk_size))(jnp.arange(e))
-        if dec_args:
-            unknown = sorted(set(dec_args) - set(decoder.traced()))
-            if unknown:
-                raise ValueError(f"dec_args {unknown} are not traced by {type(decoder).__name__}; "
-                                 f"valid: {sorted(decoder.traced())}")
-            dec = {**dec, **{k: jnp.broadcast_to(jnp.asarray(v, dec[k].dtype), dec[k].shape)
-                             for k, v in dec_args.items()}}
-        ns = jax.vmap(lambda k: noise.init(k, a_size, policy.chunk_size))(k_noise) if noise is not None else None
-        zero = jnp.zeros((e,), jnp.float32)
-        acc = {
-            "success": zero, "max_reward": jnp.full((e,), -jnp.inf), "nan": zero,
-            "steps_to_success": jnp.full((e,), num_steps, jnp.int32),
-            "metrics": jax.tree.map(lambda m: jnp.full((e,), -jnp.inf), state.metrics),
-        }
+        def plan(dec, hist, step_keys):  # every episode's decoder plans from its history
+            def one(d, h, k):
+                strong = lambda rng, n, **kw: policy.sample_chunk(params, h, rng, n, **kw)
+                weak = None if weak_policy is None else (
+                    lambda rng, n, **kw: weak_policy.sample_chunk(weak_params, h, rng, n, **kw))
+                return decoder.plan(d, strong, k, weak)
+            return jax.vmap(one)(dec, hist, step_keys)
 
         def body(carry, t):
             state, hist, dec, ns, acc = carry
-            step_keys = jax.vmap(lambda k: jax.random.fold_in(k, t))(k_loop)
-
-            def plan(dec):
-                def one(d, h, k):
-                    strong = lambda rng, n, **kw: policy.sample_chunk(params, h, rng, n, **kw)
-                    weak = None
-                    if weak_policy is not None:
-                        weak = lambda rng, n, **kw: weak_policy.sample_chunk(weak_params, h, rng, n, **kw)
-                    return decoder.plan(d, strong, k, weak)
-                return jax.vmap(one)(dec, hist, step_keys)
-
-            # Episodes that need a plan get one; the sampler runs only on steps where any does
-            # (for fixed-rate decoders all episodes agree, so this is a plain branch on t).
+            step_keys = _fold(k_loop, t)
+            # Episodes that need a plan get one; the sampler runs only on steps where any does.
             need = jax.vmap(lambda d: decoder.needs_plan(d, t))(dec)
-            dec = jax.lax.cond(jnp.any(need), lambda d: _where(need, plan(d), d), lambda d: d, dec)
+            dec = jax.lax.cond(jnp.any(need), lambda d: _where(need, plan(d, hist, step_keys), d), lambda d: d, dec)
             view = jax.vmap(decoder.chunk_view)(dec) if getattr(noise, "uses_chunk", False) else None
             action, dec = jax.vmap(decoder.act)(dec)
             executed = action
             if noise is not None:
                 executed, ns = jax.vmap(lambda s, a, r, v: noise.apply(s, a, noise_level, r, plan=v))(
                     ns, action, need, view)
-            new = jax.vmap(env.step)(state, executed)
-            live = state.done < 0.5  # finished episodes keep their final state
-            state = _where(live, new, state)
+            state = _where(state.done < 0.5, jax.vmap(env.step)(state, executed), state)  # finished ones stay
             hist = jax.tree.map(lambda h, o: jnp.concatenate([h[:, 1:], o[:, None]], axis=1), hist,
                                 observe(state.obs, t))
-            solved = state.metrics["success"] > 0.5
-            acc = {
-                "success": jnp.maximum(acc["success"], solved.astype(jnp.float32)),
-                "max_reward": jnp.maximum(acc["max_reward"], state.reward),
-                "nan": jnp.maximum(acc["nan"], state.metrics.get("nan", zero)),
-                "steps_to_success": jnp.where(solved & (acc["success"] < 0.5), t + 1, acc["steps_to_success"]),
-                "metrics": jax.tree.map(jnp.maximum, acc["metrics"], state.metrics),
-            }
+            acc = update_outcome(acc, state, t)
             out = None
             if record:
                 out = {"action": executed, "state": jax.vmap(env.state_vector)(state.data), "reward": state.reward}
@@ -153,37 +176,18 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
                     out["chunk_size"] = dec["k"]
             return (state, hist, dec, ns, acc), out
 
-        (state, _, _, _, acc), traj = jax.lax.scan(body, (state, hist, dec, ns, acc), jnp.arange(num_steps))
-        result = {k: v for k, v in acc.items() if k != "metrics"}
-        result.update({f"max_{k}": v for k, v in acc["metrics"].items()
-                       if k not in ("success", "nan") and f"max_{k}" not in result and not k.startswith("max_")})
-        # A NaN episode is a failure whatever its metrics said before.
-        result["success"] = jnp.where(result["nan"] > 0, 0.0, result["success"])
+        if init is not None:
+            chex.assert_shape(init, (e, None))
+        state = reset_episodes(env, keys, init, traced["init_perturbation"])
+        hist = jax.tree.map(lambda o: jnp.repeat(o[:, None], policy.obs_horizon, axis=1), observe(state.obs, -1))
+        dec = init_decoder(decoder, e, a_size, chunk, dec_args)
+        ns = None if noise is None else jax.vmap(lambda k: noise.init(k, a_size, chunk))(_fold(keys, _NOISE))
+        k_loop = _fold(keys, _LOOP)
+        carry = (state, hist, dec, ns, init_outcome(state.metrics, e, num_steps))
+        (_, _, _, _, acc), traj = jax.lax.scan(body, carry, jnp.arange(num_steps))
+        result = finish_outcome(acc)
         if record:
             result.update({k: jnp.swapaxes(v, 0, 1) for k, v in traj.items()})
         return result
 
     return run
-
-
-def summarize(result: dict[str, Any]) -> dict:
-    """Per-episode arrays -> success rate with its Wilson 95% interval, means of the max metrics."""
-    import numpy as np
-
-    from aloha_jax import stats
-
-    r = jax.device_get(result)
-    n = int(len(r["success"]))
-    k = int(np.sum(r["success"] > 0.5))
-    lo, hi = stats.wilson_interval(k, n)
-    out = {"episodes": n, "successes": k, "success_rate": k / n, "success_ci95": [lo, hi],
-           "nan_episodes": int(np.sum(r["nan"] > 0))}
-    for key, v in r.items():
-        if key.startswith("max_") and np.ndim(v) == 1:
-            # Mean with a normal-approximation 95% interval (n is in the hundreds or thousands).
-            m, half = float(np.mean(v)), float(1.96 * np.std(v, ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
-            out[f"mean_{key}"] = m
-            out[f"mean_{key}_ci95"] = [m - half, m + half]
-    solved = r["success"] > 0.5
-    out["mean_steps_to_success"] = float(np.mean(r["steps_to_success"][solved])) if k else None
-    return out

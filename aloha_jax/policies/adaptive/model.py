@@ -18,34 +18,11 @@ from typing import Sequence
 
 import flax.linen as nn
 import jax.numpy as jnp
-import ml_collections
 
-from aloha_jax.policies import chunking
+from aloha_jax.policies.adaptive.config import validate
 from aloha_jax.policies.base import Policy, dtype_of, split_obs
+from aloha_jax.policies.nets import chunk_head
 from aloha_jax.policies.nets.vit import ViT
-
-
-def default_config() -> ml_collections.ConfigDict:
-    c = ml_collections.ConfigDict()
-    c.name = "adaptive"
-    c.obs_horizon = 1
-    c.horizon = 30  # K_max
-    c.action_horizon = 30  # what a plain open-loop decoder would execute; the gate uses K_t
-    c.chunk_sizes = (5, 10, 15, 20, 25, 30)
-    c.ce_weight = 1.0  # lambda
-    c.embed_dim = 768
-    c.state_hidden = (512,)
-    c.action_head = (512, 256)
-    c.chunk_head = (256,)
-    c.vit_patch = 16
-    c.vit_dim = 256
-    c.vit_layers = 4
-    c.vit_heads = 8
-    c.vit_ff = 512
-    c.dropout = 0.0
-    c.dtype = "float32"
-    c.norm_mode = "meanstd"
-    return c
 
 
 class _Net(nn.Module):
@@ -80,17 +57,14 @@ class _Net(nn.Module):
         for width in self.action_head:
             x = nn.gelu(nn.Dense(width, dtype=self.dtype)(x))
         actions = nn.Dense(self.chunk * self.action_size)(x.astype(jnp.float32))
-        logits = chunking.ChunkSizeHead(self.num_sizes, tuple(self.chunk_head))(h)
+        logits = chunk_head.ChunkSizeHead(self.num_sizes, tuple(self.chunk_head))(h)
         return actions.reshape(-1, self.chunk, self.action_size), logits
 
 
 class AdaptivePolicy(Policy):
     def __init__(self, config, normalizer, action_size):
+        validate(config)
         super().__init__(config, normalizer, action_size)
-        if config.obs_horizon != 1:
-            raise ValueError(f"the adaptive policy conditions on the current observation: obs_horizon must be 1, "
-                             f"got {config.obs_horizon}")
-        self.sizes = chunking.check_sizes(config.chunk_sizes, config.horizon)
         vit = dict(patch=config.vit_patch, dim=config.vit_dim, layers=config.vit_layers, heads=config.vit_heads,
                    ff_dim=config.vit_ff, dropout=config.dropout)
         self.net = _Net(config.horizon, self.action_size, len(self.sizes), config.embed_dim,
@@ -113,10 +87,7 @@ class AdaptivePolicy(Policy):
         pred, logits = self.net.apply(params, images, state, train, rngs={"dropout": rng})
         valid = ~batch["action_is_pad"][..., None]
         mse = jnp.sum(jnp.square(pred - actions) * valid) / jnp.maximum(jnp.sum(valid) * self.action_size, 1)
-        ce = chunking.chunk_ce(logits, batch["chunk_label"])
-        acc = jnp.mean(jnp.argmax(logits, -1) == batch["chunk_label"])
-        loss = mse + self.config.ce_weight * ce
-        return loss, {"loss": loss, "mse": mse, "ce": ce, "chunk_acc": acc}
+        return self.finish_loss(mse, {"mse": mse}, logits, batch)
 
     def sample_chunk(self, params, obs_history, rng, num_samples: int, return_chunk_size: bool = False):
         """obs_history leaves [1, ...] -> actions [num_samples, K_max, A] (and K_t, int32 scalar,
@@ -126,5 +97,5 @@ class AdaptivePolicy(Policy):
         pred, logits = self.net.apply(params, images, state, False)
         chunk = jnp.broadcast_to(self.normalizer.unnormalize("action", pred), (num_samples,) + pred.shape[1:])
         if return_chunk_size:
-            return chunk, chunking.chosen_size(logits[0], self.sizes)
+            return chunk, chunk_head.chosen_size(logits[0], self.sizes)
         return chunk

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -> tuple[float, float]:
     """Wilson score interval for a binomial proportion (95% by default).
@@ -21,3 +23,15 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -
     # The interval always holds p; at 0 or all successes the bound equals it exactly (rounding
     # would otherwise leave e.g. 5.6e-17 above a rate of 0).
     return min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half))
+
+
+def mean_interval(values: np.ndarray, z: float = 1.96) -> tuple[float, float, float]:
+    """(mean, lo, hi): the mean of `values` [n] with a normal-approximation 95% interval (n is in
+    the hundreds or thousands), clipped to the range of the values, so that the interval of a
+    bounded metric (coverage in [0, 1]) stays inside its bounds. n = 1: (value, nan, nan)."""
+    values = np.asarray(values, np.float64)
+    m = float(np.mean(values))
+    if len(values) < 2:
+        return m, float("nan"), float("nan")
+    half = z * float(np.std(values, ddof=1)) / math.sqrt(len(values))
+    return m, max(m - half, float(np.min(values))), min(m + half, float(np.max(values)))

@@ -18,38 +18,12 @@ from __future__ import annotations
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
-import ml_collections
 
-from aloha_jax.policies import chunking
+from aloha_jax.policies.act.config import validate
 from aloha_jax.policies.base import Policy, dtype_of, split_obs
+from aloha_jax.policies.nets import chunk_head
 from aloha_jax.policies.nets import transformer as tf
 from aloha_jax.policies.nets.resnet import ResNet18
-
-
-def default_config() -> ml_collections.ConfigDict:
-    c = ml_collections.ConfigDict()
-    c.name = "act"
-    c.obs_horizon = 1
-    c.horizon = 100  # chunk_size k
-    c.action_horizon = 100  # open-loop execution of the whole chunk; temporal ensembling replans every step
-    c.d_model = 512
-    c.heads = 8
-    c.ff_dim = 3200
-    c.enc_layers = 4
-    c.dec_layers = 7
-    c.cvae_layers = 4
-    c.latent_dim = 32
-    c.dropout = 0.1  # residual branches and feed-forward layers, as ACT
-    c.attention_dropout = 0.1  # attention weights, as ACT (torch's MultiheadAttention dropout)
-    c.kl_weight = 10.0
-    c.dtype = "float32"
-    c.norm_mode = "meanstd"
-    # The adaptive-chunking variant (Wen et al. 2026): a chunk-size head on the transformer
-    # encoder's output (mean over its tokens); empty = plain ACT.
-    c.chunk_sizes = ()
-    c.chunk_head = (256,)
-    c.ce_weight = 1.0
-    return c
 
 
 class _Net(nn.Module):
@@ -88,7 +62,7 @@ class _Net(nn.Module):
         self.queries = self.param("queries", nn.initializers.normal(0.02), (self.chunk, d))
         self.head = nn.Dense(self.action_size)
         if self.num_sizes:
-            self.size_head = chunking.ChunkSizeHead(self.num_sizes, self.chunk_head)
+            self.size_head = chunk_head.ChunkSizeHead(self.num_sizes, self.chunk_head)
 
     def posterior(self, state, actions, is_pad, train):
         """state [B, D], actions [B, k, A] (normalised) -> mu, logvar [B, latent]."""
@@ -124,10 +98,8 @@ class _Net(nn.Module):
 
 class ACTPolicy(Policy):
     def __init__(self, config, normalizer, action_size):
+        validate(config)
         super().__init__(config, normalizer, action_size)
-        if config.obs_horizon != 1:
-            raise ValueError(f"ACT conditions on the current observation only: obs_horizon must be 1, got {config.obs_horizon}")
-        self.sizes = chunking.check_sizes(config.chunk_sizes, self.chunk_size) if config.chunk_sizes else ()
         self.net = _Net(self.action_size, config.horizon, config.d_model, config.heads, config.ff_dim,
                         config.enc_layers, config.dec_layers, config.cvae_layers, config.latent_dim,
                         config.dropout, dtype_of(config.dtype), len(self.sizes), tuple(config.chunk_head),
@@ -162,13 +134,7 @@ class ACTPolicy(Policy):
         valid = ~batch["action_is_pad"][..., None]
         l1 = jnp.mean(jnp.abs(pred - actions) * valid)  # ACT: padded steps count as zero error
         kl = jnp.mean(jnp.sum(-0.5 * (1 + logvar - mu ** 2 - jnp.exp(logvar)), axis=-1))
-        loss = l1 + self.config.kl_weight * kl
-        metrics = {"l1": l1, "kl": kl}
-        if self.sizes:
-            ce = chunking.chunk_ce(logits, batch["chunk_label"])
-            loss = loss + self.config.ce_weight * ce
-            metrics.update(ce=ce, chunk_acc=jnp.mean(jnp.argmax(logits, -1) == batch["chunk_label"]))
-        return loss, {"loss": loss, **metrics}
+        return self.finish_loss(l1 + self.config.kl_weight * kl, {"l1": l1, "kl": kl}, logits, batch)
 
     def sample_chunk(self, params, obs_history, rng, num_samples: int, return_chunk_size: bool = False):
         """obs_history leaves [1, ...] -> actions [num_samples, chunk_size, A]; z = 0 for one sample,
@@ -184,9 +150,8 @@ class ACTPolicy(Policy):
         chunk = self.normalizer.unnormalize("action", pred)
         if not return_chunk_size:
             return chunk
-        if not self.sizes:
-            raise ValueError("this ACT policy has no chunk-size head (policy.chunk_sizes is empty)")
+        self.check_chunk_size_head()
         if num_samples > 1:  # K_t from the mean latent, as the single-sample prediction
             _, logits = self.net.apply(params, jnp.zeros_like(z[:1]), {k: v[:1] for k, v in images.items()},
                                        state[:1], False)
-        return chunk, chunking.chosen_size(logits[0], self.sizes)
+        return chunk, chunk_head.chosen_size(logits[0], self.sizes)

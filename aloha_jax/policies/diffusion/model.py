@@ -20,37 +20,13 @@ from typing import Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
-import ml_collections
 
-from aloha_jax.policies import chunking, schedule
 from aloha_jax.policies.base import Policy, dtype_of, split_obs
+from aloha_jax.policies.diffusion import schedule
+from aloha_jax.policies.diffusion.config import validate
+from aloha_jax.policies.nets import chunk_head
 from aloha_jax.policies.nets.resnet import ResNet18, SpatialSoftmax
 from aloha_jax.policies.nets.unet1d import ConditionalUnet1D
-
-SAMPLERS = ("ddpm", "ddim")
-
-
-def default_config() -> ml_collections.ConfigDict:
-    c = ml_collections.ConfigDict()
-    c.name = "diffusion"
-    c.obs_horizon = 2
-    c.horizon = 16
-    c.action_horizon = 8
-    c.down_dims = (256, 512, 1024)
-    c.step_embed_dim = 256
-    c.kernel = 5
-    c.groups = 8
-    c.keypoints = 32  # spatial-softmax keypoints per camera (image observations)
-    c.num_train_steps = 100
-    c.sampler = "ddpm"
-    c.num_inference_steps = 100
-    c.clip_sample = True
-    c.dtype = "float32"
-    c.norm_mode = "minmax"
-    c.chunk_sizes = ()  # e.g. (5, 10, ..., 30): adds the chunk-size head (needs horizon - obs_horizon + 1 >= max)
-    c.chunk_head = (256,)
-    c.ce_weight = 1.0
-    return c
 
 
 class _Net(nn.Module):
@@ -70,7 +46,7 @@ class _Net(nn.Module):
         self.backbone = ResNet18(self.dtype)  # one per policy, shared by cameras and time steps
         self.softmax = SpatialSoftmax(self.keypoints)
         if self.num_sizes:
-            self.size_head = chunking.ChunkSizeHead(self.num_sizes, tuple(self.chunk_head))
+            self.size_head = chunk_head.ChunkSizeHead(self.num_sizes, tuple(self.chunk_head))
 
     def encode(self, images: dict, state):
         """images {key: [B, To, H, W, 3]}, state [B, To, D] or None -> cond [B, C]."""
@@ -99,12 +75,8 @@ class _Net(nn.Module):
 
 class DiffusionPolicy(Policy):
     def __init__(self, config, normalizer, action_size):
+        validate(config)
         super().__init__(config, normalizer, action_size)
-        if config.sampler not in SAMPLERS:
-            raise ValueError(f"unknown sampler {config.sampler!r}; valid: {list(SAMPLERS)}")
-        if config.horizon % (2 ** (len(config.down_dims) - 1)):
-            raise ValueError(f"horizon {config.horizon} must be divisible by 2**(len(down_dims)-1)")
-        self.sizes = chunking.check_sizes(config.chunk_sizes, self.chunk_size) if config.chunk_sizes else ()
         self.net = _Net(self.action_size, tuple(config.down_dims), config.step_embed_dim, config.kernel,
                         config.groups, config.keypoints, dtype_of(config.dtype), len(self.sizes),
                         tuple(config.chunk_head))
@@ -125,12 +97,7 @@ class DiffusionPolicy(Policy):
         t = jax.random.randint(k_t, (x0.shape[0],), 0, self.config.num_train_steps)
         pred, logits = self.net.apply(params, schedule.add_noise(self.ac, x0, noise, t), t, images, state)
         mse = jnp.mean(jnp.square(pred.astype(jnp.float32) - noise))
-        if not self.sizes:
-            return mse, {"loss": mse, "mse": mse}
-        ce = chunking.chunk_ce(logits, batch["chunk_label"])
-        loss = mse + self.config.ce_weight * ce
-        acc = jnp.mean(jnp.argmax(logits, -1) == batch["chunk_label"])
-        return loss, {"loss": loss, "mse": mse, "ce": ce, "chunk_acc": acc}
+        return self.finish_loss(mse, {"mse": mse}, logits, batch)
 
     def timesteps(self):
         """The reverse-process steps, descending (DDIM: evenly spaced as diffusers' "leading")."""
@@ -159,11 +126,11 @@ class DiffusionPolicy(Policy):
         (default: noise_scale * N(0, I)); noise_scale also scales the DDPM step noise.
         return_chunk_size (policies with a chunk-size head): also K_t, int32 scalar.
         """
-        if return_chunk_size and not self.sizes:
-            raise ValueError("this Diffusion Policy has no chunk-size head (policy.chunk_sizes is empty)")
+        if return_chunk_size:
+            self.check_chunk_size_head()
         images, state = split_obs(self.normalizer, self._add_batch(obs_history))
         cond = self.net.apply(params, images, state, method=_Net.encode)
-        k_t = (chunking.chosen_size(self.net.apply(params, cond, method=_Net.size_logits)[0], self.sizes)
+        k_t = (chunk_head.chosen_size(self.net.apply(params, cond, method=_Net.size_logits)[0], self.sizes)
                if return_chunk_size else None)
         cond = jnp.broadcast_to(cond, (num_samples,) + cond.shape[1:])
         shape = (num_samples, self.horizon, self.action_size)

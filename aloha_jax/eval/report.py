@@ -1,0 +1,156 @@
+"""Reports of evaluations: per-episode arrays -> summaries with 95% intervals, the sweep's
+Markdown table, CSV / JSON files and plots, and the chunk-size statistics of the adaptive gate.
+Everything here reads numpy results; nothing runs a rollout."""
+
+from __future__ import annotations
+
+import csv
+import io as stdio
+import os
+
+import numpy as np
+
+from aloha_jax.utils import io, stats
+
+
+def summarize(result: dict) -> dict:
+    """Per-episode arrays [E] -> success rate with its Wilson 95% interval, NaN episodes, and the
+    mean of every max metric with its 95% interval (`stats.mean_interval`)."""
+    n = int(len(result["success"]))
+    k = int(np.sum(result["success"] > 0.5))
+    out = {"episodes": n, "successes": k, "success_rate": k / n, "success_ci95": list(stats.wilson_interval(k, n)),
+           "nan_episodes": int(np.sum(result["nan"] > 0))}
+    for key, v in result.items():
+        if key.startswith("max_") and np.ndim(v) == 1:
+            m, lo, hi = stats.mean_interval(np.asarray(v, np.float64))
+            out[f"mean_{key}"], out[f"mean_{key}_ci95"] = m, [lo, hi]
+    solved = result["success"] > 0.5
+    out["mean_steps_to_success"] = float(np.mean(result["steps_to_success"][solved])) if k else None
+    return out
+
+
+def format_summary(env_name: str, s: dict) -> str:
+    """One line: the run's success with its interval, the max metrics, NaN episodes and rate."""
+    lo, hi = s["success_ci95"]
+    extra = "".join(f", {k} {v:.3f} (95% CI {s[k + '_ci95'][0]:.3f}-{s[k + '_ci95'][1]:.3f})"
+                    for k, v in s.items() if k.startswith("mean_max_") and not k.endswith("_ci95"))
+    return (f"{env_name} [{s['decoder']}, step {s['checkpoint_step']}]: success {s['successes']}/{s['episodes']}"
+            f" = {s['success_rate']:.3f} (95% CI {lo:.3f}-{hi:.3f}){extra}; NaN episodes {s['nan_episodes']};"
+            f" {s['episodes_per_s']:.1f} episodes/s"
+            + (f"; warning: {s['train_seed_overlap']} episodes start from training demos' initial states"
+               if s.get("train_seed_overlap") else ""))
+
+
+def series(cells) -> list[tuple[str, dict]]:
+    """One (label, {noise: cell}) per decoder and robustness setting, in the cells' order; the
+    label names the setting only where the cells hold several."""
+    keys = list(dict.fromkeys((c["decoder"], c.get("setting", "nominal")) for c in cells))
+    several = len({s for _, s in keys}) > 1
+    return [(f"{name} [{setting}]" if several else name,
+             {c["noise"]: c for c in cells if (c["decoder"], c.get("setting", "nominal")) == (name, setting)})
+            for name, setting in keys]
+
+
+def table(cells, noise) -> str:
+    """Markdown: one row per decoder (and robustness setting, where there are several), one column
+    per noise level: 'success [lo, hi] / mean max reward'."""
+    lines = ["| decoder | " + " | ".join(f"noise {n:g}" for n in noise) + " |", "|---|" + "---:|" * len(noise)]
+    for label, by_noise in series(cells):
+        row = [f"{c['success_rate']:.3f} [{c['success_ci95'][0]:.3f}, {c['success_ci95'][1]:.3f}] / "
+               f"{c['mean_max_reward']:.3f}" for c in (by_noise[n] for n in noise)]
+        lines.append(f"| {label} | " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+CSV_COLUMNS = ["decoder", "setting", "noise", "episodes", "success_rate", "success_lo", "success_hi",
+               "mean_max_reward", "wall_s"]
+
+
+def write_sweep(workdir: str, cells: list, config: dict, commit: str, complete: bool) -> None:
+    """workdir/results.csv and results.json ({"config", "git_commit", "complete", "cells"}), each
+    atomically; `complete` is false until every cell ran, so a sweep stopped early keeps the
+    cells it finished."""
+    buf = stdio.StringIO()
+    w = csv.writer(buf)
+    w.writerow(CSV_COLUMNS)
+    for c in cells:
+        w.writerow([c["decoder"], c["setting"], c["noise"], c["episodes"], f"{c['success_rate']:.4f}",
+                    f"{c['success_ci95'][0]:.4f}", f"{c['success_ci95'][1]:.4f}", f"{c['mean_max_reward']:.4f}",
+                    c["wall_s"]])
+    with io.atomic_path(os.path.join(workdir, "results.csv")) as tmp:
+        with open(tmp, "w") as f:
+            f.write(buf.getvalue())
+    io.write_json(os.path.join(workdir, "results.json"),
+                  {"config": config, "git_commit": commit, "complete": complete, "cells": cells})
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: str) -> None:
+    with io.atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120)
+
+
+def plot_success_vs_noise(cells, path: str, title: str) -> None:
+    """Success rate against the noise level, one line per decoder (and setting), 95% error bars."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for label, by_noise in series(cells):
+        cs = [by_noise[n] for n in sorted(by_noise)]
+        y = [c["success_rate"] for c in cs]
+        err = [[c["success_rate"] - c["success_ci95"][0] for c in cs], [c["success_ci95"][1] - c["success_rate"] for c in cs]]
+        ax.errorbar([c["noise"] for c in cs], y, yerr=err, marker="o", capsize=3, label=label)
+    ax.set_xlabel("action noise level")
+    ax.set_ylabel("success rate (95% CI)")
+    ax.set_title(title)
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def staged(reward) -> bool:
+    """Whether a reward takes whole-number stages (ALOHA's 0..4) rather than a continuous value
+    (Push-T's coverage), judged from the rewards themselves so that no task is named."""
+    return bool(np.all(reward == np.round(reward)))
+
+
+def chunk_sizes_by_stage(chunk_size, reward, success_step, sizes) -> dict:
+    """chunk_size, reward [E, T]; success_step [E] (T when never) -> {stage: {"steps", K: fraction}};
+    a staged reward is its own stage, a continuous one is binned by tenths (0.8 = [0.8, 0.9)).
+    Steps after an episode's first success are left out (the episode has stopped there)."""
+    _, t = chunk_size.shape
+    live = np.arange(t)[None, :] < success_step[:, None]
+    stage = np.round(reward) if staged(reward) else np.floor(reward * 10) / 10
+    out = {}
+    for s in np.unique(stage[live]):
+        k = chunk_size[live & (stage == s)]
+        out[f"{s:g}"] = {"steps": int(k.size), **{str(size): round(float(np.mean(k == size)), 4) for size in sizes}}
+    return out
+
+
+def plot_chunk_sizes(k, reward, solved: bool, sizes, path: str, title: str) -> None:
+    """K_t [T] and the reward [T] of one episode (its steps up to success)."""
+    plt = _pyplot()
+    steps = np.arange(len(k))
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    ax.step(steps, k, where="post", label="K_t (executed open loop)")
+    ax.set_xlabel("control step")
+    ax.set_ylabel("chunk size K_t")
+    ax.set_yticks(sizes)
+    ax2 = ax.twinx()
+    ax2.plot(steps, reward, color="tab:orange", alpha=0.7, label="reward")
+    ax2.set_ylabel("reward (stage)" if staged(reward) else "reward")
+    ax.set_title(f"{title} ({'solved' if solved else 'not solved'})")
+    fig.legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)

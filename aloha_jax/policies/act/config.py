@@ -1,0 +1,56 @@
+"""ACT's settings (Zhao et al. 2023), defaults as the released code has them.
+
+    name               "act"
+    obs_horizon        observations the policy conditions on: 1 (the current one)
+    horizon            chunk size k: actions predicted per call (ACT: 100)
+    action_horizon     actions an open-loop decoder executes per chunk (default: all k)
+    d_model, heads, ff_dim       transformer width, attention heads, feed-forward width
+    enc_layers, dec_layers       policy encoder / decoder layers (ACT: 4 / 7)
+    cvae_layers        layers of the CVAE's encoder over [CLS, state, actions] (ACT: 4)
+    latent_dim         size of the CVAE latent z (ACT: 32)
+    dropout            on residual branches and feed-forward layers (ACT: 0.1)
+    attention_dropout  on attention weights, per example and head as torch does (ACT: 0.1)
+    kl_weight          weight of KL(q(z | .) || N(0, I)) beside the L1 loss (ACT: 10)
+    dtype              compute dtype, "float32" or "bfloat16" (parameters stay float32)
+    norm_mode          normalisation of observations and actions: "meanstd" (ACT's)
+    chunk_sizes        the adaptive-chunking variant (Wen et al. 2026): chunk sizes of a
+                       chunk-size head on the encoder's output (mean over its tokens); () = ACT
+    chunk_head         hidden widths of that head
+    ce_weight          weight of its cross-entropy (the paper's lambda)
+"""
+
+from __future__ import annotations
+
+import ml_collections
+
+
+def default_config() -> ml_collections.ConfigDict:
+    c = ml_collections.ConfigDict()
+    c.name = "act"
+    c.obs_horizon = 1
+    c.horizon = 100
+    c.action_horizon = 100
+    c.d_model = 512
+    c.heads = 8
+    c.ff_dim = 3200
+    c.enc_layers = 4
+    c.dec_layers = 7
+    c.cvae_layers = 4
+    c.latent_dim = 32
+    c.dropout = 0.1
+    c.attention_dropout = 0.1
+    c.kl_weight = 10.0
+    c.dtype = "float32"
+    c.norm_mode = "meanstd"
+    c.chunk_sizes = ()
+    c.chunk_head = (256,)
+    c.ce_weight = 1.0
+    return c
+
+
+def validate(c: ml_collections.ConfigDict) -> None:
+    """Raises ValueError, quoting the values, where fields contradict each other."""
+    if c.obs_horizon != 1:
+        raise ValueError(f"ACT conditions on the current observation only: obs_horizon must be 1, got {c.obs_horizon}")
+    if not 1 <= c.action_horizon <= c.horizon:
+        raise ValueError(f"act action_horizon {c.action_horizon} must be in [1, horizon = {c.horizon}]")

@@ -1,0 +1,63 @@
+"""What a training run logs: metrics.jsonl (one JSON object per log step, appended), TensorBoard
+scalars (tensorboardX, `train/<name>`), a progress bar, and the rates steps/s and samples/s over
+each log interval. The first call compiles the update; its time is logged once as
+`first_call_s` and kept out of the rates and of `max_seconds`, which budget training."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import jax
+
+
+class Logger:
+    def __init__(self, workdir: str, batch_size: int, total_steps: int, start_step: int, progress: bool = True):
+        from tensorboardX import SummaryWriter
+
+        self.path = os.path.join(workdir, "metrics.jsonl")
+        self.tb = SummaryWriter(os.path.join(workdir, "tensorboard"))
+        self.batch_size = batch_size
+        self.bar = None
+        if progress:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total_steps, initial=start_step, unit="step", desc="train")
+        self.first_call_s = None
+        self._pending_first = None
+        self._t0, self._last, self._train_t0 = time.perf_counter(), start_step, None
+
+    def first_call(self, step: int, metrics) -> None:
+        """After the first (compiling) call, at `step`: starts the training clock."""
+        jax.block_until_ready(metrics)
+        self.first_call_s = self._pending_first = time.perf_counter() - self._t0
+        self._t0 = self._train_t0 = time.perf_counter()
+        self._last = step
+
+    def training_s(self) -> float:
+        """Seconds of training since the first call ended."""
+        return time.perf_counter() - self._train_t0
+
+    def __call__(self, step: int, metrics) -> dict:
+        """Logs this call's metrics (device arrays) at `step` -> the logged floats."""
+        out = {k: float(v) for k, v in jax.device_get(metrics).items()}
+        if self._pending_first is not None:
+            out["first_call_s"], self._pending_first = self._pending_first, None
+        now = time.perf_counter()
+        out["steps_per_s"] = (step - self._last) / max(now - self._t0, 1e-9)
+        out["samples_per_s"] = out["steps_per_s"] * self.batch_size
+        self._t0, self._last = now, step
+        with open(self.path, "a") as f:
+            f.write(json.dumps({"step": step, **out}) + "\n")
+        for k, v in out.items():
+            self.tb.add_scalar(f"train/{k}", v, step)
+        if self.bar is not None:
+            self.bar.update(step - self.bar.n)
+            self.bar.set_postfix(loss=f"{out['loss']:.4f}", steps_s=f"{out['steps_per_s']:.1f}")
+        return out
+
+    def close(self) -> None:
+        self.tb.close()
+        if self.bar is not None:
+            self.bar.close()

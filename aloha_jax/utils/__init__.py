@@ -1,0 +1,1 @@
+"""Leaf helpers shared by every stage; they import nothing else of the package."""

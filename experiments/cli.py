@@ -1,0 +1,93 @@
+"""What every script shares: the process setup before JAX runs, and bad input as a one-line error.
+
+    if __name__ == "__main__":
+        cli.run(main)
+
+`run` sets the XLA flags this jaxlib needs (`aloha_jax.utils.xla`), quiets the libraries' INFO
+logs (orbax's notices, JAX's backend probing), and turns a ValueError or OSError out of `main`
+(a bad flag value, a missing or corrupt file) into `error: <message>` on one line and exit
+status 2; `--traceback` shows the whole traceback instead. Outputs are written atomically, so a
+failed run leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import traceback
+
+from absl import app, flags
+
+flags.DEFINE_bool("traceback", False, "on an error, print the whole traceback instead of one line")
+
+QUIET = ("absl", "jax._src.xla_bridge", "orbax", "orbax.checkpoint")
+
+
+def run(main) -> None:
+    """absl's app.run(main) with the process setup, one-line flag errors and `guard`."""
+    setup()
+    app.run(guard(main), flags_parser=parse_flags)
+
+
+def setup() -> None:
+    """Before the first JAX computation: the XLA flags this jaxlib needs, quiet library logs."""
+    from aloha_jax.utils import xla
+
+    xla.configure()
+    for name in QUIET:
+        logging.getLogger(name).setLevel(logging.ERROR)
+
+
+def guard(main):
+    """main(argv) -> its exit status, a ValueError or OSError out of it printed as one line
+    (`error: ...`, status 2), or with `--traceback` as the whole traceback."""
+    def guarded(argv):
+        from absl import logging as absl_logging
+
+        absl_logging.set_verbosity(absl_logging.ERROR)
+        try:
+            return main(argv)
+        except (ValueError, OSError) as e:
+            if flags.FLAGS.traceback:
+                traceback.print_exc()
+            else:
+                # A failed checkpoint read leaves orbax's other reads to fail as they are
+                # collected, each printing a traceback that says nothing more.
+                sys.unraisablehook = lambda unraisable: None
+                print(f"error: {e}", file=sys.stderr)
+            return 2
+
+    return guarded
+
+
+def parse_flags(argv):
+    """absl's flag parsing, with its error on one line: a config file's error (ml_collections
+    quotes the whole traceback of `get_config`) is cut to the flag and the exception."""
+    try:
+        return flags.FLAGS(argv)
+    except flags.Error as e:
+        lines = [line.strip() for line in str(e).splitlines() if line.strip()]
+        message = lines[0] if "Traceback" not in str(e) else f"{lines[0]} {lines[-1]}"
+    except (AttributeError, KeyError) as e:  # ml_collections' error for a --config.<field> it lacks
+        names = [a.split("=")[0] for a in argv if a.startswith("--config.")]
+        message = f"a config override names a field the config does not have ({e}); overrides given: {names}"
+    print(f"FATAL Flags parsing error: {message}", file=sys.stderr)
+    print("Pass --helpshort or --helpfull to see help on flags.", file=sys.stderr)
+    sys.exit(1)
+
+
+def nonnegative_numbers(values) -> bool:
+    """Validator of a list flag of numbers >= 0."""
+    try:
+        return all(float(v) >= 0 for v in values)
+    except (TypeError, ValueError):
+        return False
+
+
+def env_overrides(env_name: str, text: str) -> dict:
+    """'key=value;key=value' -> overrides of task `env_name`'s config, each cast to the type of
+    its default; unknown keys or bad values raise a one-line ValueError."""
+    import envs
+    from aloha_jax.utils import overrides
+
+    return overrides.parse(envs.get_default_config(env_name), text, env_name)

@@ -1,0 +1,80 @@
+"""The import arrows of docs/architecture.md, read off the source: every import of a project
+module names a part the importing part may depend on."""
+
+from __future__ import annotations
+
+import ast
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# part -> the parts it may import (itself always); a part is `envs`, `aloha_jax` (its __init__)
+# or `aloha_jax.<stage>`.
+ALLOWED = {
+    "envs": set(),
+    "aloha_jax": set(),
+    "aloha_jax.utils": set(),
+    "aloha_jax.experts": {"envs"},
+    "aloha_jax.data": {"aloha_jax.utils"},
+    "aloha_jax.policies": {"aloha_jax.data", "aloha_jax.utils"},
+    "aloha_jax.runs": {"aloha_jax.policies", "aloha_jax.data", "aloha_jax.utils", "envs"},
+    "aloha_jax.train": {"aloha_jax.runs", "aloha_jax.policies", "aloha_jax.data", "aloha_jax.utils"},
+    "aloha_jax.decoding": {"aloha_jax.utils"},
+    "aloha_jax.eval": {"aloha_jax.runs", "aloha_jax.decoding", "aloha_jax.policies", "aloha_jax.data",
+                       "aloha_jax.utils", "envs"},
+}
+PROJECT = ("envs", "aloha_jax", "experiments", "benchmarks", "tests")
+
+
+def part_of(module: str) -> str | None:
+    top = module.split(".")[0]
+    if top not in PROJECT:
+        return None
+    if top != "aloha_jax" or module == "aloha_jax":
+        return top
+    return ".".join(module.split(".")[:2])
+
+
+def imports(path: str) -> set[str]:
+    """Every project module `path` imports (`from aloha_jax import eval` counts as aloha_jax.eval)."""
+    found = set()
+    for node in ast.walk(ast.parse(open(path).read(), path)):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found |= {f"{node.module}.{a.name}" if node.module == "aloha_jax" else node.module for a in node.names}
+    return {m for m in found if part_of(m)}
+
+
+def library_files():
+    for top in ("envs", "aloha_jax"):
+        for folder, _, files in os.walk(os.path.join(ROOT, top)):
+            for f in files:
+                if f.endswith(".py"):
+                    path = os.path.join(folder, f)
+                    module = os.path.relpath(path, ROOT)[:-3].replace(os.sep, ".").removesuffix(".__init__")
+                    yield path, part_of(module)
+
+
+@pytest.mark.parametrize("path, part", list(library_files()), ids=lambda x: os.path.relpath(x, ROOT) if "/" in x else x)
+def test_imports_point_back_along_the_flow(path, part):
+    assert part in ALLOWED, f"{path} is in no part of docs/architecture.md"
+    wrong = sorted(m for m in imports(path) if part_of(m) not in ALLOWED[part] | {part})
+    assert not wrong, f"{os.path.relpath(path, ROOT)} ({part}) imports {wrong}; {part} may import {sorted(ALLOWED[part])}"
+
+
+def test_the_checker_sees_a_wrong_arrow(tmp_path):
+    bad = tmp_path / "bad.py"
+    bad.write_text("from aloha_jax import eval as evaluation\nimport aloha_jax.train.trainer\nimport numpy\n")
+    assert imports(str(bad)) == {"aloha_jax.eval", "aloha_jax.train.trainer"}
+    assert {part_of(m) for m in imports(str(bad))} == {"aloha_jax.eval", "aloha_jax.train"}
+
+
+def test_importing_envs_loads_nothing_of_aloha_jax():
+    code = "import sys, envs; print(sorted(m for m in sys.modules if m.split('.')[0] in ('aloha_jax', 'experiments')))"
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "[]"

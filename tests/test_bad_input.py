@@ -1,0 +1,175 @@
+"""Every script against bad flags and corrupt files, as a user meets them: a one-line message
+naming the flag or file and what is wrong, a non-zero exit, no traceback, nothing written.
+
+Each script's cases run in one interpreter of their own, one after another, through what
+`python -m experiments.<script>` runs (`experiments.cli`: setup, flag parsing, the guarded
+main); the train script's each in its own, as its config flag registers override flags once."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from aloha_jax.data import demos
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SHIPPED = os.path.join(ROOT, "experiments", "policies", "pusht_small")
+
+
+@pytest.fixture(scope="module")
+def bad(tmp_path_factory):
+    """{name: path} of corrupt inputs, each a copy of a good one with one thing broken."""
+    root = tmp_path_factory.mktemp("bad")
+
+    def policy(name, fix):
+        path = root / name
+        shutil.copytree(SHIPPED, path)
+        fix(path)
+        return str(path)
+
+    def truncate(path, keep=0.5):
+        data = path.read_bytes()
+        path.write_bytes(data[:int(len(data) * keep)])
+
+    def biggest_blob(path):
+        blobs = [p for p in path.rglob("ocdbt.process_0/d/*")]
+        truncate(max(blobs, key=lambda p: p.stat().st_size))
+
+    truncated = root / "demos_truncated"
+    truncated.mkdir()
+    np.savez(truncated / "demos.npz", action=np.zeros((100, 2), np.float32), obs=np.zeros((100, 5), np.float32))
+    truncate(truncated / "demos.npz", 0.6)
+    exists = root / "exists"
+    exists.mkdir()
+    ok = root / "demos_ok"  # a valid Push-T dataset (state observations) of one 6-step episode
+    n = 6
+    demos.write(str(ok), {
+        "obs": np.full((n, 5), 200.0, np.float32), "state": np.full((n, 5), 200.0, np.float32),
+        "action": np.full((n, 2), 200.0, np.float32), "reward": np.zeros(n, np.float32),
+        "success": np.zeros(n, np.float32), "strategy": np.zeros(n, np.int32),
+        "episode_index": np.zeros(n, np.int32), "step_index": np.arange(n, dtype=np.int32),
+        "episode_ends": np.array([n]), "episode_seed": np.zeros(1, np.uint32),
+        "initial_state": np.full((1, 5), 200.0, np.float32), "episode_strategy": np.zeros(1, np.int32),
+        "episode_length": np.array([n], np.int32)}, {"env": "pusht"}, {"env": "pusht"})
+    return {
+        "ckpt_truncated": policy("ckpt_truncated", biggest_blob),
+        "norm_garbage": policy("norm_garbage", lambda p: (p / "norm_stats.npz").write_bytes(b"garbage")),
+        "norm_objects": policy("norm_objects", lambda p: np.savez(p / "norm_stats.npz", a=np.array([None], object))),
+        "config_truncated": policy("config_truncated", lambda p: truncate(p / "config.json")),
+        "no_run": str(root / "no_run"),
+        "demos_truncated": str(truncated),
+        "demos_ok": str(ok),
+        "exists": str(exists),
+    }
+
+
+P = f"--policy={SHIPPED}"
+# (script, flags ({name} placeholders are `bad` paths), exit status, what the message says)
+CASES = [
+    ("sweep", [P, "--max_steps=-3"], 1, "flag --max_steps=-3"),
+    ("sweep", [P, "--episodes=-5"], 1, "flag --episodes=-5"),
+    ("sweep", [P, "--noise=-1"], 1, "--noise must be a list of numbers >= 0"),
+    ("sweep", [P, "--noise=0,loud"], 1, "--noise must be a list of numbers >= 0"),
+    ("sweep", [P, "--noise_model=gauss"], 1, "flag --noise_model=gauss"),
+    ("sweep", [P, "--decoders=open_loop,bogus"], 2, "unknown decoder 'bogus'"),
+    ("sweep", [P, "--settings=nominal,wind"], 2, "unknown robustness setting 'wind'"),
+    ("sweep", [P, "--settings=pose"], 2, "give --init_shift and/or --init_yaw_deg > 0"),
+    ("sweep", [P, "--weak_step=5"], 2, "no checkpoint at step 5"),
+    ("sweep", ["--policy={ckpt_truncated}"], 2, "cannot restore checkpoint step 3000"),
+    ("sweep", ["--policy={no_run}"], 2, "no trained run at"),
+    ("evaluate", ["--policy={norm_garbage}"], 2, "norm_stats.npz: not a file of plain numeric arrays"),
+    ("evaluate", ["--policy={norm_objects}"], 2, "norm_stats.npz: not a file of plain numeric arrays"),
+    ("evaluate", ["--policy={config_truncated}"], 2, "cannot read run config"),
+    ("evaluate", [P, "--weights=best"], 1, "flag --weights=best"),
+    ("evaluate", [P, "--episodes=-1"], 1, "flag --episodes=-1"),
+    ("evaluate", [P, "--decoder=lowvar:noise_scale=x"], 2, "bad value 'x'"),
+    ("evaluate", [P, "--init_from={demos_truncated}"], 2, "cannot read dataset"),
+    ("train", ["--config=experiments/configs/pusht_diffusion.py:runlocal", "--config.dataset={demos_truncated}"], 2,
+     "cannot read dataset"),
+    ("train", ["--config=experiments/configs/pusht_diffusion.py:runlocal", "--config.dataset={no_run}"], 2,
+     "no dataset at"),
+    ("train", ["--config=experiments/configs/pusht_diffusion.py:runlocal,keypoints", "--config.dataset={demos_ok}"],
+     2, "dataset observations have shape (5,), the env's are 18"),
+    ("train", ["--config=experiments/configs/pusht_diffusion.py:bogus"], 1, "unknown config option"),
+    ("train", ["--config=experiments/configs/pusht_diffusion.py", "--config.train.lr_typo=1"], 1, "'lr_typo'"),
+    ("generate_demos", ["--env=pushq"], 2, "unknown environment 'pushq'"),
+    ("generate_demos", ["--num_episodes=0"], 1, "flag --num_episodes=0"),
+    ("generate_demos", ["--env_config=substeps=5"], 2, "unknown config key 'substeps' for pusht"),
+    ("generate_demos", ["--obs_type=rgb"], 2, "unknown obs_type 'rgb'"),
+    ("label_chunks", ["--demos={demos_truncated}"], 2, "cannot read dataset"),
+    ("label_chunks", ["--demos={no_run}"], 2, "no dataset at"),
+    ("plot_chunks", [P], 2, "has no chunk-size head"),
+    ("export", [P, "--workdir={exists}"], 2, "exists; choose a new folder"),
+    ("export", ["--policy={config_truncated}"], 2, "cannot read run config"),
+    ("render", ["--env=pusht", "--out=clip.avi"], 2, "--out must end in .gif or .mp4"),
+    ("render", ["--demos={demos_truncated}"], 2, "cannot read dataset"),
+    ("render", ["--demos={demos_ok}", "--episode=5"], 2, "--episode=5 out of range"),
+]
+
+
+DRIVER = r"""
+import contextlib, importlib, io, json, sys
+from absl import flags
+from experiments import cli
+cli.setup()
+script, cases = sys.argv[1], json.loads(sys.argv[2])
+sys.argv = [script, *cases[0]]  # ml_collections reads the config file's path off sys.argv at import
+module = importlib.import_module(f"experiments.{script}")
+results = []
+for args in cases:
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        if flags.FLAGS.is_parsed():  # the last case's values back to the defaults
+            flags.FLAGS.unparse_flags()
+        try:
+            argv = cli.parse_flags([script, *args])
+            status = cli.guard(module.main)(argv)
+        except SystemExit as e:
+            status = e.code
+    results.append({"status": status, "stderr": err.getvalue()})
+print(json.dumps(results))
+"""
+
+
+@pytest.fixture(scope="module")
+def outcomes(bad, tmp_path_factory):
+    """{case index: (exit status, stderr, its --workdir)}, each script's cases run by DRIVER."""
+    by_script = {}
+    for i, (script, args, _, _) in enumerate(CASES):
+        args = [a.format(**bad) for a in args]
+        workdir = str(tmp_path_factory.mktemp(f"out{i}") / "out")
+        if not any(a.startswith("--workdir=") for a in args):
+            args.append(f"--workdir={workdir}")
+        # one process per script; the train script's config flag cannot be parsed twice
+        by_script.setdefault(script if script != "train" else f"train{i}", []).append((i, args, workdir))
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    found = {}
+    for key, cases in by_script.items():
+        script = CASES[cases[0][0]][0]
+        res = subprocess.run([sys.executable, "-c", DRIVER, script, json.dumps([a for _, a, _ in cases])], cwd=ROOT,
+                             env=env, capture_output=True, text=True, timeout=600)
+        assert res.returncode == 0, res.stderr[-3000:]
+        results = json.loads(res.stdout.strip().splitlines()[-1])
+        for (i, _, workdir), r in zip(cases, results):
+            found[i] = (r["status"], r["stderr"], workdir)
+    return found
+
+
+@pytest.mark.parametrize("case", range(len(CASES)), ids=[f"{c[0]}:{c[3][:40]}" for c in CASES])
+def test_bad_input_gets_one_clear_line(outcomes, case):
+    _, _, status, message = CASES[case]
+    got, stderr, workdir = outcomes[case]
+    err = [line for line in stderr.splitlines() if line.strip()]
+    assert got == status, (got, stderr[-2000:])
+    assert "Traceback" not in stderr, stderr[-2000:]
+    if status == 2:  # our own check: one line
+        assert len(err) == 1 and err[0].startswith("error: ") and message in err[0], err
+    else:  # absl's flag parsing: its line, then its pointer to --helpshort
+        assert err[0].startswith("FATAL Flags parsing error") and message in err[0], err
+    assert not os.path.exists(workdir) or not os.listdir(workdir), sorted(os.listdir(workdir))
