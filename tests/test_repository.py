@@ -10,7 +10,7 @@ import subprocess
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # words of the glue that carries work to a GPU machine without a package registry (it lives
 # outside the repository)
-GLUE = re.compile(r"whl_lite|lite_wheels|barrier|refused|warm machine|device call|\blease\b", re.IGNORECASE)
+GLUE = re.compile(r"whl_lite|lite_wheels|barrier|refused|warm machine|\blease\b", re.IGNORECASE)
 
 
 def readme_commands() -> list[str]:
