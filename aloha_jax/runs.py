@@ -25,6 +25,11 @@ from aloha_jax.data.normalize import Normalizer
 from aloha_jax.utils import io
 
 WEIGHTS = ("ema", "params")
+
+
+def weights_key(weights: str) -> str:
+    """The TrainState field that holds `weights` ("ema" or "params")."""
+    return "ema_params" if weights == "ema" else "params"
 CONFIG, STATS, CHECKPOINTS = "config.json", "norm_stats.npz", "checkpoints"
 
 
@@ -128,7 +133,7 @@ def load(workdir: str, weights: str = "", step: int | None = None):
             state = checkpointer.restore(os.path.join(ckpt_dir, str(step), "state"))
     except Exception as e:
         raise ValueError(f"cannot restore checkpoint step {step} in {ckpt_dir}: {first_line(e)}") from None
-    key = "ema_params" if weights == "ema" else "params"
+    key = weights_key(weights)
     if not isinstance(state, dict) or key not in state:
         raise ValueError(f"checkpoint step {step} in {ckpt_dir} holds no {key!r}")
     return config, env, policy, jax.tree.map(jax.numpy.asarray, state[key]), step

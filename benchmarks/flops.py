@@ -11,8 +11,8 @@ def hlo_flops(fn, *args) -> float:
     First the HLO's cost analysis before backend optimisation: a compiled program's counts a loop
     body once (not once per iteration), and on the GPU nothing inside the cuBLAS / cuDNN custom
     calls that carry the matmuls and convolutions. So pass a loop-free function (one update, one
-    denoiser call) and multiply by the calls. Where that analysis has no FLOPs (on the H200 with
-    jax 0.11.2 it gave 0 for the Diffusion U-Net, 2026-12-16), the count comes from the jaxpr
+    denoiser call) and multiply by the calls. Where that analysis has no FLOPs (jax 0.11.2's GPU
+    lowering gives 0 for the Diffusion U-Net), the count comes from the jaxpr
     instead (`jax.experimental.roofline`, every primitive unfused), which needs no backend: on
     the CPU both counts agree within 0.1% for that U-Net (0.4531 against 0.4535 GFLOP a sample).
     """

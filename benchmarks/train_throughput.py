@@ -24,7 +24,7 @@ flags.DEFINE_list("dtypes", ["float32", "bfloat16"], "compute dtypes")
 flags.DEFINE_integer("batch_size", 0, "batch (0: each model's default)")
 flags.DEFINE_integer("calls", 5, "timed jit calls (each steps_per_call updates)")
 flags.DEFINE_integer("steps_per_call", 10, "updates per jit call")
-flags.DEFINE_float("peak_tflops", 790.0, "the card's dense bf16 matmul peak, TFLOP/s (790: the H100 / H200 sheet figure)")
+flags.DEFINE_float("peak_tflops", 790.0, "the card's dense bf16 matmul peak, TFLOP/s (790: what a large bf16 matmul reaches on an H100 / H200)")
 flags.DEFINE_bool("small", False, "tiny shapes (a CPU smoke run)")
 
 # model -> (policy, policy overrides, obs spec {key: (shape, dtype)} or (shape, dtype), action size, batch)

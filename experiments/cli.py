@@ -3,8 +3,8 @@
     if __name__ == "__main__":
         cli.run(main)
 
-`run` sets the XLA flags this jaxlib needs (`aloha_jax.utils.xla`), quiets the libraries' INFO
-logs (orbax's notices, JAX's backend probing), and turns a ValueError or OSError out of `main`
+`run` sets the XLA flags this jaxlib needs (`aloha_jax.utils.xla`), quiets JAX's probing of
+backends that are not there, keeps the libraries' warnings, and turns a ValueError or OSError out of `main`
 (a bad flag value, a missing or corrupt file) into `error: <message>` on one line and exit
 status 2; `--traceback` shows the whole traceback instead. Outputs are written atomically, so a
 failed run leaves nothing half-written.
@@ -20,7 +20,7 @@ from absl import app, flags
 
 flags.DEFINE_bool("traceback", False, "on an error, print the whole traceback instead of one line")
 
-QUIET = ("absl", "jax._src.xla_bridge", "orbax", "orbax.checkpoint")
+QUIET = ("jax._src.xla_bridge",)  # JAX's probing of backends that are not there (TPU, CUDA on a CPU machine)
 
 
 def run(main) -> None:
@@ -44,7 +44,7 @@ def guard(main):
     def guarded(argv):
         from absl import logging as absl_logging
 
-        absl_logging.set_verbosity(absl_logging.ERROR)
+        absl_logging.set_verbosity(absl_logging.WARNING)
         try:
             return main(argv)
         except (ValueError, OSError) as e:
@@ -70,6 +70,8 @@ def parse_flags(argv):
         message = lines[0] if "Traceback" not in str(e) else f"{lines[0]} {lines[-1]}"
     except (AttributeError, KeyError) as e:  # ml_collections' error for a --config.<field> it lacks
         names = [a.split("=")[0] for a in argv if a.startswith("--config.")]
+        if not names:
+            raise
         message = f"a config override names a field the config does not have ({e}); overrides given: {names}"
     print(f"FATAL Flags parsing error: {message}", file=sys.stderr)
     print("Pass --helpshort or --helpfull to see help on flags.", file=sys.stderr)

@@ -42,10 +42,10 @@ def main(argv):
         exported = {"workdir": os.path.abspath(FLAGS.policy), "step": int(step), "weights": weights}
         io.write_json(os.path.join(tmp, runs.CONFIG), dict(meta, config=meta["config"].to_dict(), exported_from=exported))
         shutil.copy(os.path.join(FLAGS.policy, runs.STATS), os.path.join(tmp, runs.STATS))
-        key = "ema_params" if weights == "ema" else "params"
         with ocp.CheckpointManager(os.path.join(tmp, runs.CHECKPOINTS)) as mgr:
-            mgr.save(int(step), args=ocp.args.Composite(state=ocp.args.StandardSave({key: params})))
+            mgr.save(int(step), args=ocp.args.Composite(state=ocp.args.StandardSave({runs.weights_key(weights): params})))
             mgr.wait_until_finished()
+        os.chmod(tmp, 0o755)  # mkdtemp makes it private; a run folder is meant to be shared
         os.replace(tmp, FLAGS.workdir)
     finally:
         if os.path.exists(tmp):

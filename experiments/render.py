@@ -96,7 +96,7 @@ def _write(frames, path, fps):
         with io.atomic_path(path) as tmp:
             images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
                            duration=int(round(1000 / fps)), loop=0)
-    elif path.endswith(".mp4"):
+    else:  # .mp4 (main checked the extension)
         try:
             import imageio.v2 as imageio
         except ImportError:
@@ -104,8 +104,6 @@ def _write(frames, path, fps):
                              "use a .gif path instead") from None
         with io.atomic_path(path) as tmp:
             imageio.mimwrite(tmp, frames, fps=fps, format="FFMPEG")
-    else:
-        raise ValueError(f"--out must end in .gif or .mp4, got {path!r}")
 
 
 def main(argv):
@@ -115,6 +113,12 @@ def main(argv):
     out = FLAGS.out or os.path.join(FLAGS.workdir, f"episode_{FLAGS.episode}.gif")
     if not out.endswith((".gif", ".mp4")):
         raise ValueError(f"--out must end in .gif or .mp4, got {out!r}")
+    if FLAGS.demos:  # a stored episode is drawn in the env that recorded it
+        from aloha_jax.data import demos
+
+        recorded = demos.load_meta(FLAGS.demos).get("env", FLAGS.env)
+        if recorded != FLAGS.env:
+            raise ValueError(f"--demos={FLAGS.demos} holds {recorded} episodes, --env={FLAGS.env}; give --env={recorded}")
     env = envs.load(FLAGS.env)
     states, initial_state = _episode_states(FLAGS.env, env)
     frames = _frames_pusht(env, states) if FLAGS.env == "pusht" else _frames_mujoco(env, states, initial_state)

@@ -94,13 +94,15 @@ def main(argv):
     decoders = {name: decoding.make(name, policy, defaults={"num_samples": FLAGS.bid_samples}) for name in FLAGS.decoders}
     settings = evaluation.robustness_settings(FLAGS.settings, FLAGS.init_shift, FLAGS.init_yaw_deg, FLAGS.obs_noise)
     seed = config.eval.seed if FLAGS.seed < 0 else FLAGS.seed
-    overlap = evaluation.evaluator.train_seed_overlap(runs.read_meta(FLAGS.policy).get("train_episode_seeds"),
-                                                      range(seed, seed + FLAGS.seeds), FLAGS.episodes)
+    overlap = evaluation.train_seed_overlap(runs.read_meta(FLAGS.policy).get("train_episode_seeds"),
+                                            range(seed, seed + FLAGS.seeds), FLAGS.episodes)
     print(f"# sweep {config.env}: policy {FLAGS.policy} (step {step}), weak {FLAGS.weak_policy or FLAGS.policy} "
           f"(step {weak_step}), {FLAGS.episodes} episodes x {FLAGS.seeds} seeds per cell from seed {seed}")
     if overlap:
         print(f"# warning: {overlap} of the {FLAGS.episodes * FLAGS.seeds} episodes per cell start from the initial "
               "states of training demos (same episode seeds); pick another --seed for unseen states")
+    elif overlap is None:
+        print("# the policy run records no demo seeds: unknown whether episodes start from training demos' states")
     sweep_config = dict({f: getattr(FLAGS, f) for f in FLAG_NAMES}, seed=seed, train_seed_overlap=overlap,
                         env=config.env, policy_step=int(step), weak_step=int(weak_step),
                         policy_config=config.to_dict(), command=" ".join(sys.argv))

@@ -23,8 +23,7 @@ ALLOWED = {
     "aloha_jax.runs": {"aloha_jax.policies", "aloha_jax.data", "aloha_jax.utils", "envs"},
     "aloha_jax.train": {"aloha_jax.runs", "aloha_jax.policies", "aloha_jax.data", "aloha_jax.utils"},
     "aloha_jax.decoding": {"aloha_jax.utils"},
-    "aloha_jax.eval": {"aloha_jax.runs", "aloha_jax.decoding", "aloha_jax.policies", "aloha_jax.data",
-                       "aloha_jax.utils", "envs"},
+    "aloha_jax.eval": {"aloha_jax.runs", "aloha_jax.decoding", "aloha_jax.data", "aloha_jax.utils", "envs"},
 }
 PROJECT = ("envs", "aloha_jax", "experiments", "benchmarks", "tests")
 
@@ -44,7 +43,8 @@ def imports(path: str) -> set[str]:
     for node in ast.walk(ast.parse(open(path).read(), path)):
         if isinstance(node, ast.Import):
             found |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+        elif isinstance(node, ast.ImportFrom):
+            assert node.level == 0, f"{path}:{node.lineno}: a relative import (the arrows are checked on absolute ones)"
             found |= {f"{node.module}.{a.name}" if node.module == "aloha_jax" else node.module for a in node.names}
     return {m for m in found if part_of(m)}
 
@@ -71,6 +71,7 @@ def test_the_checker_sees_a_wrong_arrow(tmp_path):
     bad.write_text("from aloha_jax import eval as evaluation\nimport aloha_jax.train.trainer\nimport numpy\n")
     assert imports(str(bad)) == {"aloha_jax.eval", "aloha_jax.train.trainer"}
     assert {part_of(m) for m in imports(str(bad))} == {"aloha_jax.eval", "aloha_jax.train"}
+    assert not {part_of(m) for m in imports(str(bad))} <= ALLOWED["aloha_jax.data"]  # data may import neither
 
 
 def test_importing_envs_loads_nothing_of_aloha_jax():

@@ -110,6 +110,7 @@ CASES = [
     ("render", ["--env=pusht", "--out=clip.avi"], 2, "--out must end in .gif or .mp4"),
     ("render", ["--demos={demos_truncated}"], 2, "cannot read dataset"),
     ("render", ["--demos={demos_ok}", "--episode=5"], 2, "--episode=5 out of range"),
+    ("render", ["--env=aloha_transfer_cube", "--demos={demos_ok}"], 2, "holds pusht episodes"),
 ]
 
 
@@ -173,3 +174,17 @@ def test_bad_input_gets_one_clear_line(outcomes, case):
     else:  # absl's flag parsing: its line, then its pointer to --helpshort
         assert err[0].startswith("FATAL Flags parsing error") and message in err[0], err
     assert not os.path.exists(workdir) or not os.listdir(workdir), sorted(os.listdir(workdir))
+
+
+@pytest.mark.parametrize("args, status, message", [
+    (["--episodes=-5"], 1, "flag --episodes=-5"),
+    (["--decoders=bogus"], 2, "unknown decoder 'bogus'"),
+])
+def test_the_same_through_python_m(tmp_path, args, status, message):
+    """Two of the cases as a user runs the script, through absl's app.run (`experiments.cli.run`)."""
+    res = subprocess.run([sys.executable, "-m", "experiments.sweep", P, *args, f"--workdir={tmp_path}/out"],
+                         cwd=ROOT, env=dict(os.environ, JAX_PLATFORMS="cpu"), capture_output=True, text=True,
+                         timeout=300)
+    err = [line for line in res.stderr.splitlines() if line.strip()]
+    assert res.returncode == status and message in err[0] and "Traceback" not in res.stderr, res.stderr[-2000:]
+    assert not (tmp_path / "out").exists()

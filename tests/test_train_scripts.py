@@ -1,5 +1,5 @@
-"""experiments.train, experiments.evaluate and experiments.sweep end to end on a small real
-Push-T dataset, and clear errors on bad input."""
+"""The scripts end to end on a small real Push-T dataset: train, evaluate, export, sweep and
+label_chunks, each as a user runs it (their bad input: tests/test_bad_input.py)."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 
+import jax
 import numpy as np
 import pytest
 
@@ -70,7 +71,7 @@ def test_evaluate_script_reports_the_run(trained_run, tmp_path, pusht_demo_dir):
     assert f"warning: {overlap} episodes start from training demos' initial states" in res.stdout
 
 
-def test_sweep_script_writes_table_files_and_rejects_bad_input(tmp_path):
+def test_sweep_script_writes_table_files(tmp_path):
     """experiments.sweep on the shipped small policies, a tiny grid: files, cells, CI bounds."""
     out = tmp_path / "sweep"
     # A git_commit() that answers differently on every call, as HEAD would if a commit landed
@@ -99,3 +100,35 @@ def test_sweep_script_writes_table_files_and_rejects_bad_input(tmp_path):
     assert len(open(out / "results.csv").read().strip().splitlines()) == 5
     assert (out / "success_vs_noise.png").stat().st_size > 1000
     assert "| open_loop@4 [nominal] |" in res.stdout and "| open_loop@4 [pose] |" in res.stdout
+
+
+def test_export_writes_a_small_run_folder_that_loads_as_the_run(trained_run, tmp_path):
+    from aloha_jax import runs
+
+    run, _ = trained_run
+    out = tmp_path / "exported"
+    res = _run("experiments.export", f"--policy={run}", f"--workdir={out}")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert sorted(os.listdir(out)) == ["checkpoints", "config.json", "norm_stats.npz"]
+    assert oct(os.stat(out).st_mode & 0o777) == oct(0o755)
+    meta = json.load(open(out / "config.json"))
+    assert meta["exported_from"]["step"] == 20 and meta["train_episode_seeds"]
+    _, _, _, a, step = runs.load(run)
+    _, _, _, b, step_b = runs.load(str(out))
+    assert step == step_b == 20
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_label_chunks_writes_labels_and_their_distribution_elsewhere(pusht_demo_dir, tmp_path):
+    before = sorted(os.listdir(pusht_demo_dir))
+    out = tmp_path / "labels"
+    res = _run("experiments.label_chunks", f"--demos={pusht_demo_dir}", f"--workdir={out}")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert sorted(os.listdir(pusht_demo_dir)) == before  # the demos folder is only read
+    labels = np.load(out / "chunk_labels.npz")
+    n = len(np.load(os.path.join(pusht_demo_dir, "demos.npz"))["action"])
+    assert labels["label"].shape == (n,) and list(labels["sizes"]) == [5, 10, 15, 20, 25, 30]
+    dist = json.load(open(out / "chunk_labels.json"))["distribution"]["all"]
+    assert dist["steps"] == n and abs(sum(dist[str(k)] for k in labels["sizes"]) - 1.0) < 1e-6
+    assert "| all |" in res.stdout

@@ -22,7 +22,7 @@ def summarize(result: dict) -> dict:
            "nan_episodes": int(np.sum(result["nan"] > 0))}
     for key, v in result.items():
         if key.startswith("max_") and np.ndim(v) == 1:
-            m, lo, hi = stats.mean_interval(np.asarray(v, np.float64))
+            m, lo, hi = stats.mean_interval(v)
             out[f"mean_{key}"], out[f"mean_{key}_ci95"] = m, [lo, hi]
     solved = result["success"] > 0.5
     out["mean_steps_to_success"] = float(np.mean(result["steps_to_success"][solved])) if k else None
@@ -37,8 +37,15 @@ def format_summary(env_name: str, s: dict) -> str:
     return (f"{env_name} [{s['decoder']}, step {s['checkpoint_step']}]: success {s['successes']}/{s['episodes']}"
             f" = {s['success_rate']:.3f} (95% CI {lo:.3f}-{hi:.3f}){extra}; NaN episodes {s['nan_episodes']};"
             f" {s['episodes_per_s']:.1f} episodes/s"
-            + (f"; warning: {s['train_seed_overlap']} episodes start from training demos' initial states"
-               if s.get("train_seed_overlap") else ""))
+            + overlap_note(s.get("train_seed_overlap", 0)))
+
+
+def overlap_note(overlap: int | None) -> str:
+    """The warning where evaluation episodes start from training demos' initial states (None: the
+    run does not record its demos' seeds, so it cannot be told)."""
+    if overlap is None:
+        return "; unknown how many episodes start from training demos' initial states (the run records no demo seeds)"
+    return f"; warning: {overlap} episodes start from training demos' initial states" if overlap else ""
 
 
 def series(cells) -> list[tuple[str, dict]]:

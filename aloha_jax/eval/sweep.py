@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 import numpy as np
 
 from aloha_jax import decoding
@@ -59,6 +60,8 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
         raise ValueError(f"noise levels must be >= 0, got {bad}")
     if seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds}")
+    for name, dec in decoders.items():  # every decoder fits the policy before the first cell runs
+        check_fits(dec, env, policy, name)
     settings = settings or {"nominal": {}}
     kinds, magnitudes = robust_magnitudes(settings)
     noise = make_action_noise(noise_model)
@@ -80,6 +83,15 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
                     on_cell(cells)
                 log(_cell_line(cells[-1], name if len(settings) == 1 else f"{name} [{setting}]"))
     return cells
+
+
+def check_fits(decoder, env, policy, name: str) -> None:
+    """A one-line ValueError where `decoder` does not fit the policy (e.g. an action horizon past
+    its chunk); abstract, so nothing is computed."""
+    try:
+        jax.eval_shape(lambda: decoder.init(env.action_size, policy.chunk_size))
+    except ValueError as e:
+        raise ValueError(f"decoder {name!r}: {e}") from None
 
 
 def _cell_line(cell: dict, label: str) -> str:

@@ -11,7 +11,6 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from brax import math
 
 from envs.aloha.base import ARM_JOINTS
 
@@ -47,6 +46,8 @@ class ArmKinematics:
 
     def fk(self, q: jax.Array) -> tuple[jax.Array, jax.Array]:
         """q [6] -> (tool position [3], gripper-link rotation [3, 3]) in world coordinates."""
+        from brax import math  # here, not at import: brax imports mujoco-mjx, which envs.base imports quietly
+
         pos, rot = jnp.asarray(self.base_pos), jnp.asarray(self.base_rot)
         for i, (p, r, axis) in enumerate(self.links):
             pos = pos + rot @ p

@@ -24,14 +24,14 @@ class Logger:
             from tqdm import tqdm
 
             self.bar = tqdm(total=total_steps, initial=start_step, unit="step", desc="train")
-        self.first_call_s = None
-        self._pending_first = None
+        self.first_call_s = None  # seconds of the first (compiling) call, once it has run
+        self._first_logged = False
         self._t0, self._last, self._train_t0 = time.perf_counter(), start_step, None
 
     def first_call(self, step: int, metrics) -> None:
         """After the first (compiling) call, at `step`: starts the training clock."""
         jax.block_until_ready(metrics)
-        self.first_call_s = self._pending_first = time.perf_counter() - self._t0
+        self.first_call_s = time.perf_counter() - self._t0
         self._t0 = self._train_t0 = time.perf_counter()
         self._last = step
 
@@ -42,8 +42,8 @@ class Logger:
     def __call__(self, step: int, metrics) -> dict:
         """Logs this call's metrics (device arrays) at `step` -> the logged floats."""
         out = {k: float(v) for k, v in jax.device_get(metrics).items()}
-        if self._pending_first is not None:
-            out["first_call_s"], self._pending_first = self._pending_first, None
+        if self.first_call_s is not None and not self._first_logged:
+            out["first_call_s"], self._first_logged = self.first_call_s, True
         now = time.perf_counter()
         out["steps_per_s"] = (step - self._last) / max(now - self._t0, 1e-9)
         out["samples_per_s"] = out["steps_per_s"] * self.batch_size

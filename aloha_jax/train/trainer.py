@@ -11,6 +11,7 @@ Workdir layout (WORKSPACE.md): config.json, norm_stats.npz (`aloha_jax.runs`), c
 
 from __future__ import annotations
 
+import json
 import os
 from typing import Any, Callable
 
@@ -223,6 +224,8 @@ def build(config: ml_collections.ConfigDict, workdir: str | None = None):
     """An experiment config -> (env, dataset, normalizer, policy, episode seeds of the training
     demos [E]). Reads config.dataset and writes nothing; a resumed run (workdir holding its
     norm_stats.npz) keeps the statistics it started with."""
+    if workdir:
+        check_resumable(workdir, config)
     env = runs.make_env(config)
     p = config.policy
     data, norm, seeds = dataset_lib.load(config.dataset, p.obs_horizon, p.horizon, p.get("norm_mode", "minmax"),
@@ -232,3 +235,21 @@ def build(config: ml_collections.ConfigDict, workdir: str | None = None):
     if stored and os.path.exists(stored):
         norm = runs.read_normalizer(stored)
     return env, data, norm, policies.make(p, norm, env.action_size), seeds
+
+
+def check_resumable(workdir: str, config: ml_collections.ConfigDict) -> None:
+    """A folder that already holds a run's checkpoints resumes only with the env and policy they
+    were trained with; anything else raises a one-line ValueError before a file is written."""
+    if not os.path.isdir(os.path.join(workdir, runs.CHECKPOINTS)) or not os.path.exists(os.path.join(workdir, runs.CONFIG)):
+        return
+    stored, given = runs.read_config(workdir).to_dict(), json.loads(config.to_json())  # both as JSON has them
+    def flat(c):  # the policy over its defaults, as policies.make builds it
+        defaults = json.loads(policies.default_config(c["policy"]["name"]).to_json())
+        return {"env": c.get("env"), "obs_type": c.get("obs_type"),
+                **{f"policy.{k}": v for k, v in {**defaults, **c["policy"]}.items()}}
+
+    old, new = flat(stored), flat(given)
+    differ = [f"{k}: {old.get(k)} there, {new.get(k)} now" for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
+    if differ:
+        raise ValueError(f"{workdir} holds checkpoints of another run ({'; '.join(differ)}); resume with its own "
+                         "config or choose a new --workdir")

@@ -29,9 +29,9 @@ def mean_interval(values: np.ndarray, z: float = 1.96) -> tuple[float, float, fl
     """(mean, lo, hi): the mean of `values` [n] with a normal-approximation 95% interval (n is in
     the hundreds or thousands), clipped to the range of the values, so that the interval of a
     bounded metric (coverage in [0, 1]) stays inside its bounds. n = 1: (value, nan, nan)."""
-    values = np.asarray(values, np.float64)
+    values = np.asarray(values)
     m = float(np.mean(values))
     if len(values) < 2:
         return m, float("nan"), float("nan")
-    half = z * float(np.std(values, ddof=1)) / math.sqrt(len(values))
+    half = float(z * np.std(values, ddof=1) / np.sqrt(len(values)))
     return m, max(m - half, float(np.min(values))), min(m + half, float(np.max(values)))
