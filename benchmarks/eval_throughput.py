@@ -93,8 +93,9 @@ def row_programs(env, policy, params, name: str, e: int) -> dict:
 
     dec = decoding.make(name, policy)
     keys = episode_keys(0, e)
-    weak = policy if name == "bid" else None
-    n = 1 if name != "bid" else 2 * dec.num_samples  # samples per episode and planning call
+    bid = isinstance(dec, decoding.BID)
+    weak = policy if bid else None
+    n = 2 * dec.num_samples if bid else 1  # samples per episode and planning call
     obs = jnp.zeros((e, policy.obs_horizon, 5)) + 256.0
     state = jax.jit(jax.vmap(env.reset))(keys)
     act = jnp.full((e, 2), 256.0)

@@ -20,7 +20,8 @@ U[0.5, 1.5] with a random sign times the chunk's own step-to-step differences, b
 previous plan's per-position noise (`correlation` 0.9: 0.9 old + 0.1 new, so that the noise is
 correlated across replans and, its signs being redrawn each plan, much weaker than one draw),
 summed along the chunk and scaled by the level; the action executed from chunk position i gets
-the sum up to i. It reads the chunk through `Decoder.chunk_view`. ActionNoise above
+the sum up to i, counted from the prediction's past step as the reference does (`align`). It
+reads the chunk through `Decoder.chunk_view`. ActionNoise above
 (differences of the executed actions, no correlation) is far stronger: at level
 1.0 it cut a Push-T Diffusion Policy's vanilla closed loop to 0.10 success, against 0.60 with
 ChunkNoise and 0.80 without noise (results/bid_pusht/), so the sweep's comparison with the
@@ -37,6 +38,7 @@ initial pose moved, and Gaussian noise on what the policy observes.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -114,13 +116,25 @@ class ChunkNoiseState:
 @dataclasses.dataclass(frozen=True)
 class ChunkNoise:
     """The BID reference's action noise (see the module docstring): recomputed from each planned
-    chunk, correlated across replans. State per episode: [chunk_size - 1, action_size]."""
+    chunk, correlated across replans. State per episode: [view length - 1, action_size].
+
+    `align` places the noise along the chunk. "released" (the reference): the differences start
+    at the prediction's past step, so the action for step t gets factor * (a_t - a_{t-1}) and
+    each later one the sum up to its own step. "ahead" (this project's first version): the action
+    at step t gets the sum up to a_{t+1} - a_t, one step ahead. A chunk without past steps (ACT,
+    temporal ensembling) has no a_{t-1}; there both use "ahead"."""
 
     level: float = 0.0
     correlation: float = 0.9
+    align: str = "released"
     uses_chunk = True  # the rollout passes `plan=decoder.chunk_view(dec_state)` to apply()
 
+    def __post_init__(self):
+        if self.align not in ("released", "ahead"):
+            raise ValueError(f"ChunkNoise align must be 'released' or 'ahead', got {self.align!r}")
+
     def init(self, rng: jax.Array, action_size: int, chunk_size: int | None = None) -> ChunkNoiseState:
+        """chunk_size: the length of the decoder's `chunk_view` chunk (past steps included)."""
         if chunk_size is None or chunk_size < 2:
             raise ValueError(f"ChunkNoise needs the policy's chunk size (>= 2), got {chunk_size}")
         return ChunkNoiseState(rng=rng, step_noise=jnp.zeros((chunk_size - 1, action_size)),
@@ -128,31 +142,36 @@ class ChunkNoise:
 
     def apply(self, ns: ChunkNoiseState, action: jax.Array, level: jax.Array | float | None = None,
               replanned: jax.Array | bool = True, plan=None):
-        """action [A] commanded; plan = (chunk [H, A], index): the chunk the action comes from and
-        its position in it (`Decoder.chunk_view` before `act`) -> (executed [A], new state).
-        On a replan the per-position noise becomes factor * diff(chunk) [H - 1, A] (the first
-        plan) or correlation * old + (1 - correlation) * that; the executed action gets
-        level * cumsum(noise)[index] (positions past H - 2 reuse the last)."""
+        """action [A] commanded; plan = (chunk [H, A], index, start): the chunk the action comes
+        from, its position in it and the chunk's first executed position (its past steps;
+        `Decoder.chunk_view` before `act`) -> (executed [A], new state). On a replan the
+        per-position noise becomes factor * diff(chunk) [H - 1, A] (the first plan) or
+        correlation * old + (1 - correlation) * that; with C[k] the sum of its first k rows, the
+        executed action gets level * C[index] ("released", start > 0) or level *
+        (C[index + 1] - C[start]) ("ahead"; positions past the end reuse the last)."""
         if plan is None:
-            raise ValueError("ChunkNoise.apply needs plan=(chunk, index) from the decoder's chunk_view")
-        chunk, index = plan
+            raise ValueError("ChunkNoise.apply needs plan=(chunk, index, start) from the decoder's chunk_view")
+        chunk, index, start = plan
         level = self.level if level is None else level
         rng, k = jax.random.split(ns.rng)
         fresh = _draw_factor(k, action.shape[-1]) * (chunk[1:] - chunk[:-1])
         blended = jnp.where(ns.started, self.correlation * ns.step_noise + (1.0 - self.correlation) * fresh, fresh)
         step_noise = jnp.where(replanned, blended, ns.step_noise)
-        cum = jnp.cumsum(step_noise, axis=0)
-        executed = action + level * cum[jnp.minimum(index, cum.shape[0] - 1)]
+        c = jnp.concatenate([jnp.zeros_like(step_noise[:1]), jnp.cumsum(step_noise, axis=0)])  # c[k]: first k rows
+        ahead = c[jnp.minimum(index + 1, c.shape[0] - 1)] - c[start]
+        offset = jnp.where(start > 0, c[index], ahead) if self.align == "released" else ahead
+        executed = action + level * offset
         new = ChunkNoiseState(rng=jnp.where(replanned, rng, ns.rng), step_noise=step_noise,
                               started=ns.started | replanned)
         return executed, new
 
 
-NOISE_MODELS = {"chunk": ChunkNoise, "step": ActionNoise}
+NOISE_MODELS = {"chunk": ChunkNoise, "chunk_ahead": functools.partial(ChunkNoise, align="ahead"), "step": ActionNoise}
 
 
 def make_action_noise(name: str):
-    """'chunk' (the BID reference's, ChunkNoise) or 'step' (ActionNoise) at level 0 (the
+    """'chunk' (the BID reference's, ChunkNoise), 'chunk_ahead' (ChunkNoise one step ahead,
+    this project's first version) or 'step' (ActionNoise) at level 0 (the
     rollout passes the level); a one-line error names the valid models."""
     if name not in NOISE_MODELS:
         raise ValueError(f"unknown noise model {name!r}; valid: {sorted(NOISE_MODELS)}")

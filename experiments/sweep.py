@@ -26,8 +26,9 @@ flags.DEFINE_string("weak_policy", "", "BID's weak policy: a run folder (default
 flags.DEFINE_integer("weak_step", -1, "checkpoint step of the weak run (-1: its latest; BID's 'early checkpoint')")
 flags.DEFINE_list("decoders", ["open_loop", "closed_loop", "ema", "temporal_ensemble", "bid"], "decoders to compare")
 flags.DEFINE_list("noise", ["0", "1.0", "1.5"], "action-noise levels (numbers >= 0) of --noise_model")
-flags.DEFINE_enum("noise_model", "chunk", ["chunk", "step"], "action noise: 'chunk' (envs.noise.ChunkNoise, the BID "
-                  "reference code's: from each planned chunk, correlated across replans) or 'step' (ActionNoise: "
+flags.DEFINE_enum("noise_model", "chunk", ["chunk", "chunk_ahead", "step"], "action noise: 'chunk' "
+                  "(envs.noise.ChunkNoise, the BID reference code's: from each planned prediction, t-1 included, "
+                  "correlated across replans), 'chunk_ahead' (the same one step ahead, from t) or 'step' (ActionNoise: "
                   "differences of the executed actions, redrawn every 5 steps; much stronger)")
 flags.DEFINE_integer("episodes", 100, "episodes per cell and seed", lower_bound=1)
 flags.DEFINE_integer("seeds", 1, "episode-seed sets per cell", lower_bound=1)

@@ -73,47 +73,157 @@ def test_ema_blends_the_overlap_recursively():
     assert float(a[0]) == pytest.approx(0.25 * 1 + 0.75 * 2)
 
 
-def _bid_reference(strong, weak, prior, n_keep, rho, ah):
-    """The spec, written with loops: backward-coherence filter, then forward contrast."""
-    h = strong.shape[1]
-    ov = h - ah
-    w = rho ** np.arange(ov)
-    w = w / w.sum()
-    back = lambda c: float(sum(w[i] * np.linalg.norm(c[i] - prior[i]) for i in range(ov)))
-    dist = lambda a, b: float(np.mean([np.linalg.norm(a[i] - b[i]) for i in range(h)]))
-    s_keep = sorted(range(len(strong)), key=lambda j: back(strong[j]))[:n_keep]
-    w_keep = sorted(range(len(weak)), key=lambda j: back(weak[j]))[:n_keep]
-    half = n_keep // 2
-    best, best_score = None, np.inf
-    for j in s_keep:
-        pos = sorted(dist(strong[j], strong[o]) for o in s_keep if o != j)[:half]
-        neg = sorted(dist(strong[j], weak[o]) for o in w_keep)[:half]
-        score = back(strong[j]) + np.mean(pos) - np.mean(neg)
-        if score < best_score:
-            best, best_score = j, score
-    return best
+def _released_selection(strong, weak, prior, num_sample, beta, num_mode):
+    """A NumPy transcription of the reference's selection (YuejiangLIU/bid_diffusion,
+    diffusion_policy/sampler/multi.py, bidirectional_sampler, after its predict_action calls),
+    batch dimension B kept, torch ops written as their NumPy equivalents: strong, weak
+    [B, N, PH, AD] action_pred; prior [B, CH, AD] or None -> the chosen index [B]."""
+    def euclidean_distance(src, tar, reduction="mean"):
+        dist = np.linalg.norm(src - tar, axis=-1)
+        return dist.mean(axis=-1) if reduction == "mean" else dist
+
+    def topk_smallest(x, k):  # torch.topk(x, k, largest=False, dim=-1).values, sorted ascending
+        return np.sort(x, axis=-1)[..., :k]
+
+    B = strong.shape[0]
+    rows = np.arange(B)[:, None]
+    if prior is not None:
+        CH = prior.shape[1]
+        num_sample = num_sample // num_mode
+        weights = np.array([beta ** i for i in range(CH)])
+        weights = weights / weights.sum()
+        dist_strong_sum = (euclidean_distance(strong[:, :, :CH], prior[:, None], "none") * weights).sum(axis=2)
+        index = np.argsort(dist_strong_sum, axis=1, kind="stable")[:, :num_sample]
+        dist_avg_prior = dist_strong_sum[rows, index]
+        strong = strong[rows, index]
+        if weak is not None:
+            dist_weak_sum = (euclidean_distance(weak[:, :, :CH], prior[:, None], "none") * weights).sum(axis=2)
+            weak = weak[rows, np.argsort(dist_weak_sum, axis=1, kind="stable")[:, :num_sample]]
+    else:
+        dist_avg_prior = 0.0
+        index = np.broadcast_to(np.arange(num_sample), (B, num_sample))
+    dist_pos = euclidean_distance(strong[:, None], strong[:, :, None])  # [B, i, j]
+    dist_avg_pos = topk_smallest(dist_pos, num_sample // 2 + 1)[:, :, 1:].mean(axis=-1)
+    dist_avg_neg = 0.0
+    if weak is not None:
+        dist_neg = euclidean_distance(strong[:, None], weak[:, :, None])  # [B, weak i, strong j]
+        dist_avg_neg = topk_smallest(dist_neg, num_sample // 2).mean(axis=-1)
+    dist_avg = dist_avg_prior + dist_avg_pos - dist_avg_neg
+    return index[np.arange(B), dist_avg.argmin(axis=-1)]
 
 
-def test_bid_matches_a_loop_reference_and_rejects_incoherent_candidates():
+def _paper_selection(strong, weak, prior, num_sample, rho, num_mode):
+    """The paper's equation, with loops, for one case: strong, weak [N, H, A], prior [CH, A] or
+    None -> index. Backward over the prior's steps (rho^i weights, normalised); the
+    num_sample // num_mode most coherent of each set survive (all when there is no prior);
+    forward: mean distance to the candidate's nearest half of the other strong survivors minus
+    the mean of its own nearest half of the weak survivors."""
+    dist = lambda a, b: float(np.mean([np.linalg.norm(a[i] - b[i]) for i in range(len(a))]))
+    if prior is None:
+        back = lambda c: 0.0
+        keep = num_sample
+    else:
+        w = rho ** np.arange(len(prior))
+        w = w / w.sum()
+        back = lambda c: float(sum(w[i] * np.linalg.norm(c[i] - prior[i]) for i in range(len(prior))))
+        keep = num_sample // num_mode
+    s_keep = sorted(range(len(strong)), key=lambda j: back(strong[j]))[:keep]
+    w_keep = sorted(range(len(weak)), key=lambda j: back(weak[j]))[:keep]
+    half = keep // 2
+    scores = {j: back(strong[j]) + np.mean(sorted(dist(strong[j], strong[o]) for o in s_keep if o != j)[:half])
+              - np.mean(sorted(dist(strong[j], weak[o]) for o in w_keep)[:half]) for j in s_keep}
+    return min(scores, key=scores.get)
+
+
+def _candidates(rng, b, n=15, h=16, a=2):
+    """Realistic-looking candidates: a few modes of smooth trajectories plus per-sample noise."""
+    t = np.linspace(0, 1, h)[None, None, :, None]
+    mode = rng.integers(0, 3, (b, n, 1, 1))
+    slope = rng.normal(size=(b, 1, 1, a)) * (1 + mode)
+    return (slope * t + 0.3 * rng.normal(size=(b, n, h, a))).astype(np.float32)
+
+
+@pytest.mark.parametrize("started", [True, False])
+def test_bid_released_matches_a_transcription_of_the_reference(started):
+    """bid_released picks the reference's index on 1000 random cases; bid (the paper's equation)
+    differs from it only in the negative term's indexing, and picks another chunk often."""
+    rng = np.random.default_rng(int(started))
+    b, n, h, ah = 1000, 15, 16, 1
+    strong, weak = _candidates(rng, b), _candidates(rng, b)
+    prior = _candidates(rng, b, n=1)[:, 0, ah:]  # the previous prediction advanced by ah: [B, 15, 2]
+    prior_full = np.concatenate([prior, prior[:, -1:]], axis=1)  # what shift() pads it to
+    args = (jnp.asarray(strong), jnp.asarray(weak), jnp.asarray(prior_full), jnp.full((b,), started))
+    picks = {}
+    for released in (True, False):
+        dec = decoding.BID(num_samples=n, num_mode=3, rho=0.5, action_horizon=ah, released=released)
+        picks[released] = np.asarray(jax.jit(jax.vmap(dec.select))(*args))
+    expected = _released_selection(strong.astype(np.float64), weak.astype(np.float64),
+                                   prior.astype(np.float64) if started else None, n, 0.5, 3)
+    np.testing.assert_array_equal(picks[True], expected)
+    paper = [_paper_selection(strong[i], weak[i], prior[i] if started else None, n, 0.5, 3) for i in range(100)]
+    np.testing.assert_array_equal(picks[False][:100], paper)
+    assert np.mean(picks[True] != picks[False]) > 0.2  # the indexing changes the choice
+
+
+def test_bid_first_version_stays_an_option():
+    """score_past=False, first_all=False: distances from step t on, and a first plan among the
+    first N // num_mode samples (this project's first version, which results/ was measured with)."""
+    rng = np.random.default_rng(2)
+    dec = decoding.BID(num_samples=15, num_mode=3, rho=0.5, past=1, score_past=False, first_all=False)
+    strong, weak, prior = _candidates(rng, 40), _candidates(rng, 40), _candidates(rng, 40, n=1)[:, 0]
+    for started in (True, False):
+        picks = np.asarray(jax.vmap(dec.select)(strong, weak, prior, jnp.full((40,), started)))
+        for i in range(40):
+            if started:
+                ref = _paper_selection(strong[i, :, 1:], weak[i, :, 1:], prior[i, 1:15], 15, 0.5, 3)
+            else:
+                ref = _paper_selection(strong[i, :5, 1:], weak[i, :5, 1:], None, 5, 0.5, 3)
+            assert picks[i] == ref
+
+
+def test_bid_rejects_incoherent_candidates_and_reads_the_past_step():
     dec = decoding.BID(num_samples=15, num_mode=3, rho=0.5)
-    rng = np.random.default_rng(0)
-    for _ in range(5):
-        strong = rng.normal(size=(15, 8, 2)).astype(np.float32)
-        weak = rng.normal(size=(15, 8, 2)).astype(np.float32)
-        prior = rng.normal(size=(8, 2)).astype(np.float32)
-        idx, _ = jax.jit(dec.select)(strong, weak, prior, jnp.asarray(True))
-        assert int(idx) == _bid_reference(strong, weak, prior, 5, 0.5, 1)
     # A candidate far from the previous chunk never wins, however typical it is otherwise.
     strong = np.zeros((15, 8, 1), np.float32)
     strong[:3] += np.linspace(0.0, 0.2, 3)[:, None, None]  # near the prior (0)
     strong[3:] += 5.0 + 0.01 * np.arange(12)[:, None, None]  # a tight, incoherent cluster
-    idx, _ = dec.select(strong, None, np.zeros((8, 1), np.float32), jnp.asarray(True))
+    idx = dec.select(strong, None, np.zeros((8, 1), np.float32), jnp.asarray(True))
     assert int(idx) < 3
     # Batched over episodes: a vmapped argmin under jit.
-    batched = jax.jit(jax.vmap(lambda s: dec.select(s, None, jnp.zeros((8, 1)), jnp.asarray(True))[0]))
+    batched = jax.jit(jax.vmap(lambda s: dec.select(s, None, jnp.zeros((8, 1)), jnp.asarray(True))))
     np.testing.assert_array_equal(np.asarray(batched(jnp.stack([strong, strong]))), [idx, idx])
     with pytest.raises(ValueError, match="survivors"):
         decoding.BID(num_samples=3, num_mode=3)
+    # With a past step (Diffusion Policy's t-1) BID asks for whole predictions, executes from t
+    # and scores the next plan against the whole previous prediction, t-1 included.
+    seen = []
+    def sample(rng, n, **kw):
+        seen.append(kw)
+        return jnp.tile(jnp.arange(4.0)[None, :, None], (n, 1, 1)) + jax.random.normal(rng, (n, 4, 1))
+    past = decoding.BID(num_samples=6, num_mode=3, past=1)
+    s = past.plan(past.init(1, 3), sample, jax.random.PRNGKey(0))
+    assert seen == [{"with_past": True}] and s["chunk"].shape == (4, 1)
+    a, _ = past.act(s)
+    assert float(a[0]) == float(s["chunk"][1, 0])
+    with pytest.raises(ValueError, match="overlap"):
+        decoding.BID(num_samples=6, num_mode=3, action_horizon=3).init(1, 3)
+
+
+def test_chunk_decoders_execute_after_the_past_steps():
+    class Fake:
+        action_horizon, past_steps = 2, 1
+    dec = decoding.make("open_loop", Fake())
+    assert dec.past == 1
+    chunk = jnp.arange(5.0)[:, None]  # the whole prediction: [a_{t-1}, a_t, ..., a_{t+3}]
+    s = dec.plan(dec.init(1, 4), lambda rng, n, with_past=False: jnp.repeat(chunk[None], n, 0), jax.random.PRNGKey(0))
+    out = []
+    for t in range(2):
+        assert not bool(dec.needs_plan(s, jnp.asarray(t + 1))) or t == 1
+        view = dec.chunk_view(s)
+        a, s = dec.act(s)
+        out.append((float(a[0]), int(view[1]), int(view[2])))
+    assert out == [(1.0, 1, 1), (2.0, 2, 1)]
+    assert bool(dec.needs_plan(s, jnp.asarray(2)))
 
 
 def test_make_checks_names_arguments_and_policy_kind():
@@ -125,6 +235,9 @@ def test_make_checks_names_arguments_and_policy_kind():
         decoding.make("beam", FakeACT())
     with pytest.raises(ValueError, match="unknown argument"):
         decoding.make("bid", FakeACT(), N=3)
+    assert decoding.make("bid_released", FakeACT()).released and not decoding.make("bid", FakeACT()).released
+    first = decoding.make("bid:score_past=false:first_all=false", FakeACT())
+    assert (first.score_past, first.first_all, first.past) == (False, False, 0)
     with pytest.raises(ValueError, match="needs a diffusion policy"):
         decoding.make("warmstart", FakeACT())
     with pytest.raises(ValueError, match="noise_scale needs a diffusion policy"):

@@ -65,11 +65,14 @@ def test_action_noise_level_zero_is_identity_and_formula_holds():
     assert not np.allclose(expected[4], expected[3] + steps[4])  # it did restart at step 4
 
 
-def test_chunk_noise_matches_the_reference_noise_generator():
-    """ChunkNoise against the BID reference's NoiseGenerator.step: per plan, fresh = factor *
-    diff(chunk) with one factor per dimension, |factor| in [0.5, 1.5]; blended 0.9 old + 0.1 fresh
-    after the first plan; cumsum along the chunk; the action at chunk position i gets
-    level * cumsum[i]. Each plan's factor is recovered from its first action and must then
+@pytest.mark.parametrize("start", [0, 1])
+def test_chunk_noise_matches_the_reference_noise_generator(start):
+    """ChunkNoise against the BID reference's NoiseGenerator.step on its `action_pred` (the whole
+    prediction, `start` past steps first): per plan, fresh = factor * diff(prediction) with one
+    factor per dimension, |factor| in [0.5, 1.5]; blended 0.9 old + 0.1 fresh after the first
+    plan; cumsum along the prediction; the j-th action executed from the plan gets
+    level * cumsum[j] (with a past step the first difference is a_t - a_{t-1}; without one the
+    first is a_{t+1} - a_t). Each plan's factor is recovered from its first action and must then
     predict the plan's later actions."""
     h, a, level = 6, 2, 1.5
     noise = ChunkNoise()
@@ -79,28 +82,36 @@ def test_chunk_noise_matches_the_reference_noise_generator():
     # plan 0 at t=0, executed 3 steps (open loop @3), plan 1 for 3 steps, plan 2 for 1
     schedule = [(0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2), (2, 0)]
     prev, factors = None, []
-    for c, i in schedule:
-        view = (jnp.asarray(chunks[c]), jnp.int32(i))
+    for c, j in schedule:
+        i = start + j
+        view = (jnp.asarray(chunks[c]), jnp.int32(i), jnp.int32(start))
         action = jnp.asarray(chunks[c, i])
-        e0, _ = apply(ns, action, 0.0, i == 0, plan=view)
+        e0, _ = apply(ns, action, 0.0, j == 0, plan=view)
         np.testing.assert_array_equal(np.asarray(e0), chunks[c, i])  # level 0: untouched
-        e, ns = apply(ns, action, level, i == 0, plan=view)
+        e, ns = apply(ns, action, level, j == 0, plan=view)
         off = (np.asarray(e) - chunks[c, i]) / level
         d = np.diff(chunks[c], axis=0)
-        if i == 0:
+        if j == 0:
             f = off / d[0] if prev is None else (off - 0.9 * prev[0]) / (0.1 * d[0])
             factors.append(f)
             prev = f * d if prev is None else 0.9 * prev + 0.1 * f * d
-        np.testing.assert_allclose(off, np.cumsum(prev, axis=0)[i], rtol=1e-3, atol=1e-2)
+        np.testing.assert_allclose(off, np.cumsum(prev, axis=0)[j], rtol=1e-3, atol=1e-2)
+        if start:  # this project's first alignment, one step ahead, stays an option
+            e_ahead, _ = ChunkNoise(align="ahead").apply(ns, action, level, False, plan=view)
+            np.testing.assert_allclose((np.asarray(e_ahead) - chunks[c, i]) / level,
+                                       np.cumsum(prev, axis=0)[i] - prev[0], rtol=1e-3, atol=1e-2)
     assert all(np.all((np.abs(f) >= 0.5 - 1e-3) & (np.abs(f) <= 1.5 + 1e-3)) for f in factors)
     assert not np.allclose(factors[0], factors[1])  # redrawn on each plan
     # positions past the last difference reuse it; no plan view is a clear error
-    e_last, _ = apply(ns, jnp.zeros(a), 1.0, False, plan=(jnp.asarray(chunks[2]), jnp.int32(h - 1)))
+    view = (jnp.asarray(chunks[2]), jnp.int32(h - 1), jnp.int32(0))
+    e_last, _ = ChunkNoise(align="ahead").apply(ns, jnp.zeros(a), 1.0, False, plan=view)
     np.testing.assert_allclose(np.asarray(e_last), np.cumsum(prev, axis=0)[-1], rtol=1e-3, atol=1e-2)
     with pytest.raises(ValueError, match="plan"):
         noise.apply(ns, jnp.zeros(a), 1.0, True)
-    with pytest.raises(ValueError, match="valid: \\['chunk', 'step'\\]"):
+    with pytest.raises(ValueError, match="valid: \\['chunk', 'chunk_ahead', 'step'\\]"):
         make_action_noise("gauss")
+    with pytest.raises(ValueError, match="align"):
+        ChunkNoise(align="late")
 
 
 def test_brax_training_wrappers_take_the_env_as_it_is(pusht):

@@ -20,12 +20,15 @@ from __future__ import annotations
 
 import re
 
-from aloha_jax.decoding.base import Decoder, Gate, OpenLoop
+from aloha_jax.decoding.base import ChunkDecoder, Decoder, Gate, OpenLoop
 from aloha_jax.decoding.strategies import BID, EMA, Sampled, TemporalEnsemble, shift
 from aloha_jax.utils import overrides
 
 DIFFUSION_ONLY = ("warmstart", "lowvar")
 
+
+# BID's reference settings; score_past / first_all false is this project's first version
+_BID = {"num_samples": 15, "num_mode": 3, "rho": 0.5, "action_horizon": 1, "score_past": True, "first_all": True}
 
 # name -> policy -> (decoder class, reference defaults (overridable), fixed arguments)
 _REFERENCE = {
@@ -36,7 +39,9 @@ _REFERENCE = {
     "warmstart": lambda p: (Sampled, {"action_horizon": 1, "noise_scale": 1.0},
                             {"warmstart": True, "to_init": getattr(p, "init_noise_from", None)}),
     "lowvar": lambda p: (Sampled, {"action_horizon": 1, "noise_scale": 0.5}, {}),
-    "bid": lambda p: (BID, {"num_samples": 15, "num_mode": 3, "rho": 0.5, "action_horizon": 1}, {}),
+    "bid": lambda p: (BID, _BID, {}),
+    # the reference code's selection exactly, its negative-term indexing included (see BID)
+    "bid_released": lambda p: (BID, _BID, {"released": True}),
     # the paper's Ours-Frozen: the gate with K fixed, i.e. K actions of each chunk open loop and
     # then a replan; as OpenLoop it shares the fixed-chunk rows' compiled rollout
     "frozen": lambda p: (OpenLoop, {"action_horizon": 25}, {}),
@@ -74,7 +79,8 @@ def _arguments(name: str, reference: dict, defaults: dict | None, kw: dict, suff
 
 def make(name: str, policy, defaults: dict | None = None, **kw) -> Decoder:
     """A decoder by name, with the reference defaults (closed loop for the resampling decoders;
-    BID: N 15, num_mode 3, rho 0.5; EMA beta 0.5; low-variance noise scale 0.5; temporal
+    BID: N 15, num_mode 3, rho 0.5 (`bid_released`: the same with the reference code's
+    selection); EMA beta 0.5; low-variance noise scale 0.5; temporal
     ensembling m 0.01; adaptive: the policy's K_t; frozen: K = 25, open loop); keyword arguments override
     them. `name@K` sets the action horizon (`open_loop@10`: execute 10 actions per chunk),
     `frozenK` the frozen gate's K (`frozen25`, the same as `frozen@25`), and `:key=value` suffixes any other argument
@@ -91,6 +97,8 @@ def make(name: str, policy, defaults: dict | None = None, **kw) -> Decoder:
         raise ValueError(f"decoder 'adaptive' needs a policy with a chunk-size head (adaptive, or ACT with "
                          f"chunk_sizes); got {type(policy).__name__}")
     cls, reference, fixed = _REFERENCE[base](policy)
+    if issubclass(cls, ChunkDecoder):  # chunks carry the prediction's past steps (see ChunkDecoder)
+        fixed = {**fixed, "past": getattr(policy, "past_steps", 0)}
     args = _arguments(base, reference, defaults, kw, suffix)
     # warm starts and scaled initial noise act on a diffusion sampler's noise (ACT's prior
     # draws have no such knob): one rule for the decoders built on them and any noise_scale

@@ -44,21 +44,29 @@ class Decoder:
         raise NotImplementedError
 
     def chunk_view(self, dec_state) -> tuple[jax.Array, jax.Array]:
-        """(chunk [chunk_size, A], index int32): the planned chunk the next `act` draws from and
-        the action's position in it (what envs.noise.ChunkNoise perturbs). Call before `act`."""
+        """(chunk [P + chunk_size, A], index int32, P int32): the planned chunk the next `act`
+        draws from, with the P >= 0 past steps it was predicted with, and the action's position in
+        it (what envs.noise.ChunkNoise perturbs). Call before `act`."""
         raise NotImplementedError(f"{type(self).__name__} has no chunk_view; the chunk noise model needs it")
 
 
 @dataclasses.dataclass(frozen=True)
 class ChunkDecoder(Decoder):
     """A decoder that executes one stored chunk step by step and replaces it every
-    `action_horizon` steps; subclasses decide in `plan` which chunk to store (via `_hold`)."""
+    `action_horizon` steps; subclasses decide in `plan` which chunk to store (via `_hold`).
+
+    `past` (set by `decoding.make` from the policy's `past_steps`): the stored chunk is the
+    policy's whole prediction, its first `past` steps before the step it was planned at (Diffusion
+    Policy's t-1), as the reference's decoders and noise read it; execution starts after them."""
 
     action_horizon: int = 1
+    past: int = 0
 
     def __post_init__(self):
         if self.action_horizon < 1:
             raise ValueError(f"action_horizon must be >= 1, got {self.action_horizon}")
+        if self.past < 0:
+            raise ValueError(f"past must be >= 0, got {self.past}")
 
     @property
     def replan_every(self) -> int:
@@ -67,19 +75,23 @@ class ChunkDecoder(Decoder):
     def init(self, action_size, chunk_size):
         if self.action_horizon > chunk_size:
             raise ValueError(f"action_horizon {self.action_horizon} exceeds the policy's chunk of {chunk_size}")
-        return {"chunk": jnp.zeros((chunk_size, action_size)), "i": jnp.zeros((), jnp.int32),
+        return {"chunk": jnp.zeros((self.past + chunk_size, action_size)), "i": jnp.asarray(self.past, jnp.int32),
                 "started": jnp.zeros((), bool)}
 
-    @staticmethod
-    def _hold(chunk):
-        """The state after a plan: execute `chunk` [chunk_size, A] from its first action."""
-        return {"chunk": chunk, "i": jnp.zeros((), jnp.int32), "started": jnp.ones((), bool)}
+    def _sample(self, sample_fn: SampleFn, rng: jax.Array, n: int, **kw):
+        """n whole predictions [n, past + chunk_size, A] (the past steps where the policy has them)."""
+        return sample_fn(rng, n, **kw, **({"with_past": True} if self.past else {}))
+
+    def _hold(self, chunk):
+        """The state after a plan: execute `chunk` [past + chunk_size, A] from its first action
+        after the past steps."""
+        return {"chunk": chunk, "i": jnp.asarray(self.past, jnp.int32), "started": jnp.ones((), bool)}
 
     def act(self, dec_state):
         return dec_state["chunk"][dec_state["i"]], dict(dec_state, i=dec_state["i"] + 1)
 
     def chunk_view(self, dec_state):
-        return dec_state["chunk"], dec_state["i"]
+        return dec_state["chunk"], dec_state["i"], jnp.asarray(self.past, jnp.int32)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,7 +100,7 @@ class _Counted(ChunkDecoder):
     next plan (fixed for open loop, the policy's K_t for the gate): it plans when they are spent."""
 
     def needs_plan(self, dec_state, t):
-        return ~dec_state["started"] | (dec_state["i"] >= dec_state["k"])
+        return ~dec_state["started"] | (dec_state["i"] - self.past >= dec_state["k"])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,7 +121,7 @@ class OpenLoop(_Counted):
         return dataclasses.replace(self, action_horizon=1)
 
     def plan(self, dec_state, sample_fn, rng, weak_fn=None):
-        return {**dec_state, **self._hold(sample_fn(rng, 1)[0])}  # keeps k
+        return {**dec_state, **self._hold(self._sample(sample_fn, rng, 1)[0])}  # keeps k
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,6 +138,6 @@ class Gate(_Counted):
         return {**super().init(action_size, chunk_size), "k": jnp.zeros((), jnp.int32)}
 
     def plan(self, dec_state, sample_fn, rng, weak_fn=None):
-        chunks, k = sample_fn(rng, 1, return_chunk_size=True)
+        chunks, k = self._sample(sample_fn, rng, 1, return_chunk_size=True)
         chunk = chunks[0]
-        return {**self._hold(chunk), "k": jnp.clip(k, 1, chunk.shape[0]).astype(jnp.int32)}
+        return {**self._hold(chunk), "k": jnp.clip(k, 1, chunk.shape[0] - self.past).astype(jnp.int32)}

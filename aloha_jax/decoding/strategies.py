@@ -55,7 +55,7 @@ class TemporalEnsemble(Decoder):
 
     def chunk_view(self, s):
         # the ensemble's newest chunk, planned this step: the action is (mostly) its first entry
-        return s["buf"][0], jnp.zeros((), jnp.int32)
+        return s["buf"][0], jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,7 +66,7 @@ class EMA(ChunkDecoder):
     beta: float = 0.5
 
     def plan(self, s, sample_fn, rng, weak_fn=None):
-        new = sample_fn(rng, 1)[0]
+        new = self._sample(sample_fn, rng, 1)[0]
         running = shift(s["chunk"], self.action_horizon)
         blended = jnp.where(s["started"], self.beta * running + (1 - self.beta) * new, new)
         return self._hold(blended)
@@ -87,9 +87,9 @@ class Sampled(ChunkDecoder):
         kw = {"noise_scale": self.noise_scale}
         if self.warmstart:
             k_noise, rng = jax.random.split(rng)
-            warm, noise = self.to_init(shift(s["chunk"], self.action_horizon), k_noise, self.noise_scale)
+            warm, noise = self.to_init(shift(s["chunk"], self.action_horizon)[self.past:], k_noise, self.noise_scale)
             kw["init_noise"] = jnp.where(s["started"], warm, noise)[None]
-        return self._hold(sample_fn(rng, 1, **kw)[0])
+        return self._hold(self._sample(sample_fn, rng, 1, **kw)[0])
 
 
 def _pairwise(a: jax.Array, b: jax.Array) -> jax.Array:
@@ -97,51 +97,79 @@ def _pairwise(a: jax.Array, b: jax.Array) -> jax.Array:
     return jnp.mean(jnp.linalg.norm(a[:, None] - b[None], axis=-1), axis=-1)
 
 
+def _contrast(strong: jax.Array, weak: jax.Array | None, released: bool) -> jax.Array:
+    """Forward contrast of each of n strong chunks [n, H, A] against the other strong ones and
+    n weak ones (or None) -> [n]: mean distance to its n // 2 nearest other strong chunks minus
+    mean distance to its n // 2 nearest weak chunks. `released`: the reference code's
+    indexing, where row i of the negative term is weak chunk i's distance to its nearest
+    strong chunks, so the subtracted value does not depend on candidate i."""
+    half = strong.shape[0] // 2
+    pos = jnp.mean(jnp.sort(_pairwise(strong, strong), axis=-1)[:, 1:half + 1], axis=-1)  # skips self
+    if weak is None:
+        return pos
+    neg = _pairwise(weak, strong) if released else _pairwise(strong, weak)
+    return pos - jnp.mean(jnp.sort(neg, axis=-1)[:, :half], axis=-1)
+
+
 @dataclasses.dataclass(frozen=True)
 class BID(ChunkDecoder):
-    """Bidirectional decoding. Each replan draws `num_samples` chunks from the strong policy and as
-    many from the weak one.
-      backward coherence: weighted L2 to the previous chosen chunk (advanced by `action_horizon`)
-        over their overlap, weights rho^i normalised; the num_samples // num_mode most coherent
-        of each set survive (all, on the first step, when there is no previous chunk);
-      forward contrast: mean distance to the nearest S // 2 other strong survivors minus mean
-        distance to the nearest S // 2 weak survivors, over the whole horizon;
-    and the strong survivor minimising backward + forward is executed. Without a weak policy the
-    negative term is dropped. Everything is array code: a vmapped argmin, no host round trip."""
+    """Bidirectional decoding. Each replan draws `num_samples` N whole predictions (past steps
+    included: Diffusion Policy's t-1) from the strong policy and N from the weak one.
+      backward coherence: sum over the overlap with the previous chosen prediction (advanced by
+        `action_horizon`) of rho^i-weighted per-step L2 distances, weights normalised, i = 0 the
+        first (past) step; the N // num_mode most coherent of each set survive;
+      forward contrast (`_contrast`): over the whole prediction, mean distance to the nearest
+        half of the other strong survivors minus mean distance to the nearest half of the weak
+        survivors;
+    and the strong survivor minimising backward + forward is executed. On an episode's first
+    plan there is no previous prediction: every sample survives and backward is 0 (the
+    reference's rule: 15 + 15 samples, 7 neighbours). Without a weak policy the negative term
+    is dropped. `released` (the `bid_released` decoder) is the reference code's selection exactly,
+    its negative-term indexing included (see `_contrast`); the default is the paper's equation.
+    This project's first version is `score_past=False` (every distance from step t on) with
+    `first_all=False` (the first plan keeps the first N // num_mode samples of each set).
+    Everything is array code: a vmapped argmin, no host round trip."""
 
     num_samples: int = 15
     num_mode: int = 3
     rho: float = 0.5
+    released: bool = False
+    score_past: bool = True
+    first_all: bool = True
 
     def __post_init__(self):
         super().__post_init__()
         if self.num_samples // self.num_mode < 2:
             raise ValueError(f"BID needs num_samples // num_mode >= 2 survivors, got {self.num_samples}//{self.num_mode}")
 
+    def init(self, action_size, chunk_size):
+        if self.past + chunk_size - self.action_horizon < 1:
+            raise ValueError(f"BID's backward term needs an overlap: action_horizon {self.action_horizon} must be "
+                             f"below the policy's prediction of {self.past + chunk_size}")
+        return super().init(action_size, chunk_size)
+
     def select(self, strong, weak, prior, started):
-        """strong, weak [N, H, A] (weak may be None), prior [H, A] -> index into strong, scores."""
-        h = strong.shape[1]
-        overlap = h - self.action_horizon
+        """strong, weak [N, H, A] (weak may be None), prior [H, A] (the previous prediction
+        advanced by action_horizon), started (bool: prior exists) -> index into strong."""
+        if not self.score_past:
+            strong, prior = strong[:, self.past:], prior[self.past:]
+            weak = None if weak is None else weak[:, self.past:]
+        overlap = strong.shape[1] - self.action_horizon
         w = self.rho ** jnp.arange(overlap)
         w = w / w.sum()
         back = lambda c: jnp.sum(jnp.linalg.norm(c[:, :overlap] - prior[None, :overlap], axis=-1) * w, -1)
-        b_strong = jnp.where(started, back(strong), 0.0)
         keep = self.num_samples // self.num_mode
-        s_idx = jnp.argsort(b_strong)[:keep]  # ties (first step) keep the first `keep` samples
-        survivors = strong[s_idx]
-        pos = _pairwise(survivors, survivors)
-        half = keep // 2
-        forward = jnp.mean(jnp.sort(pos, axis=-1)[:, 1:half + 1], axis=-1)  # skip self (distance 0)
-        if weak is not None:
-            w_idx = jnp.argsort(jnp.where(started, back(weak), 0.0))[:keep]
-            neg = _pairwise(survivors, weak[w_idx])
-            forward = forward - jnp.mean(jnp.sort(neg, axis=-1)[:, :max(half, 1)], axis=-1)
-        score = b_strong[s_idx] + forward
-        return s_idx[jnp.argmin(score)], score
+        b_strong = back(strong)
+        s_idx = jnp.argsort(b_strong)[:keep]
+        w_surv = None if weak is None else weak[jnp.argsort(back(weak))[:keep]]
+        later = b_strong[s_idx] + _contrast(strong[s_idx], w_surv, self.released)
+        first_n = self.num_samples if self.first_all else keep
+        first = _contrast(strong[:first_n], None if weak is None else weak[:first_n], self.released)
+        return jnp.where(started, s_idx[jnp.argmin(later)], jnp.argmin(first))
 
     def plan(self, s, sample_fn, rng, weak_fn=None):
         k_s, k_w = jax.random.split(rng)
-        strong = sample_fn(k_s, self.num_samples)
-        weak = weak_fn(k_w, self.num_samples) if weak_fn is not None else None
-        idx, _ = self.select(strong, weak, shift(s["chunk"], self.action_horizon), s["started"])
+        strong = self._sample(sample_fn, k_s, self.num_samples)
+        weak = None if weak_fn is None else self._sample(weak_fn, k_w, self.num_samples)
+        idx = self.select(strong, weak, shift(s["chunk"], self.action_horizon), s["started"])
         return self._hold(strong[idx])

@@ -187,7 +187,8 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
         state = reset_episodes(env, keys, init, traced["init_perturbation"])
         hist = jax.tree.map(lambda o: jnp.repeat(o[:, None], policy.obs_horizon, axis=1), observe(state.obs, -1))
         dec = init_decoder(decoder, e, a_size, chunk, dec_args)
-        ns = None if noise is None else jax.vmap(lambda k: noise.init(k, a_size, chunk))(_fold(keys, _NOISE))
+        view_len = jax.vmap(decoder.chunk_view)(dec)[0].shape[1] if getattr(noise, "uses_chunk", False) else chunk
+        ns = None if noise is None else jax.vmap(lambda k: noise.init(k, a_size, view_len))(_fold(keys, _NOISE))
         k_loop = _fold(keys, _LOOP)
         carry = (state, hist, dec, ns, init_outcome(state.metrics, e, num_steps))
         (_, _, _, _, acc), traj = jax.lax.scan(body, carry, jnp.arange(num_steps))

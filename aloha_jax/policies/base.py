@@ -8,7 +8,8 @@ observation pytree to network inputs.
 `batch` is what `aloha_jax.data.dataset` yields, in raw units: obs leaves [B, obs_horizon, ...],
 action [B, horizon, A], action_is_pad [B, horizon], chunk_label [B]. `obs_history` is one
 episode's last `obs_horizon` observations (leaves [obs_horizon, ...]); the returned chunk starts
-at the current step and is in the env's action units. Normalisation happens inside the policy, so
+at the current step and is in the env's action units (a policy with `past_steps` > 0 also takes
+`with_past=True` and then prepends the prediction's past steps). Normalisation happens inside the policy, so
 nothing outside it needs the statistics.
 
 A policy with a chunk-size head (`sizes` non-empty: the adaptive policy, or ACT / Diffusion
@@ -89,6 +90,13 @@ class Policy:
     def chunk_size(self) -> int:
         """Actions `sample_chunk` returns: the prediction from the current step on."""
         return self.horizon - self.obs_horizon + 1
+
+    @property
+    def past_steps(self) -> int:
+        """Steps of the prediction before the current one (Diffusion Policy's obs_horizon - 1:
+        its window starts with the observations); `sample_chunk(..., with_past=True)` returns
+        them too, [num_samples, past_steps + chunk_size, A]."""
+        return self.obs_horizon - 1
 
     @property
     def action_horizon(self) -> int:

@@ -119,8 +119,10 @@ class DiffusionPolicy(Policy):
         return schedule.add_noise(self.ac, x[None], noise[None], self.timesteps()[:1])[0], noise
 
     def sample_chunk(self, params, obs_history, rng, num_samples: int, init_noise=None, noise_scale=1.0,
-                     return_chunk_size: bool = False):
-        """obs_history leaves [obs_horizon, ...] -> actions [num_samples, chunk_size, A].
+                     return_chunk_size: bool = False, with_past: bool = False):
+        """obs_history leaves [obs_horizon, ...] -> actions [num_samples, chunk_size, A], or with
+        `with_past` the whole prediction [num_samples, horizon, A], whose first obs_horizon - 1
+        steps are in the past (the reference's `action_pred`, which its BID and noise read).
 
         init_noise: [num_samples, horizon, A] starting sample x_T in normalised action units
         (default: noise_scale * N(0, I)); noise_scale also scales the DDPM step noise.
@@ -151,5 +153,5 @@ class DiffusionPolicy(Policy):
             return x, None
 
         x, _ = jax.lax.scan(body, x, (ts, jax.random.split(k_steps, len(ts))))
-        actions = self.normalizer.unnormalize("action", x)[:, self.obs_horizon - 1:]
+        actions = self.normalizer.unnormalize("action", x)[:, 0 if with_past else self.past_steps:]
         return (actions, k_t) if return_chunk_size else actions
