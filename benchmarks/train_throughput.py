@@ -29,8 +29,8 @@ flags.DEFINE_bool("small", False, "tiny shapes (a CPU smoke run)")
 
 # model -> (policy, policy overrides, obs spec {key: (shape, dtype)} or (shape, dtype), action size, batch)
 MODELS = {
-    "act_image": ("act", {}, {"qpos": ((14,), "float32"), "top": ((480, 640, 3), "uint8")}, 14, 8),
-    "act_state": ("act", {}, ((35,), "float32"), 14, 64),
+    "act_image": ("act", {"dec_layers": 7}, {"qpos": ((14,), "float32"), "top": ((480, 640, 3), "uint8")}, 14, 8),
+    "act_state": ("act", {"dec_layers": 7}, ((35,), "float32"), 14, 64),
     "dp_state": ("diffusion", {}, ((5,), "float32"), 2, 256),
     "dp_image": ("diffusion", {}, {"agent_pos": ((2,), "float32"), "pixels": ((96, 96, 3), "uint8")}, 2, 64),
 }

@@ -3,8 +3,9 @@ velocities: ACT's proprioception; see envs/aloha/base.py for why qvel is left ou
 
     --config=experiments/configs/act_aloha.py:transfer_cube     (or insertion, transport_place)
     --config=experiments/configs/act_aloha.py:transfer_cube,runlocal
-Paper defaults (d 512, 8 heads, FF 3200, 4 + 7 layers, latent 32, kl 10, chunk 100, lr 1e-5,
-batch 8) except where noted.
+Released defaults (d 512, 8 heads, FF 3200, 4 encoder layers, 1 decoder layer as the released
+code uses it, latent 32, kl 10, chunk 100, lr 1e-5, batch 8) except where noted; the results
+pages' paper-size runs set `--config.policy.dec_layers=7`.
 """
 
 from experiments.configs import common

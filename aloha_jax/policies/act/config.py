@@ -5,7 +5,7 @@
     horizon            chunk size k: actions predicted per call (ACT: 100)
     action_horizon     actions an open-loop decoder executes per chunk (default: all k)
     d_model, heads, ff_dim       transformer width, attention heads, feed-forward width
-    enc_layers, dec_layers       policy encoder / decoder layers (ACT: 4 / 7)
+    enc_layers, dec_layers       policy encoder / decoder layers (ACT: 4 / 1, see below)
     cvae_layers        layers of the CVAE's encoder over [CLS, state, actions] (ACT: 4)
     latent_dim         size of the CVAE latent z (ACT: 32)
     dropout            on residual branches and feed-forward layers (ACT: 0.1)
@@ -34,7 +34,10 @@ def default_config() -> ml_collections.ConfigDict:
     c.heads = 8
     c.ff_dim = 3200
     c.enc_layers = 4
-    c.dec_layers = 7
+    # The released ACT builds 7 decoder layers but feeds the action head the first one's
+    # (normed) output, `hs[0]` of the intermediate outputs, so the 6 after it never reach the
+    # loss; LeRobot sets 1. dec_layers = 7 is the stack the paper describes (an option).
+    c.dec_layers = 1
     c.cvae_layers = 4
     c.latent_dim = 32
     c.dropout = 0.1
