@@ -40,6 +40,8 @@ flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_l
 flags.DEFINE_integer("bid_samples", 15, "BID: candidates from each policy", lower_bound=2)
 flags.DEFINE_integer("inference_steps", 0, "diffusion sampler steps (0: the policy's own; fewer = faster, coarser)",
                      lower_bound=0)
+flags.DEFINE_enum("timestep_spacing", "", ["", "leading", "trailing"], "DDIM timesteps ('': the policy's own; "
+                  "'trailing' starts from t = T - 1, which few steps need)")
 flags.DEFINE_float("init_shift", 0.0, "robustness: objects' initial pose moved up to this far (env units: m / px)",
                    lower_bound=0.0)
 flags.DEFINE_float("init_yaw_deg", 0.0, "robustness: and turned up to this many degrees", lower_bound=0.0)
@@ -56,8 +58,8 @@ flags.DEFINE_float("video_noise", -1.0, "noise level of the videos, one of --noi
 flags.DEFINE_bool("progress", True, "show each cell's progress (a bar on a terminal, lines otherwise)")
 flags.register_validator("noise", cli.nonnegative_numbers, "--noise must be a list of numbers >= 0, e.g. 0,1.0,1.5")
 FLAG_NAMES = ("env", "policy", "weak_policy", "weak_step", "decoders", "noise", "noise_model", "episodes", "seeds",
-              "seed", "batch_size", "max_steps", "bid_samples", "inference_steps", "init_shift", "init_yaw_deg",
-              "obs_noise", "settings")
+              "seed", "batch_size", "max_steps", "bid_samples", "inference_steps", "timestep_spacing", "init_shift",
+              "init_yaw_deg", "obs_noise", "settings")
 
 
 def load_policies():
@@ -71,20 +73,22 @@ def load_policies():
     wcfg, _, weak, weak_params, weak_step = runs.load(weak_dir, step=None if FLAGS.weak_step < 0 else FLAGS.weak_step)
     if wcfg.env != config.env:
         raise ValueError(f"--weak_policy: its env {wcfg.env} differs from the strong policy's {config.env}")
-    if FLAGS.inference_steps:
-        policy, weak = with_inference_steps(policy), with_inference_steps(weak)
+    if FLAGS.inference_steps or FLAGS.timestep_spacing:
+        policy, weak = with_sampler(policy), with_sampler(weak)
     return config, env, policy, params, step, weak, weak_params, weak_step
 
 
-def with_inference_steps(policy):
-    """The same diffusion policy sampling with --inference_steps steps."""
+def with_sampler(policy):
+    """The same diffusion policy sampling with --inference_steps steps / --timestep_spacing."""
     from aloha_jax import policies
 
     if "num_inference_steps" not in policy.config:
-        raise ValueError(f"--inference_steps applies to diffusion policies; this one is {policy.config.name}")
+        raise ValueError(f"--inference_steps and --timestep_spacing apply to diffusion policies; this one is "
+                         f"{policy.config.name}")
     cfg = policy.config.copy_and_resolve_references()
     with cfg.unlocked():
-        cfg.num_inference_steps = FLAGS.inference_steps
+        cfg.num_inference_steps = FLAGS.inference_steps or cfg.num_inference_steps
+        cfg.timestep_spacing = FLAGS.timestep_spacing or cfg.get("timestep_spacing", "leading")
     return policies.make(cfg, policy.normalizer, policy.action_size)
 
 

@@ -75,6 +75,14 @@ def test_chunk_shapes_and_sampling(name):
                                    rtol=1e-5, atol=1e-5)
         clean = jnp.concatenate([jnp.repeat(x0[:1], policy.obs_horizon - 1, axis=0), x0])
         assert float(jnp.std(warm - clean)) > 0.3  # far from the clean chunk
+        # the whole prediction, past step first; DDIM timesteps leading (from 0) or trailing (from T - 1)
+        full = jax.jit(lambda p, h, k: policy.sample_chunk(p, h, k, 5, with_past=True))(params, hist, jax.random.PRNGKey(2))
+        np.testing.assert_allclose(np.asarray(full[:, policy.past_steps:]), np.asarray(chunks), atol=1e-6)
+        assert full.shape == (5, policy.horizon, 2) and policy.past_steps == policy.obs_horizon - 1
+        trailing = policies.make(ml_collections.ConfigDict({**policy.config.to_dict(), "timestep_spacing": "trailing"}), policy.normalizer, 2)
+        assert policy.timesteps().tolist() == [75, 50, 25, 0] and trailing.timesteps().tolist() == [99, 74, 49, 24]
+        with pytest.raises(ValueError, match="timestep_spacing"):
+            policies.make(ml_collections.ConfigDict({**policy.config.to_dict(), "timestep_spacing": "middle"}), policy.normalizer, 2)
     if name == "act":  # one chunk: z = 0 (the prior mean) whatever the key
         np.testing.assert_array_equal(np.asarray(sample(params, hist, jax.random.PRNGKey(1), 1)),
                                       np.asarray(sample(params, hist, jax.random.PRNGKey(7), 1)))

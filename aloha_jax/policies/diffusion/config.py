@@ -11,6 +11,9 @@
     num_train_steps      DDPM steps of the noise schedule (100, squared cosine)
     sampler              "ddpm" (every step) or "ddim" (num_inference_steps of them)
     num_inference_steps  reverse-process steps at sampling
+    timestep_spacing     DDIM's timesteps: "leading" (diffusers' default, the released code's:
+                         k * T // K down to 0, so DDIM 2 starts at t = 50) or "trailing" (from
+                         t = T - 1: a few steps start from the noise level the sampler assumes)
     clip_sample          clip the predicted x0 to [-1, 1]
     dtype                compute dtype, "float32" or "bfloat16"
     norm_mode            "minmax" (to [-1, 1], the released code's LinearNormalizer)
@@ -25,6 +28,7 @@ from __future__ import annotations
 import ml_collections
 
 SAMPLERS = ("ddpm", "ddim")
+SPACINGS = ("leading", "trailing")
 
 
 def default_config() -> ml_collections.ConfigDict:
@@ -41,6 +45,7 @@ def default_config() -> ml_collections.ConfigDict:
     c.num_train_steps = 100
     c.sampler = "ddpm"
     c.num_inference_steps = 100
+    c.timestep_spacing = "leading"
     c.clip_sample = True
     c.dtype = "float32"
     c.norm_mode = "minmax"
@@ -54,6 +59,8 @@ def validate(c: ml_collections.ConfigDict) -> None:
     """Raises ValueError, quoting the values, where fields contradict each other."""
     if c.sampler not in SAMPLERS:
         raise ValueError(f"unknown sampler {c.sampler!r}; valid: {list(SAMPLERS)}")
+    if c.get("timestep_spacing", "leading") not in SPACINGS:
+        raise ValueError(f"unknown timestep_spacing {c.timestep_spacing!r}; valid: {list(SPACINGS)}")
     if c.horizon % (2 ** (len(c.down_dims) - 1)):
         raise ValueError(f"horizon {c.horizon} must be divisible by 2**(len(down_dims)-1) = {2 ** (len(c.down_dims) - 1)}")
     if not 1 <= c.obs_horizon <= c.horizon:

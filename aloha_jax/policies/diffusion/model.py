@@ -100,11 +100,13 @@ class DiffusionPolicy(Policy):
         return self.finish_loss(mse, {"mse": mse}, logits, batch)
 
     def timesteps(self):
-        """The reverse-process steps, descending (DDIM: evenly spaced as diffusers' "leading")."""
+        """The reverse-process steps, descending (DDIM: every T // K steps, from 0 up
+        ("leading", diffusers' default) or from T - 1 down ("trailing"))."""
         n, k = self.config.num_train_steps, self.config.num_inference_steps
         if self.config.sampler == "ddpm":
             return jnp.arange(n - 1, -1, -1)
-        return jnp.arange(k - 1, -1, -1) * (n // k)
+        offset = n // k - 1 if self.config.get("timestep_spacing", "leading") == "trailing" else 0
+        return jnp.arange(k - 1, -1, -1) * (n // k) + offset
 
     def init_noise_from(self, chunk: jax.Array, rng: jax.Array, noise_scale: float = 1.0):
         """A chunk [chunk_size, A] in env units -> (warm, noise), both [horizon, A] starting
