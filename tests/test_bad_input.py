@@ -19,7 +19,7 @@ import pytest
 from aloha_jax.data import demos
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SHIPPED = os.path.join(ROOT, "experiments", "policies", "pusht_small")
+SHIPPED = os.path.join(ROOT, "experiments", "policies", "pusht_dp")
 
 
 @pytest.fixture(scope="module")

@@ -11,11 +11,14 @@ from aloha_jax import eval as evaluation
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FOLDER = os.path.join(ROOT, "experiments", "policies")
-# name -> (episodes, steps, the card's mean max coverage interval over 50 episodes). The episodes
-# here are the card's first ones, so their mean must sit inside it.
+# name -> (episodes, metric, the card's 95% interval of that metric, slack). The episodes here are
+# the card's first ones (seeds from 100000), so their mean sits inside the interval up to a
+# slack for so few episodes.
 SHIPPED = {
-    "pusht_small": (8, 200, (0.083, 0.181)),
-    "pusht_small_weak": (8, 200, (0.066, 0.155)),
+    "pusht_dp": (8, "mean_max_coverage", (0.703, 0.786), 0.15),
+    "pusht_dp_weak": (8, "mean_max_coverage", (0.112, 0.163), 0.1),
+    "act_transfer_cube": (8, "mean_max_reward", (3.162, 3.528), 0.6),
+    "act_transfer_cube_weak": (8, "mean_max_reward", (1.667, 1.853), 0.6),
 }
 
 
@@ -27,10 +30,10 @@ def test_every_shipped_policy_is_listed_and_small():
 
 @pytest.mark.parametrize("name", sorted(SHIPPED))
 def test_shipped_policy_plays_as_its_card_says(name, tmp_path):
-    episodes, steps, (lo, hi) = SHIPPED[name]
+    episodes, metric, (lo, hi), slack = SHIPPED[name]
     card = open(os.path.join(FOLDER, name, "README.md")).read()
     assert "Measured success" in card and "python -m experiments." in card
     s = evaluation.evaluate_run(os.path.join(FOLDER, name), str(tmp_path), episodes, episodes)
     assert s["episodes"] == episodes and s["seed"] == 100_000 and s["train_seed_overlap"] == 0
-    assert s["nan_episodes"] == 0 and lo - 0.1 <= s["mean_max_coverage"] <= hi + 0.1, s["mean_max_coverage"]
+    assert s["nan_episodes"] == 0 and lo - slack <= s[metric] <= hi + slack, (metric, s[metric])
     assert os.listdir(tmp_path) == ["eval.json"]  # nothing written into the shipped folder

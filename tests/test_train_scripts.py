@@ -84,8 +84,8 @@ def test_sweep_script_writes_table_files(tmp_path):
         "from aloha_jax.utils import io\n_calls = []\n"
         "def git_commit():\n    _calls.append(1)\n    return f'commit-{len(_calls)}'\n"
         "io.git_commit = git_commit\n")
-    res = _run("experiments.sweep", "--policy=experiments/policies/pusht_small",
-               "--weak_policy=experiments/policies/pusht_small_weak", "--decoders=open_loop@4",
+    res = _run("experiments.sweep", "--policy=experiments/policies/pusht_dp",
+               "--weak_policy=experiments/policies/pusht_dp_weak", "--decoders=open_loop@4",
                "--noise=0,1.5", "--episodes=3", "--batch_size=3", "--max_steps=6",
                "--inference_steps=1", "--settings=nominal,pose", "--init_shift=20", "--video_decoders=open_loop@4",
                f"--workdir={out}",
