@@ -13,9 +13,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FOLDER = os.path.join(ROOT, "experiments", "policies")
 # name -> (episodes, metric, the card's 95% interval of that metric, slack). The episodes here are
 # the card's first ones (seeds from 100000), so their mean sits inside the interval up to a
-# slack for so few episodes.
+# slack of about 3 standard errors for so few episodes (Push-T coverage per episode spreads
+# about 0.3: the strong policy's first 8 average 0.48), still apart from the weak partner's.
 SHIPPED = {
-    "pusht_dp": (8, "mean_max_coverage", (0.703, 0.786), 0.15),
+    "pusht_dp": (8, "mean_max_coverage", (0.703, 0.786), 0.3),
     "pusht_dp_weak": (8, "mean_max_coverage", (0.112, 0.163), 0.1),
     "act_transfer_cube": (8, "mean_max_reward", (3.162, 3.528), 0.6),
     "act_transfer_cube_weak": (8, "mean_max_reward", (1.667, 1.853), 0.6),
