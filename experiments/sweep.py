@@ -88,7 +88,7 @@ def with_sampler(policy):
     cfg = policy.config.copy_and_resolve_references()
     with cfg.unlocked():
         cfg.num_inference_steps = FLAGS.inference_steps or cfg.num_inference_steps
-        cfg.timestep_spacing = FLAGS.timestep_spacing or cfg.get("timestep_spacing", "leading")
+        cfg.timestep_spacing = FLAGS.timestep_spacing or cfg.timestep_spacing
     return policies.make(cfg, policy.normalizer, policy.action_size)
 
 

@@ -59,7 +59,7 @@ def validate(c: ml_collections.ConfigDict) -> None:
     """Raises ValueError, quoting the values, where fields contradict each other."""
     if c.sampler not in SAMPLERS:
         raise ValueError(f"unknown sampler {c.sampler!r}; valid: {list(SAMPLERS)}")
-    if c.get("timestep_spacing", "leading") not in SPACINGS:
+    if c.timestep_spacing not in SPACINGS:
         raise ValueError(f"unknown timestep_spacing {c.timestep_spacing!r}; valid: {list(SPACINGS)}")
     if c.horizon % (2 ** (len(c.down_dims) - 1)):
         raise ValueError(f"horizon {c.horizon} must be divisible by 2**(len(down_dims)-1) = {2 ** (len(c.down_dims) - 1)}")

@@ -105,7 +105,7 @@ class DiffusionPolicy(Policy):
         n, k = self.config.num_train_steps, self.config.num_inference_steps
         if self.config.sampler == "ddpm":
             return jnp.arange(n - 1, -1, -1)
-        offset = n // k - 1 if self.config.get("timestep_spacing", "leading") == "trailing" else 0
+        offset = n // k - 1 if self.config.timestep_spacing == "trailing" else 0
         return jnp.arange(k - 1, -1, -1) * (n // k) + offset
 
     def init_noise_from(self, chunk: jax.Array, rng: jax.Array, noise_scale: float = 1.0):
