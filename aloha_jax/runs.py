@@ -22,7 +22,7 @@ import orbax.checkpoint as ocp
 
 from aloha_jax import policies
 from aloha_jax.data.normalize import Normalizer
-from aloha_jax.utils import io
+from aloha_jax.utils import io, overrides
 
 WEIGHTS = ("ema", "params")
 
@@ -34,9 +34,14 @@ CONFIG, STATS, CHECKPOINTS = "config.json", "norm_stats.npz", "checkpoints"
 
 
 def make_env(config: ml_collections.ConfigDict):
+    """The run's env: `config.env` with its `obs_type` and `env_config` ('key=value;key=value',
+    e.g. "cameras=('top','left_wrist');image_size=(96,128)"; run folders without the key use
+    the task's defaults)."""
     import envs
 
-    return envs.load(config.env, obs_type=config.obs_type)
+    text = config.get("env_config", "")
+    return envs.load(config.env, obs_type=config.obs_type,
+                     **overrides.parse(envs.get_default_config(config.env), text, config.env))
 
 
 def write(workdir: str, config: ml_collections.ConfigDict, normalizer: Normalizer, **meta) -> dict:

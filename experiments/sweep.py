@@ -128,12 +128,14 @@ def main(argv):
     def keep(name, setting, level, result):
         if level == video_level:
             recorded[name] = result
+    named = lambda cs: [{"task": config.env, "obs_type": config.obs_type, **c} for c in cs]  # each cell says what it ran
     cells = evaluation.sweep(env, policy, params, decoders, noise, FLAGS.episodes, FLAGS.seeds, seed,
                              FLAGS.batch_size, FLAGS.max_steps, weak_policy=weak, weak_params=weak_params,
-                             on_cell=lambda cs: report.write_sweep(FLAGS.workdir, cs, sweep_config, commit, False),
+                             on_cell=lambda cs: report.write_sweep(FLAGS.workdir, named(cs), sweep_config, commit, False),
                              noise_model=FLAGS.noise_model, settings=settings,
                              progress=progress if FLAGS.progress else None, record=set(FLAGS.video_decoders),
                              on_episodes=keep)
+    cells = named(cells)
     report.write_sweep(FLAGS.workdir, cells, sweep_config, commit, True)
     report.plot_success_vs_noise(cells, os.path.join(FLAGS.workdir, "success_vs_noise.png"), config.env)
     print()

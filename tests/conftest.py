@@ -15,6 +15,10 @@ import tempfile
 # never used; set JAX_COMPILATION_CACHE_DIR to choose another place.
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(tempfile.gettempdir(), f"aloha_jax_tests_xla_{getpass.getuser()}"))
 
+# OpenGL renders (mujoco.Renderer, the camera tests' reference) go off-screen on the CPU; set
+# before anything imports mujoco, which reads it then.
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+
 from aloha_jax.utils import xla  # noqa: E402
 
 xla.configure()  # the suite is an entry point: the XLA flags before the first computation

@@ -170,8 +170,8 @@ def test_aloha_bad_input_errors(cube):
         env.step(reset(jax.random.PRNGKey(0)), jnp.zeros(7))
     with pytest.raises(ValueError, match=r"expects object qpos of shape \(7,\), got \(3,\)"):
         env.reset_to(jax.random.PRNGKey(0), jnp.zeros(3))
-    with pytest.raises(ValueError, match=r"unknown obs_type 'pixels'.*\['state', 'qpos_object'\]"):
-        envs.load("aloha_transfer_cube", obs_type="pixels")
+    with pytest.raises(ValueError, match=r"unknown obs_type 'depth'.*\['state', 'qpos_object', 'pixels', 'pixels_agent_pos'\]"):
+        envs.load("aloha_transfer_cube", obs_type="depth")
 
 
 def test_transfer_cube_expert_succeeds_and_labels_phases(cube):

@@ -136,6 +136,34 @@ def test_image_observations(name):
     assert policy.sample_chunk(params, hist, jax.random.PRNGKey(1), 2).shape == (2, policy.chunk_size, 2)
 
 
+def test_act_reads_gym_aloha_nested_pixels_as_its_dataset_stores_them():
+    """A dataset stores {"pixels": {"top": ...}} as obs.pixels.top (flat keys); the env hands the
+    policy the nested dict. Both reach the same normalised inputs and the same chunk, and
+    backbone_width sets the camera features' width."""
+    rng = np.random.default_rng(0)
+    flat = {"agent_pos": rng.normal(size=(12, 14)).astype(np.float32),
+            "pixels.top": rng.integers(0, 256, (12, 32, 32, 3)).astype(np.uint8),
+            "pixels.left_wrist": rng.integers(0, 256, (12, 32, 32, 3)).astype(np.uint8)}
+    nested = {"agent_pos": flat["agent_pos"], "pixels": {"top": flat["pixels.top"], "left_wrist": flat["pixels.left_wrist"]}}
+    assert normalize.flatten_obs(nested).keys() == flat.keys()
+    action = rng.normal(size=(12, 14)).astype(np.float32)
+    norm = normalize.fit(flat, action, "meanstd")
+    c = policies.default_config("act")
+    c.horizon = c.action_horizon = 4
+    c.d_model, c.ff_dim, c.heads, c.enc_layers, c.cvae_layers, c.backbone_width = 32, 64, 2, 1, 1, 8
+    policy = policies.make(c, norm, 14)
+    data = dataset.from_arrays(flat, action, np.array([12]), 1, 4)
+    params = jax.jit(policy.init)(jax.random.PRNGKey(0), data.gather(jnp.arange(2)))
+    proj = [x for p, x in jax.tree_util.tree_leaves_with_path(params) if "feat_proj" in str(p) and x.ndim == 4]
+    assert proj and proj[0].shape[-2] == 8 * 8  # ResNet-18 stages at width 8: last stage 64 channels
+    hist = lambda obs: jax.tree.map(lambda x: x[3:4], obs)
+    a = policy.sample_chunk(params, hist(flat), jax.random.PRNGKey(1), 1)
+    b = policy.sample_chunk(params, hist(nested), jax.random.PRNGKey(1), 1)
+    np.testing.assert_array_equal(a, b)
+    assert float(jnp.abs(a - policy.sample_chunk(params, hist({**flat, "pixels.top": flat["pixels.top"][::-1]}),
+                                                 jax.random.PRNGKey(1), 1)).max()) > 0  # the image matters
+
+
 @pytest.mark.parametrize("name", ["diffusion", "act"])
 def test_overfitting_a_tiny_dataset_cuts_the_loss_tenfold(name):
     obs, action, ends = synthetic(ends=(16,))

@@ -133,7 +133,7 @@ def from_arrays(obs, action, episode_ends, obs_horizon: int, horizon: int, phase
 
 def check_compatible(dataset: Dataset, env) -> None:
     """Raises ValueError (one line) when the dataset's observations or actions do not fit `env`."""
-    want = env.observation_size
+    want = normalize.flatten_obs(env.observation_size)
     have = jax.tree.map(lambda a: tuple(a.shape[1:]), dataset.obs)
     if isinstance(want, dict) != isinstance(have, dict) or (
             not isinstance(want, dict) and (tuple(np.atleast_1d(want)) != have)) or (

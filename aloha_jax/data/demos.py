@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from aloha_jax.data import normalize
 from aloha_jax.utils import io, stats
 
 REQUIRED_KEYS = ("action", "reward", "success", "strategy", "episode_index", "step_index",
@@ -117,7 +118,7 @@ def _episode(traj, b, length, episode_index):
     ep = {}
     obs = traj["obs"]
     if isinstance(obs, dict):
-        for key, value in obs.items():
+        for key, value in normalize.flatten_obs(obs).items():
             ep[f"obs.{key}"] = value[b, :length]
     else:
         ep["obs"] = obs[b, :length]

@@ -27,6 +27,21 @@ _EPS = 1e-4
 MIN_STD = 1e-2  # meanstd: ACT clips std to >= 1e-2
 
 
+def flatten_obs(obs: Any) -> Any:
+    """A nested dict observation as one flat dict, keys joined by "." (gym-aloha's
+    {"pixels": {"top": ...}, "agent_pos": ...} -> {"pixels.top": ..., "agent_pos": ...}, the keys
+    datasets store as obs.<key>); an array, or a flat dict, as it is."""
+    if not isinstance(obs, Mapping):
+        return obs
+    flat = {}
+    for key, value in obs.items():
+        if isinstance(value, Mapping):
+            flat.update({f"{key}.{k}": v for k, v in flatten_obs(value).items()})
+        else:
+            flat[key] = value
+    return flat
+
+
 @dataclasses.dataclass(frozen=True)
 class Normalizer:
     """scale/offset per named array: normalized = x * scale + offset (broadcast over the last axis).
@@ -46,9 +61,10 @@ class Normalizer:
         return (y - s["offset"]) / s["scale"]
 
     def normalize_obs(self, obs: Any) -> Any:
-        """obs: an array or a dict of arrays (the env's observation structure, any leading axes)."""
+        """obs: an array or a (nested) dict of arrays (the env's observation structure, any
+        leading axes) -> an array or a flat dict (`flatten_obs` keys)."""
         if isinstance(obs, Mapping):
-            return {k: self.normalize(f"obs/{k}", v) for k, v in obs.items()}
+            return {k: self.normalize(f"obs/{k}", v) for k, v in flatten_obs(obs).items()}
         return self.normalize("obs", obs)
 
     def _get(self, name):
@@ -98,7 +114,7 @@ def fit(obs: Any, action: np.ndarray, mode: str = "minmax") -> Normalizer:
     """Statistics of a dataset's observations (array or dict of arrays [N, ...]) and actions [N, A]."""
     stats = {"action": _affine(np.asarray(action), mode)}
     if isinstance(obs, Mapping):
-        for k, v in obs.items():
+        for k, v in flatten_obs(obs).items():
             stats[f"obs/{k}"] = _affine(np.asarray(v), mode)
     else:
         stats["obs"] = _affine(np.asarray(obs), mode)

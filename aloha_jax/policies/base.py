@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
-from aloha_jax.data.normalize import Normalizer
+from aloha_jax.data.normalize import Normalizer, flatten_obs
 from aloha_jax.policies.nets import chunk_head
 
 DTYPES = {"float32": jnp.float32, "bfloat16": jnp.bfloat16}
@@ -50,6 +50,7 @@ def split_obs(normalizer: Normalizer, obs: Any) -> tuple[dict, jax.Array | None]
     norm = normalizer.normalize_obs(obs)
     if not isinstance(obs, Mapping):
         return {}, norm
+    obs = flatten_obs(obs)
     images = {k: norm[k] for k in sorted(obs) if is_image(obs[k])}
     rest = [norm[k] for k in sorted(obs) if not is_image(obs[k])]
     return images, (jnp.concatenate(rest, axis=-1) if rest else None)

@@ -246,7 +246,7 @@ def check_resumable(workdir: str, config: ml_collections.ConfigDict) -> None:
     stored, given = runs.read_config(workdir).to_dict(), json.loads(config.to_json())  # both as JSON has them
     def flat(c):  # the policy over its defaults, as policies.make builds it
         defaults = json.loads(policies.default_config(c["policy"]["name"]).to_json())
-        return {"env": c.get("env"), "obs_type": c.get("obs_type"),
+        return {"env": c.get("env"), "obs_type": c.get("obs_type"), "env_config": c.get("env_config", ""),
                 **{f"policy.{k}": v for k, v in {**defaults, **c["policy"]}.items()}}
 
     old, new = flat(stored), flat(given)

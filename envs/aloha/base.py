@@ -8,6 +8,9 @@ velocity per arm) and the task's object pose(s); `obs_type="qpos_object"` [14 + 
 the velocities, as ACT's policies see only joint positions: a state policy fed qvel learns a
 high feedback gain on it (the light wrist and finger joints swing by ~1 rad/s from a 0.05 rad
 target error), and its closed loop goes unstable within a few steps of leaving the demos.
+Camera observations, named as gym-aloha names them: `obs_type="pixels"` gives {camera: uint8[H,
+W, 3]}, `"pixels_agent_pos"` gives {"pixels": {camera: ...}, "agent_pos": qpos [14]}, for the
+`cameras` of CAMERAS at `image_size` (H, W), rendered inside `step` / `reset` (envs.cameras).
 50 Hz control: 10 physics steps of 2 ms.
 """
 
@@ -23,6 +26,7 @@ import numpy as np
 from mujoco import mjx
 
 from envs.base import Env, State, apply_overrides, contacts, nan_guard
+from envs.cameras import Cameras
 
 XML_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "xmls")
 ARM_JOINTS = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
@@ -30,6 +34,9 @@ SIDES = ("left", "right")
 GRIPPER_CLOSED, GRIPPER_OPEN = 0.01844, 0.05800  # ACT's PUPPET_GRIPPER_POSITION_{CLOSE,OPEN}
 # ACT's START_ARM_POSE: per arm 6 joints, then the two finger positions.
 START_ARM_POSE = np.array([0, -0.96, 1.16, 0, -0.3, 0, 0.02239, -0.02239] * 2, np.float32)
+# Observation camera name -> camera of the model: ACT's top and angle views, gym-aloha's wrists.
+CAMERAS = {"top": "top", "angle": "angle", "left_wrist": "left/wrist", "right_wrist": "right/wrist"}
+PIXEL_OBS = ("pixels", "pixels_agent_pos")
 
 
 def normalize_gripper(finger_pos):
@@ -50,6 +57,10 @@ def default_config(timestep: float = 0.002, n_substeps: int = 10) -> ml_collecti
     config.episode_length = 400  # steps per episode, applied by the rollout (or a brax EpisodeWrapper), not the task
     config.solver_iterations = 4
     config.ls_iterations = 8
+    # Pixel observations (obs_type "pixels" / "pixels_agent_pos"): gym-aloha's camera and size.
+    config.cameras = ("top",)
+    config.image_size = (480, 640)  # (height, width)
+    config.renderer = "auto"  # envs.cameras.BACKENDS
     config.lock()
     return config
 
@@ -60,7 +71,7 @@ class AlohaEnv(Env):
 
     xml: str = ""
     object_joints: tuple[str, ...] = ()
-    obs_types = ("state", "qpos_object")
+    obs_types = ("state", "qpos_object") + PIXEL_OBS
     max_reward: int = 4
     # (timestep s, substeps) per 20 ms control step: ACT's 2 ms x 10 by default. A task may set
     # a coarser step only where the experts were measured as successful with it on 1000 resets
@@ -91,6 +102,17 @@ class AlohaEnv(Env):
         # this compiles in well under a second.
         layout = jax.jit(lambda d: contacts(mjx.collision(self.mjx_model, d))[:2])
         self._contact_geoms = tuple(np.asarray(x) for x in layout(mjx.make_data(self.mjx_model)))
+        self._cameras = self._make_cameras() if self.config.obs_type in PIXEL_OBS else None
+
+    def _make_cameras(self) -> Cameras:
+        names = tuple(self.config.cameras)
+        bad = [c for c in names if c not in CAMERAS]
+        if not names or bad:
+            raise ValueError(f"cameras: unknown {bad or '(none given)'}; valid: {list(CAMERAS)}")
+        if len(names) != len(set(names)):
+            raise ValueError(f"cameras: {list(names)} names a camera twice")
+        return Cameras(self.mj_model, [CAMERAS[c] for c in names], tuple(self.config.image_size),
+                       backend=self.config.renderer)
 
     @classmethod
     def default_config(cls) -> ml_collections.ConfigDict:
@@ -137,10 +159,20 @@ class AlohaEnv(Env):
         """[nq]: the full qpos, enough to replay or re-render a step."""
         return data.qpos
 
-    def _obs(self, data: mjx.Data) -> jax.Array:
+    def _obs(self, data: mjx.Data):
+        if self._cameras is not None:
+            images = self._cameras(data)
+            pixels = {c: images[CAMERAS[c]] for c in self.config.cameras}
+            if self.config.obs_type == "pixels":
+                return pixels
+            return {"pixels": pixels, "agent_pos": self.robot_qpos(data).astype(jnp.float32)}
+        return self._state_obs(data)
+
+    def _state_obs(self, data: mjx.Data) -> jax.Array:
+        """obs_type "state" or "qpos_object": [14 + 14 + object] or [14 + object] float32."""
         if self.config.obs_type == "qpos_object":
-            return jnp.concatenate([self.robot_qpos(data), self.object_state(data)])
-        return jnp.concatenate([self.robot_qpos(data), self.robot_qvel(data), self.object_state(data)])
+            return jnp.concatenate([self.robot_qpos(data), self.object_state(data)]).astype(jnp.float32)
+        return jnp.concatenate([self.robot_qpos(data), self.robot_qvel(data), self.object_state(data)]).astype(jnp.float32)
 
     # ---- contacts -------------------------------------------------------------------------
 
@@ -209,7 +241,7 @@ class AlohaEnv(Env):
         metrics = {"success": success.astype(jnp.float32), "stage": stage,
                    "max_reward": max_stage, "nan": is_nan.astype(jnp.float32)}
         # ACT's episodes run their full length; only a physics failure ends one early.
-        return State(data=data, obs=self._obs(data).astype(jnp.float32), reward=stage,
+        return State(data=data, obs=self._obs(data), reward=stage,
                      done=is_nan.astype(jnp.float32), metrics=metrics, info=info)
 
     def step(self, state: State, action: jax.Array) -> State:

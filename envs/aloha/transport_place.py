@@ -5,6 +5,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from brax import math as brax_math
 from mujoco import mjx
 
 from envs.aloha.base import AlohaEnv
@@ -46,15 +47,15 @@ class TransportPlace(AlohaEnv):
     def goal_xy(self, data: mjx.Data) -> jax.Array:
         return data.mocap_pos[0, :2]
 
-    def _obs(self, data: mjx.Data) -> jax.Array:
-        return jnp.concatenate([super()._obs(data), self.goal_xy(data)])
+    def _state_obs(self, data: mjx.Data) -> jax.Array:
+        return jnp.concatenate([super()._state_obs(data), self.goal_xy(data)])
 
     def footprint_inside(self, data: mjx.Data) -> jax.Array:
         """Whether all of the bar's corners, projected on the table, lie in the goal region."""
         i = self._object_qpos
         pos, quat = data.qpos[i[:3]], data.qpos[i[3:7]]
         corners = jnp.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * BAR_HALF
-        rot = _quat_to_mat(quat)
+        rot = brax_math.quat_to_3x3(quat)
         world = pos + corners @ rot.T
         rel = jnp.abs(world[:, :2] - self.goal_xy(data))
         return jnp.all(rel <= jnp.asarray(GOAL_HALF))
@@ -76,11 +77,3 @@ class TransportPlace(AlohaEnv):
         j = self.mj_model.joint("bar_joint")
         return np.arange(j.dofadr[0], j.dofadr[0] + 3)
 
-
-def _quat_to_mat(q):
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    return jnp.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])

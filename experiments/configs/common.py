@@ -11,6 +11,7 @@ def base(env: str, obs_type: str, dataset: str, policy: str) -> ml_collections.C
     c = ml_collections.ConfigDict()
     c.env = env
     c.obs_type = obs_type
+    c.env_config = ""  # env overrides 'key=value;key=value' (as generate_demos --env_config), e.g. cameras
     c.dataset = dataset  # a generate_demos workdir
     c.max_episodes = 0  # 0: every stored episode
     c.policy = policies.default_config(policy)

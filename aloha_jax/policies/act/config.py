@@ -48,6 +48,9 @@ def default_config() -> ml_collections.ConfigDict:
     c.chunk_sizes = ()
     c.chunk_head = (256,)
     c.ce_weight = 1.0
+    # Camera backbone: ResNet-18 (GroupNorm, trained from scratch) with this first-stage width;
+    # 64 is ResNet-18, a smaller width an option for CPU-sized runs.
+    c.backbone_width = 64
     return c
 
 

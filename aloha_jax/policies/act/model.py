@@ -41,6 +41,7 @@ class _Net(nn.Module):
     num_sizes: int = 0
     chunk_head: tuple = (256,)
     attention_dropout: float = 0.0
+    backbone_width: int = 64
 
     def setup(self):
         d, dt = self.d, self.dtype
@@ -55,7 +56,7 @@ class _Net(nn.Module):
         self.latent_in = nn.Dense(d, dtype=dt)
         self.state_in = nn.Dense(d, dtype=dt)
         self.extra_pos = self.param("extra_pos", nn.initializers.normal(0.02), (2, d))
-        self.backbone = ResNet18(dt)
+        self.backbone = ResNet18(dt, self.backbone_width)
         self.feat_proj = nn.Conv(d, (1, 1), dtype=dt)
         self.encoder = tf.Encoder(d, self.heads, self.ff, self.dropout, dt, self.attention_dropout, layers=self.enc_layers)
         self.decoder = tf.Decoder(d, self.heads, self.ff, self.dropout, dt, self.attention_dropout, layers=self.dec_layers)
@@ -103,7 +104,7 @@ class ACTPolicy(Policy):
         self.net = _Net(self.action_size, config.horizon, config.d_model, config.heads, config.ff_dim,
                         config.enc_layers, config.dec_layers, config.cvae_layers, config.latent_dim,
                         config.dropout, dtype_of(config.dtype), len(self.sizes), tuple(config.chunk_head),
-                        config.attention_dropout)
+                        config.attention_dropout, config.backbone_width)
 
     def _inputs(self, obs):
         images, state = split_obs(self.normalizer, obs)

@@ -2,7 +2,7 @@
 fetched, and GroupNorm keeps the network a pure function of its parameters (no batch
 statistics to carry), as Diffusion Policy does when it trains its vision encoder from scratch.
 
-Input images [B, H, W, 3] float in [-1, 1]; output feature map [B, H/32, W/32, 512].
+Input images [B, H, W, 3] float in [-1, 1]; output feature map [B, H/32, W/32, 8 x width] (512 for ResNet-18's width 64).
 """
 
 from __future__ import annotations
@@ -35,14 +35,18 @@ class BasicBlock(nn.Module):
 
 
 class ResNet18(nn.Module):
+    """`width` is the first stage's channels (ResNet-18: 64; stages width x 1, 2, 4, 8)."""
+
     dtype: jnp.dtype = jnp.float32
+    width: int = 64
 
     @nn.compact
     def __call__(self, x):
-        x = nn.Conv(64, (7, 7), (2, 2), padding=3, use_bias=False, dtype=self.dtype)(x.astype(self.dtype))
-        x = nn.relu(nn.GroupNorm(_groups(64), dtype=self.dtype)(x))
+        w = self.width
+        x = nn.Conv(w, (7, 7), (2, 2), padding=3, use_bias=False, dtype=self.dtype)(x.astype(self.dtype))
+        x = nn.relu(nn.GroupNorm(_groups(w), dtype=self.dtype)(x))
         x = nn.max_pool(x, (3, 3), (2, 2), padding=((1, 1), (1, 1)))
-        for i, c in enumerate((64, 128, 256, 512)):
+        for i, c in enumerate((w, 2 * w, 4 * w, 8 * w)):
             x = BasicBlock(c, 1 if i == 0 else 2, self.dtype)(x)
             x = BasicBlock(c, 1, self.dtype)(x)
         return x

@@ -45,6 +45,9 @@
                   <site name="gripper" size="0.005" rgba="1 0 0 0"/>
                   <site name="tool" pos="0.1317 0 0" size="0.005" rgba="0 1 0 0"/>
                   <geom name="gripper_body" type="box" size="0.03 0.065 0.02" pos="0.035 0 0"/>
+                  <!-- gym-aloha's wrist camera, aimed at a point 15 cm ahead of the gripper link. -->
+                  <body name="camera_focus" pos="0.15 0 0.01"/>
+                  <camera name="wrist" pos="-0.1 0 0.16" fovy="20" mode="targetbody" target="camera_focus"/>
                   <body name="left_finger_link" pos="0.0687 0 0">
                     <inertial pos="0.017344 -0.0060692 0" quat="0.449364 0.449364 -0.54596 -0.54596" mass="0.034796" diaginertia="2.48003e-05 1.417e-05 1.20797e-05"/>
                     <joint name="left_finger" type="slide" axis="0 1 0" range="0.021 0.057" frictionloss="30"/>

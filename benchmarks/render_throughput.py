@@ -1,0 +1,178 @@
+"""Camera throughput on ALOHA: env-steps/s and frames/s of pixel observations, the render inside
+the jitted, vmapped env step, against gym-aloha's way in the same run.
+
+    python -m benchmarks.render_throughput --cameras=1,3 --sizes=84x84,224x224,480x640 --episodes=1,64,1024,4096
+
+Rows:
+  warp       envs.load(task, obs_type="pixels_agent_pos", renderer="warp"): E episodes under
+             vmap + lax.scan, one jit; each control step = 10 physics substeps + kinematics +
+             BVH refit + one ray-traced image per camera (envs.cameras).
+  classic    the same env with renderer="classic" (mujoco.Renderer per episode from a callback).
+  reference  gym-aloha's way: MuJoCo C physics (mj_step x 10) and mujoco.Renderer per camera, one
+             episode at a time in a Python loop on one CPU thread (E = 1).
+Cameras: 1 = top; 3 = top + both wrists. Each row's ratio is its env-steps/s over the reference
+row's of the same cameras and size. Rows are merged by key into
+benchmarks/results/render_throughput.json (`card`, `impl`, `cameras`, `size`, `E`,
+`env_steps_per_s`, `frames_per_s`, `commit`). The OpenGL rows render off-screen through
+MUJOCO_GL (osmesa unless set; egl on a GPU machine).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")  # before mujoco is imported
+
+from absl import app, flags
+
+from experiments import cli
+
+FLAGS = flags.FLAGS
+flags.DEFINE_string("env", "aloha_transfer_cube", "ALOHA task")
+flags.DEFINE_list("cameras", ["1", "3"], "camera counts: 1 = top, 3 = top + left/right wrist")
+flags.DEFINE_list("sizes", ["84x84", "224x224", "480x640"], "image sizes HxW")
+flags.DEFINE_list("episodes", ["1", "64", "1024", "4096"], "episode batch sizes E")
+flags.DEFINE_list("impls", ["warp", "reference"], "rows: warp, classic, reference")
+flags.DEFINE_integer("steps", 10, "control steps per timed rollout")
+flags.DEFINE_integer("ref_steps", 20, "control steps timed for the reference")
+flags.DEFINE_float("max_pixels", 4e9, "skip rows whose E x cameras x pixels exceeds this (memory)")
+flags.DEFINE_string("out", os.path.join("benchmarks", "results", "render_throughput.json"), "rows file")
+
+CAMERA_SETS = {1: ("top",), 3: ("top", "left_wrist", "right_wrist")}
+
+
+def card() -> str:
+    import jax
+
+    d = jax.devices()[0]
+    if d.platform != "cpu":
+        return d.device_kind
+    model = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")),
+                 "cpu") if os.path.exists("/proc/cpuinfo") else "cpu"
+    return f"{model} ({os.cpu_count()} threads)"
+
+
+def time_fused(impl: str, cams: tuple, size: tuple, e: int) -> float:
+    """env-steps/s of E episodes, FLAGS.steps control steps in one jit (compiled before timing)."""
+    import jax
+
+    import envs
+
+    env = envs.load(FLAGS.env, obs_type="pixels_agent_pos", cameras=cams, image_size=size, renderer=impl)
+
+    def rollout(keys):
+        state = jax.vmap(env.reset)(keys)
+        target = state.obs["agent_pos"]
+
+        def step(s, _):
+            s = jax.vmap(env.step)(s, target)
+            return s, s.obs["pixels"]["top"][:, 0, 0, 0]
+
+        state, _ = jax.lax.scan(step, state, None, length=FLAGS.steps)
+        return jax.tree.map(lambda x: x.sum(), state.obs["pixels"])
+
+    keys = jax.random.split(jax.random.PRNGKey(0), e)
+    fn = jax.jit(rollout).lower(keys).compile()
+    jax.block_until_ready(fn(keys))
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(keys))
+    return e * FLAGS.steps / (time.perf_counter() - t0)
+
+
+def time_reference(cams: tuple, size: tuple) -> float:
+    """gym-aloha's loop: C physics and mujoco.Renderer, one episode, one thread."""
+    import mujoco
+
+    import envs
+    from envs.aloha.base import CAMERAS
+
+    env = envs.load(FLAGS.env)
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    renderer = mujoco.Renderer(m, *size)
+    option = mujoco.MjvOption()
+    option.geomgroup[3] = 1
+    ids = [m.camera(CAMERAS[c]).id for c in cams]
+    t0 = time.perf_counter()
+    for _ in range(FLAGS.ref_steps):
+        for _ in range(env.n_substeps):
+            mujoco.mj_step(m, d)
+        for cam in ids:
+            renderer.update_scene(d, camera=cam, scene_option=option)
+            renderer.render()
+    rate = FLAGS.ref_steps / (time.perf_counter() - t0)
+    renderer.close()
+    return rate
+
+
+def merge_rows(path: str, rows: list[dict], key: tuple) -> None:
+    from aloha_jax.utils import io
+
+    old = io.read_json(path)["rows"] if os.path.exists(path) else []
+    new_keys = {tuple(r[k] for k in key) for r in rows}
+    kept = [r for r in old if tuple(r[k] for k in key) not in new_keys]
+    io.write_json(path, {"rows": kept + rows})
+
+
+def main(argv):
+    del argv
+    import jax
+
+    from aloha_jax.utils import io
+
+    try:
+        counts = [int(c) for c in FLAGS.cameras]
+        sizes = [tuple(int(v) for v in s.lower().split("x")) for s in FLAGS.sizes]
+        batches = [int(e) for e in FLAGS.episodes]
+    except ValueError:
+        raise app.UsageError(f"--cameras, --episodes must be integers and --sizes HxW, got "
+                             f"{FLAGS.cameras}, {FLAGS.episodes}, {FLAGS.sizes}")
+    if any(c not in CAMERA_SETS for c in counts) or any(len(s) != 2 or min(s) < 1 for s in sizes) or min(batches) < 1:
+        raise app.UsageError(f"--cameras in {list(CAMERA_SETS)}, --sizes HxW >= 1, --episodes >= 1")
+    bad = sorted(set(FLAGS.impls) - {"warp", "classic", "reference"})
+    if bad:
+        raise app.UsageError(f"--impls: unknown {bad}; valid: warp, classic, reference")
+    name, commit = card(), io.git_commit()
+    print(f"# render throughput, {FLAGS.env}, on {name}, jax {jax.__version__}, {FLAGS.steps} steps per rollout",
+          flush=True)
+    rows = []
+    for n in counts:
+        for size in sizes:
+            cams, tag, group = CAMERA_SETS[n], f"{size[0]}x{size[1]}", []
+            ref = float("nan")
+            if "reference" in FLAGS.impls:
+                try:
+                    ref = time_reference(cams, size)
+                    group.append(dict(impl="reference", cameras=n, size=tag, E=1, env_steps_per_s=ref))
+                except Exception as err:  # no OpenGL on this machine: the other rows still run
+                    print(f"  ... reference {n} cam {tag}: failed: {str(err).splitlines()[0][:200]}", flush=True)
+            for impl in [i for i in FLAGS.impls if i != "reference"]:
+                for e in batches:
+                    if e * n * size[0] * size[1] > FLAGS.max_pixels:
+                        continue
+                    try:
+                        sps = time_fused(impl, cams, size, e)
+                    except Exception as err:  # e.g. out of memory at the largest E: the other rows still run
+                        print(f"  ... {impl} {n} cam {tag} E={e}: failed: {str(err).splitlines()[0][:200]}", flush=True)
+                        continue
+                    group.append(dict(impl=impl, cameras=n, size=tag, E=e, env_steps_per_s=sps))
+            for r in group:
+                r["ratio"] = r["env_steps_per_s"] / ref
+                print(f"  ... {r['impl']} {n} cam {tag} E={r['E']}: {r['env_steps_per_s']:,.0f} env-steps/s "
+                      f"({r['ratio']:.2f}x reference)", flush=True)
+            rows += group
+    for r in rows:
+        r.update(card=name, commit=commit, frames_per_s=r["env_steps_per_s"] * r["cameras"])
+    merge_rows(FLAGS.out, rows, ("card", "impl", "cameras", "size", "E"))
+    print()
+    print("| impl | cameras | size | E | env-steps/s | frames/s | x reference |")
+    print("|---|---:|---|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r['impl']} | {r['cameras']} | {r['size']} | {r['E']} | {r['env_steps_per_s']:,.0f} | "
+              f"{r['frames_per_s']:,.0f} | {r['ratio']:.2f} |")
+
+
+if __name__ == "__main__":
+    cli.run(main)
