@@ -31,7 +31,8 @@ _PUSHT_OBS = {  # gymnasium obs_type -> the env's obs_type
     "state": "state", "environment_state_agent_pos": "keypoints", "pixels": "pixels",
     "pixels_agent_pos": "pixels_agent_pos",
 }
-_ALOHA_OBS = {"environment_state_agent_pos": "qpos_object", "state": "state"}
+_ALOHA_OBS = {"environment_state_agent_pos": "qpos_object", "state": "state", "pixels": "pixels",
+              "pixels_agent_pos": "pixels_agent_pos"}
 TASKS = {  # LeRobot's Push-T wording; ACT's task descriptions for ALOHA
     "pusht": "Push the T-shaped block onto the T-shaped target.",
     "aloha_transfer_cube": "Pick up the cube with the right arm and transfer it to the left arm.",
@@ -49,8 +50,7 @@ def make(name: str, num_envs: int = 1, obs_type: str = "", seed: int | None = No
     table = _PUSHT_OBS if name == "pusht" else _ALOHA_OBS
     obs_type = obs_type or ("state" if name == "pusht" else "environment_state_agent_pos")
     if obs_type not in table:
-        extra = "" if name == "pusht" else " (ALOHA has no cameras yet)"
-        raise ValueError(f"obs_type {obs_type!r} is not one of {name}'s: {sorted(table)}{extra}")
+        raise ValueError(f"obs_type {obs_type!r} is not one of {name}'s: {sorted(table)}")
     if num_envs < 1:
         raise ValueError(f"num_envs must be >= 1, got {num_envs}")
     env = envs.load(name, obs_type=table[obs_type], **overrides)
@@ -69,6 +69,12 @@ def _spaces(name: str, obs_type: str, env) -> tuple[spaces.Space, spaces.Space]:
                "pixels": pixels,
                "pixels_agent_pos": spaces.Dict({"pixels": pixels, "agent_pos": agent})}[obs_type]
         return obs, spaces.Box(0.0, 512.0, (2,), np.float32)
+    if obs_type in ("pixels", "pixels_agent_pos"):  # gym-aloha: {camera: image} (+ agent_pos)
+        h, w = env.config.image_size
+        pixels = spaces.Dict({c: spaces.Box(0, 255, (h, w, 3), np.uint8) for c in env.config.cameras})
+        obs = pixels if obs_type == "pixels" else spaces.Dict(
+            {"pixels": pixels, "agent_pos": spaces.Box(-1000.0, 1000.0, (14,), np.float64)})
+        return obs, spaces.Box(-1.0, 1.0, (env.action_size,), np.float32)
     size = int(np.prod(env.observation_size))
     if obs_type == "state":
         obs = spaces.Box(-np.inf, np.inf, (size,), np.float64)
@@ -159,6 +165,10 @@ class VectorEnv(gymnasium.vector.VectorEnv):
             return np.asarray(obs) if self.obs_type == "pixels" else f64(obs)
         if self.obs_type == "environment_state_agent_pos":
             return {"agent_pos": f64(obs[:, :14]), "environment_state": f64(obs[:, 14:])}
+        if self.obs_type == "pixels":
+            return {c: np.asarray(v) for c, v in obs.items()}
+        if self.obs_type == "pixels_agent_pos":
+            return {"pixels": {c: np.asarray(v) for c, v in obs["pixels"].items()}, "agent_pos": f64(obs["agent_pos"])}
         return f64(obs)
 
     def _info(self) -> dict:

@@ -21,7 +21,8 @@ import mujoco
 from flax import struct
 
 # mujoco-mjx prints "Failed to import warp" on its first import where its optional Warp backend is
-# not installed; nothing here uses that backend, and a print cannot be switched off otherwise.
+# not installed (physics here is MJX's jax implementation; envs.cameras then renders with
+# mujoco.Renderer), and a print cannot be switched off otherwise.
 with contextlib.redirect_stdout(io.StringIO()):
     from mujoco import mjx
 

@@ -17,9 +17,11 @@ Backends (`backend=`):
 
 Batching. Warp renders a fixed number of worlds, set when its render context is made, and a
 batch of another size is silently wrong. So the batch is read where it is known: the render is
-a `custom_vmap` whose rule folds every vmapped axis (nested vmaps included) into one world axis
-and makes, once per batch size, a context with that many worlds on every local device, so that
-under `shard_map` each device renders its own shard.
+a `custom_vmap` whose rule folds every vmapped axis (nested vmaps included) into one world axis;
+each traced render then makes its own context with exactly that many worlds, on every local
+device, so that under `shard_map` each device renders its own shard. (JAX also traces the
+unbatched form once, which makes a one-world context; contexts hold a BVH and camera rays, not
+images.)
 """
 
 from __future__ import annotations
@@ -39,11 +41,10 @@ with contextlib.redirect_stdout(io.StringIO()):  # mujoco-mjx prints on import w
     from mujoco import mjx
     import mujoco.mjx.warp as _mjx_warp
 
-if _mjx_warp.WARP_INSTALLED:
-    _mjx_warp.warp.config.log_level = _mjx_warp.warp.LOG_WARNING  # else a line per kernel module loaded
-
 BACKENDS = ("auto", "warp", "classic")
 _FIXED = int(mujoco.mjtCamLight.mjCAMLIGHT_FIXED)
+# Modes that need the subtree centre of mass, which the kinematics pass here does not compute.
+_COM_MODES = {int(mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM), int(mujoco.mjtCamLight.mjCAMLIGHT_TARGETBODYCOM)}
 
 
 def warp_available() -> bool:
@@ -80,14 +81,21 @@ class Cameras:
         if not cameras or bad:
             raise ValueError(f"unknown camera(s) {bad or '(none given)'}; valid: {names}")
         if len(size) != 2 or min(int(s) for s in size) < 1:
-            raise ValueError(f"image size must be (height, width) >= 1, got {tuple(size)}")
+            raise ValueError(f"image_size must be (height, width), each >= 1, got {tuple(size)}")
         if backend not in BACKENDS:
-            raise ValueError(f"unknown render backend {backend!r}; valid: {list(BACKENDS)}")
+            raise ValueError(f"unknown renderer {backend!r}; valid: {list(BACKENDS)}")
         if backend == "warp" and not warp_available():
-            raise ValueError("render backend 'warp' needs warp-lang (pip install 'mujoco-mjx[warp]'); "
-                             "backend 'classic' renders with mujoco.Renderer instead")
-        if np.any(mj_model.light_mode != _FIXED):
-            raise ValueError("Cameras renders lights fixed in their bodies only (light mode 'fixed')")
+            raise ValueError("renderer 'warp' needs warp-lang (pip install 'mujoco-mjx[warp]'); "
+                             "renderer 'classic' renders with mujoco.Renderer instead")
+        moving = [mj_model.light(i).name or str(i) for i in range(mj_model.nlight) if mj_model.light_mode[i] != _FIXED]
+        com = [names[i] for i in range(mj_model.ncam) if names[i] in cameras and mj_model.cam_mode[i] in _COM_MODES]
+        if moving or com:
+            raise ValueError(f"lights {moving} and cameras {com} track a moving frame or a centre of mass; "
+                             "renderable: lights in mode 'fixed', cameras in 'fixed', 'track' or 'targetbody'")
+        vis = mj_model.vis.global_
+        if backend == "classic" and (size[0] > vis.offheight or size[1] > vis.offwidth):
+            raise ValueError(f"image_size {tuple(size)} exceeds the model's offscreen buffer "
+                             f"({vis.offheight}, {vis.offwidth}); raise <visual><global offheight/offwidth> in its XML")
         self.mj_model = mj_model
         self.cameras = cameras
         self.size = (int(size[0]), int(size[1]))
@@ -96,7 +104,7 @@ class Cameras:
         self._cam_ids = np.array([names.index(c) for c in cameras])
         self._mjx_model = mjx.put_model(mj_model)
         self._render = _fold_worlds(self._warp_worlds if self.backend == "warp" else self._classic_worlds)
-        self._contexts = {}  # warp: worlds -> (render context on every local device, rgb offsets)
+        self._contexts = []  # warp: every render context made, one per traced render
         if self.backend == "warp":  # made here, outside any trace, and shared by every context
             self._warp_model = (mjx.put_model(mj_model, impl="warp"), mjx.make_data(mj_model, impl="warp"))
         self._gl = None  # classic: (mujoco.Renderer, MjData, MjvOption), made on first use
@@ -131,19 +139,21 @@ class Cameras:
         return tuple(f"cuda:{d.local_hardware_id}" for d in devices)
 
     def _context(self, worlds: int):
-        if worlds not in self._contexts:
-            h, w = self.size
-            active = [i in self._cam_ids for i in range(self.mj_model.ncam)]
-            ctx = mjx.create_render_context(
-                self.mj_model, nworld=worlds, devices=list(self._warp_devices()), cam_res=(w, h),
-                cam_active=active, render_depth=False, use_shadows=False,
-                enabled_geom_groups=list(self.geom_groups))
-            adr = ctx.rgb_adr.numpy()  # per active camera, in the model's camera order
-            active_ids = sorted(set(self._cam_ids.tolist()))
-            if len(adr) != len(active_ids) or np.any(adr < 0):
-                raise RuntimeError(f"warp render context has RGB offsets {adr} for cameras {self.cameras}")
-            self._contexts[worlds] = (ctx, {c: int(adr[active_ids.index(c)]) for c in active_ids})
-        return self._contexts[worlds]
+        """A new render context for `worlds` worlds on every local device, and the RGB offset of
+        each camera in its packed output. One per traced render: the context holds the scene's
+        BVH, which a refit overwrites, and two renders in one program have no order between them."""
+        h, w = self.size
+        active = [i in self._cam_ids for i in range(self.mj_model.ncam)]
+        ctx = mjx.create_render_context(
+            self.mj_model, nworld=worlds, devices=list(self._warp_devices()), cam_res=(w, h),
+            cam_active=active, render_rgb=True, render_depth=False, use_shadows=False,
+            enabled_geom_groups=list(self.geom_groups))
+        adr = ctx.rgb_adr.numpy()  # per active camera, in the model's camera order
+        active_ids = sorted(set(self._cam_ids.tolist()))
+        if len(adr) != len(active_ids) or np.any(adr < 0):
+            raise RuntimeError(f"warp render context has RGB offsets {adr} for cameras {self.cameras}")
+        self._contexts.append(ctx)  # kept alive while programs that use it may run
+        return ctx, {c: int(adr[active_ids.index(c)]) for c in active_ids}
 
     def _warp_worlds(self, pose: dict[str, jax.Array]) -> jax.Array:
         """pose leaves [N, ...] -> uint8 [N, ncam, H, W, 3]."""
@@ -162,8 +172,6 @@ class Cameras:
             return rgb
 
         packed = jax.vmap(one)(pose)  # uint32 [N, pixels of every active camera], 0xAARRGGBB
-        if packed.shape[0] != worlds:
-            raise RuntimeError(f"warp rendered {packed.shape[0]} worlds for a batch of {worlds}")
         h, w = self.size
         views = [jax.lax.dynamic_slice_in_dim(packed, offsets[i], h * w, axis=1) for i in self._cam_ids.tolist()]
         packed = jnp.stack(views, axis=1).reshape(worlds, len(views), h, w)
@@ -195,9 +203,9 @@ class Cameras:
         if self._gl is None:
             try:
                 renderer = mujoco.Renderer(self.mj_model, *self.size)
-            except Exception as e:  # no GL context: name the setting that chooses one
-                raise RuntimeError(f"render backend 'classic' could not open an OpenGL context ({e}); "
-                                   "set MUJOCO_GL=egl or osmesa, or install warp for backend 'warp'") from e
+            except (mujoco.FatalError, ImportError, OSError, RuntimeError) as e:  # no GL: name the setting that picks one
+                raise RuntimeError(f"renderer 'classic' could not open an OpenGL context ({e}); "
+                                   "set MUJOCO_GL=egl or osmesa, or use renderer 'warp'") from e
             option = mujoco.MjvOption()
             option.geomgroup[:] = [g in self.geom_groups for g in range(len(option.geomgroup))]
             atexit.register(renderer.close)  # while the GL library is still loaded

@@ -100,12 +100,16 @@ def test_pixel_observations_every_task(task):
 
 
 def test_pixels_obs_type_and_bad_camera_settings():
+    """obs_type pixels is {camera: image}; bad cameras, sizes and renderers fail at load with one
+    line naming the setting and what is valid."""
     env = envs.load("aloha_transfer_cube", obs_type="pixels", cameras=("angle",), image_size=(24, 32))
     assert env.observation_size == {"angle": (24, 32, 3)}
     for overrides, message in (({"cameras": ("top", "front")}, "cameras: unknown ['front']"),
                                ({"cameras": ()}, "cameras: unknown (none given)"),
                                ({"cameras": ("top", "top")}, "names a camera twice"),
-                               ({"image_size": (0, 64)}, "image size must be (height, width) >= 1"),
-                               ({"renderer": "vulkan"}, "unknown render backend 'vulkan'")):
+                               ({"image_size": (0, 64)}, "image_size must be (height, width), each >= 1"),
+                               ({"renderer": "vulkan"}, "unknown renderer 'vulkan'"),
+                               ({"renderer": "classic", "image_size": (720, 1280)},
+                                "image_size (720, 1280) exceeds the model's offscreen buffer (480, 640)")):
         with pytest.raises(ValueError, match=re.escape(message)):
             envs.load("aloha_transfer_cube", obs_type="pixels", **overrides)

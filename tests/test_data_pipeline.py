@@ -63,6 +63,17 @@ def test_normalizer_ranges_and_round_trip():
     assert abs(off[0, 1]) == pytest.approx(0.05 / normalize.MIN_STD, rel=0.05)
 
 
+def test_nested_observations_flatten_to_dataset_keys():
+    """gym-aloha's nested observation becomes the flat keys datasets store (obs.<key>); a key that
+    would occur twice is an error, not a silent overwrite."""
+    x, y = np.zeros((2, 3)), np.ones((2, 14))
+    assert normalize.flatten_obs({"pixels": {"top": x, "angle": x}, "agent_pos": y}).keys() == {
+        "pixels.top", "pixels.angle", "agent_pos"}
+    assert normalize.flatten_obs(y) is y
+    with pytest.raises(ValueError, match=r"observation keys \['pixels.top'\] occur both nested and flat"):
+        normalize.flatten_obs({"pixels.top": x, "pixels": {"top": x}})
+
+
 def test_dataset_loads_real_demos_and_sampler_is_seeded(pusht_demo_dir):
     before = sorted(os.listdir(pusht_demo_dir))
     data, norm, seeds = dataset.load(pusht_demo_dir, obs_horizon=2, horizon=16)

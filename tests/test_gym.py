@@ -69,8 +69,14 @@ def test_aloha_face_and_bad_input():
     assert obs["agent_pos"].dtype == np.float64 and env.single_action_space.shape == (14,)
     assert env.single_action_space.dtype == np.float32 and env.metadata["render_fps"] == 50
     assert env.observation_space.contains(obs) and obs["environment_state"].shape == (1, 7)  # cube position, quaternion
-    with pytest.raises(ValueError, match="obs_type 'pixels' is not one of aloha_transfer_cube's"):
-        gym.make("aloha_transfer_cube", obs_type="pixels")
+    with pytest.raises(ValueError, match="obs_type 'depth' is not one of aloha_transfer_cube's"):
+        gym.make("aloha_transfer_cube", obs_type="depth")
+    px = gym.make("aloha_transfer_cube", num_envs=2, obs_type="pixels_agent_pos", cameras=("top", "left_wrist"),
+                  image_size=(24, 32))
+    obs, _ = px.reset(seed=0)
+    assert px.single_observation_space["pixels"]["left_wrist"].shape == (24, 32, 3)
+    assert obs["pixels"]["top"].shape == (2, 24, 32, 3) and obs["pixels"]["top"].dtype == np.uint8
+    assert obs["agent_pos"].shape == (2, 14) and px.observation_space.contains(obs)
     with pytest.raises(ValueError, match="unknown env 'cartpole'"):
         gym.make("cartpole")
     with pytest.raises(ValueError, match="actions have shape"):

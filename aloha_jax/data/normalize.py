@@ -35,10 +35,11 @@ def flatten_obs(obs: Any) -> Any:
         return obs
     flat = {}
     for key, value in obs.items():
-        if isinstance(value, Mapping):
-            flat.update({f"{key}.{k}": v for k, v in flatten_obs(value).items()})
-        else:
-            flat[key] = value
+        inner = {f"{key}.{k}": v for k, v in flatten_obs(value).items()} if isinstance(value, Mapping) else {key: value}
+        clash = sorted(set(inner) & set(flat))
+        if clash:
+            raise ValueError(f"observation keys {clash} occur both nested and flat")
+        flat.update(inner)
     return flat
 
 
@@ -46,7 +47,8 @@ def flatten_obs(obs: Any) -> Any:
 class Normalizer:
     """scale/offset per named array: normalized = x * scale + offset (broadcast over the last axis).
 
-    `stats` maps a name ("action", "obs", or "obs/pixels" for dict observations) to
+    `stats` maps a name ("action", "obs", or "obs/<key>" for dict observations, e.g.
+    "obs/agent_pos", "obs/pixels.top") to
     {"scale": [D], "offset": [D]} float32 arrays (D = the array's trailing shape).
     """
 

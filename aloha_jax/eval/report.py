@@ -106,9 +106,24 @@ def _save(fig, path: str) -> None:
 
 
 def plot_success_vs_noise(cells, path: str, title: str) -> None:
-    """Success rate against the noise level, one line per decoder (and setting), 95% error bars."""
+    """Success rate against the noise level, one line per decoder (and setting), 95% error bars;
+    with a single noise level, one bar per decoder."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
+    if len({c["noise"] for c in cells}) == 1:
+        labels = [label for label, _ in series(cells)]
+        cs = [next(iter(by_noise.values())) for _, by_noise in series(cells)]
+        y = [c["success_rate"] for c in cs]
+        err = [[c["success_rate"] - c["success_ci95"][0] for c in cs], [c["success_ci95"][1] - c["success_rate"] for c in cs]]
+        ax.bar(range(len(cs)), y, yerr=err, capsize=4, color="tab:blue")
+        ax.set_xticks(range(len(cs)), labels, fontsize=8)
+        ax.set_ylabel(f"success rate (95% CI), noise {cs[0]['noise']:g}")
+        ax.set_title(title)
+        ax.set_ylim(0, 1.02)
+        fig.tight_layout()
+        _save(fig, path)
+        plt.close(fig)
+        return
     for label, by_noise in series(cells):
         cs = [by_noise[n] for n in sorted(by_noise)]
         y = [c["success_rate"] for c in cs]

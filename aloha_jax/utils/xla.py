@@ -30,8 +30,15 @@ def jaxlib_version() -> tuple[int, ...]:
 
 
 def configure() -> None:
-    """Adds the flags this jaxlib needs to `XLA_FLAGS` (never overriding one already given)."""
+    """Adds the flags this jaxlib needs to `XLA_FLAGS` (never overriding one already given), and
+    keeps MuJoCo Warp (the camera renderer) to warnings: at its default level it prints a line
+    for every kernel module it loads."""
     version = jaxlib_version()
     flags = os.environ.get("XLA_FLAGS", "")
     if version and version < (0, 11, 2) and CPU_SCHEDULER_FLAG not in flags:
         os.environ["XLA_FLAGS"] = f"{flags} {CPU_SCHEDULER_FLAG}=false".strip()
+    try:
+        import warp
+    except ImportError:
+        return
+    warp.config.log_level = warp.LOG_WARNING

@@ -56,6 +56,10 @@ def default_config() -> ml_collections.ConfigDict:
 
 def validate(c: ml_collections.ConfigDict) -> None:
     """Raises ValueError, quoting the values, where fields contradict each other."""
+    widths = [k * c.backbone_width for k in (1, 2, 4, 8)]
+    if c.backbone_width < 1 or any(w % max(1, w // 16) for w in widths):
+        raise ValueError(f"act backbone_width {c.backbone_width}: stage widths {widths} do not divide into "
+                         "GroupNorm's groups (channels // 16 of them); e.g. 16, 32 or 64 (ResNet-18)")
     if c.obs_horizon != 1:
         raise ValueError(f"ACT conditions on the current observation only: obs_horizon must be 1, got {c.obs_horizon}")
     if not 1 <= c.action_horizon <= c.horizon:

@@ -12,7 +12,8 @@
     <model name="vx300s" file="vx300s.xml"/>
   </asset>
   <worldbody>
-    <!-- gym-aloha's three directional lights (no shadows) over a 0.4 ambient headlight. -->
+    <!-- gym-aloha's three directional lights (no shadows) under a dim (0.3) headlight, so that the
+         objects' colours do not saturate to white. -->
     <light directional="true" castshadow="false" diffuse="0.3 0.3 0.3" specular="0.3 0.3 0.3" pos="-1 -1 1" dir="1 1 -1"/>
     <light directional="true" castshadow="false" diffuse="0.3 0.3 0.3" specular="0.3 0.3 0.3" pos="1 -1 1" dir="-1 1 -1"/>
     <light directional="true" castshadow="false" diffuse="0.3 0.3 0.3" specular="0.3 0.3 0.3" pos="0 1 1" dir="0 -1 -1"/>

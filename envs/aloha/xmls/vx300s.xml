@@ -45,7 +45,9 @@
                   <site name="gripper" size="0.005" rgba="1 0 0 0"/>
                   <site name="tool" pos="0.1317 0 0" size="0.005" rgba="0 1 0 0"/>
                   <geom name="gripper_body" type="box" size="0.03 0.065 0.02" pos="0.035 0 0"/>
-                  <!-- gym-aloha's wrist camera, aimed at a point 15 cm ahead of the gripper link. -->
+                  <!-- gym-aloha 0.1.5's wrist camera, aimed at a point 15 cm ahead of the gripper link: in
+                       targetbody mode the image's up follows world z, so the view turns where it
+                       looks nearly straight down (as gym-aloha's does). -->
                   <body name="camera_focus" pos="0.15 0 0.01"/>
                   <camera name="wrist" pos="-0.1 0 0.16" fovy="20" mode="targetbody" target="camera_focus"/>
                   <body name="left_finger_link" pos="0.0687 0 0">
