@@ -10,7 +10,9 @@ Rows:
   classic    the same env with renderer="classic" (mujoco.Renderer per episode from a callback).
   reference  gym-aloha's way: MuJoCo C physics (mj_step x 10) and mujoco.Renderer per camera, one
              episode at a time in a Python loop on one CPU thread (E = 1).
-Cameras: 1 = top; 3 = top + both wrists. Each row's ratio is its env-steps/s over the reference
+Cameras: 1 = top; 3 = top + both wrists. `--train_batches` adds how a training batch's images
+are best had: rendered from stored states in the step, or gathered from images stored with the
+demos. Each row's ratio is its env-steps/s over the reference
 row's of the same cameras and size. Rows are merged by key into
 benchmarks/results/render_throughput.json (`card`, `impl`, `cameras`, `size`, `E`,
 `env_steps_per_s`, `frames_per_s`, `commit`). The OpenGL rows render off-screen through
@@ -37,6 +39,8 @@ flags.DEFINE_list("impls", ["warp", "reference"], "rows: warp, classic, referenc
 flags.DEFINE_integer("steps", 10, "control steps per timed rollout")
 flags.DEFINE_integer("ref_steps", 20, "control steps timed for the reference")
 flags.DEFINE_float("max_pixels", 4e9, "skip rows whose E x cameras x pixels exceeds this (memory)")
+flags.DEFINE_list("train_batches", [], "also time a training batch's images (3 cameras, each of --sizes): "
+                  "rendered from B states against gathered from stored images, for these B (e.g. 8,16,64)")
 flags.DEFINE_string("out", os.path.join("benchmarks", "results", "render_throughput.json"), "rows file")
 
 CAMERA_SETS = {1: ("top",), 3: ("top", "left_wrist", "right_wrist")}
@@ -107,6 +111,32 @@ def time_reference(cams: tuple, size: tuple) -> float:
     return rate
 
 
+def time_train_batch(size: tuple, b: int) -> tuple[float, float]:
+    """Seconds to get B training samples' three camera images: rendered from B stored states in
+    one jitted call, against gathered from a stored uint8 image array of 20,000 steps."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import envs
+    from envs.aloha.base import CAMERAS
+    from envs.cameras import Cameras
+
+    env = envs.load(FLAGS.env)
+    data = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), b)).data
+    cams = Cameras(env.mj_model, [CAMERAS[c] for c in CAMERA_SETS[3]], size, backend="warp")
+    stored = jnp.zeros((20_000, 3, *size, 3), jnp.uint8)
+    idx = jnp.arange(b) * 97
+    out = []
+    for fn, args in ((jax.jit(jax.vmap(cams)), (data,)), (jax.jit(lambda a, i: a[i]), (stored, idx))):
+        jax.block_until_ready(fn(*args))
+        t0 = time.perf_counter()
+        for _ in range(3):
+            jax.block_until_ready(fn(*args))
+        out.append((time.perf_counter() - t0) / 3)
+    return out[0], out[1]
+
+
 def merge_rows(path: str, rows: list[dict], key: tuple) -> None:
     from aloha_jax.utils import io
 
@@ -166,6 +196,14 @@ def main(argv):
     for r in rows:
         r.update(card=name, commit=commit, frames_per_s=r["env_steps_per_s"] * r["cameras"])
     merge_rows(FLAGS.out, rows, ("card", "impl", "cameras", "size", "E"))
+    if FLAGS.train_batches:
+        print()
+        print("| training batch: 3 cameras at | B | render from states, ms | gather stored images, ms |")
+        print("|---|---:|---:|---:|")
+        for size in sizes:
+            for b in (int(x) for x in FLAGS.train_batches):
+                render, gather = time_train_batch(size, b)
+                print(f"| {size[0]}x{size[1]} | {b} | {1000 * render:.1f} | {1000 * gather:.2f} |", flush=True)
     print()
     print("| impl | cameras | size | E | env-steps/s | frames/s | x reference |")
     print("|---|---:|---|---:|---:|---:|---:|")
