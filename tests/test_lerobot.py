@@ -76,7 +76,7 @@ def test_export_has_lerobots_layout_and_types_and_round_trips(pusht_demo_dir, tm
     assert res.returncode == 2 and "is not an empty folder" in res.stderr  # nothing overwritten
 
 
-def _pixel_demos(folder, episodes=(5, 7)):
+def _pixel_demos(folder, episodes=(5, 7), key="obs.pixels"):
     """Small pixel demos: moving gradients, so frames differ and the codec has something to keep."""
     n = sum(episodes)
     t = np.arange(n)
@@ -84,7 +84,7 @@ def _pixel_demos(folder, episodes=(5, 7)):
     pixels = np.broadcast_to(np.clip(pixels, 0, 255), (n, 32, 32, 3)).astype(np.uint8)
     ends = np.cumsum(episodes)
     index = np.repeat(np.arange(len(episodes)), episodes)
-    arrays = {"obs.pixels": pixels, "obs.agent_pos": np.random.default_rng(0).uniform(0, 512, (n, 2)).astype(np.float32),
+    arrays = {key: pixels, "obs.agent_pos": np.random.default_rng(0).uniform(0, 512, (n, 2)).astype(np.float32),
               "state": np.zeros((n, 5), np.float32), "action": np.ones((n, 2), np.float32),
               "reward": np.linspace(0, 1, n).astype(np.float32), "success": (t == ends[index] - 1).astype(np.float32),
               "strategy": np.zeros(n, np.int32), "episode_index": index.astype(np.int32),
@@ -112,6 +112,16 @@ def test_images_travel_as_mp4_video(tmp_path):
     assert err.diagonal().max() < 3  # H.264 is lossy, a little
     assert (err.argmin(1) == np.arange(len(err))).all()  # frame t is frame t: no shift between episodes
     np.testing.assert_array_equal(back["obs.agent_pos"], arrays["obs.agent_pos"])
+
+
+def test_camera_images_keep_lerobots_images_name(tmp_path):
+    """An ALOHA obs_type="pixels" dataset stores one key per camera (obs.top); LeRobot names it
+    observation.images.top, and it comes back under our key."""
+    arrays = _pixel_demos(tmp_path / "demos", key="obs.top")
+    info = lerobot.export(str(tmp_path / "demos"), str(tmp_path / "lr"), fps=10, task="t")
+    assert info["features"]["observation.images.top"]["dtype"] == "video" and "observation.top" not in info["features"]
+    back, _ = lerobot.load(str(tmp_path / "lr"))
+    assert back["obs.top"].shape == arrays["obs.top"].shape
 
 
 def test_older_or_broken_datasets_are_refused(tmp_path):

@@ -58,7 +58,10 @@ def frame_columns(arrays: dict) -> dict:
     cols = {}
     for key, a in arrays.items():
         if key == "obs" or key.startswith("obs."):
-            cols[_obs_name(key)] = (a, key)
+            name = _obs_name(key)
+            if _is_video(a) and not name.startswith("observation.image"):  # gym-aloha's {camera: image}
+                name = "observation.images." + name[len("observation."):]
+            cols[name] = (a, key)
     cols["action"] = (arrays["action"], "action")
     cols["next.reward"] = (arrays["reward"], "reward")
     cols["next.success"] = (arrays["success"] > 0.5, "success")
