@@ -37,8 +37,10 @@ _EPISODE_EXTRA = ("episode_seed", "initial_state", "episode_strategy")
 _QUANTILES = {"q01": 0.01, "q10": 0.10, "q50": 0.50, "q90": 0.90, "q99": 0.99}
 
 
-def _obs_name(key: str) -> str:
-    """Our obs key ("obs", "obs.agent_pos", "obs.pixels", "obs.pixels.top", ...) -> LeRobot's."""
+def _obs_name(key: str, image: bool = False) -> str:
+    """Our obs key ("obs", "obs.agent_pos", "obs.pixels", "obs.pixels.top", ...) -> LeRobot's;
+    `image`: the key holds camera frames (another camera key, e.g. ALOHA's obs.top, is
+    observation.images.top, as LeRobot names gym-aloha's cameras)."""
     sub = key[len("obs."):] if key.startswith("obs.") else ""
     if key == "obs" or sub == "agent_pos":
         return "observation.state"
@@ -46,7 +48,7 @@ def _obs_name(key: str) -> str:
         return "observation.image"
     if sub.startswith("pixels."):
         return "observation.images." + sub[len("pixels."):]
-    return "observation." + sub
+    return ("observation.images." if image else "observation.") + sub
 
 
 def _is_video(a: np.ndarray) -> bool:
@@ -58,10 +60,7 @@ def frame_columns(arrays: dict) -> dict:
     cols = {}
     for key, a in arrays.items():
         if key == "obs" or key.startswith("obs."):
-            name = _obs_name(key)
-            if _is_video(a) and not name.startswith("observation.image"):  # gym-aloha's {camera: image}
-                name = "observation.images." + name[len("observation."):]
-            cols[name] = (a, key)
+            cols[_obs_name(key, _is_video(a))] = (a, key)
     cols["action"] = (arrays["action"], "action")
     cols["next.reward"] = (arrays["reward"], "reward")
     cols["next.success"] = (arrays["success"] > 0.5, "success")

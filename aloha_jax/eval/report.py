@@ -105,39 +105,38 @@ def _save(fig, path: str) -> None:
         fig.savefig(tmp, format="png", dpi=120)
 
 
+def _rates(cs) -> tuple[list, list]:
+    """Success rates of cells and their 95% intervals as matplotlib's [below, above] error bars."""
+    y = [c["success_rate"] for c in cs]
+    return y, [[r - c["success_ci95"][0] for r, c in zip(y, cs)], [c["success_ci95"][1] - r for r, c in zip(y, cs)]]
+
+
 def plot_success_vs_noise(cells, path: str, title: str) -> None:
     """Success rate against the noise level, one line per decoder (and setting), 95% error bars;
     with a single noise level, one bar per decoder."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
+    lines = series(cells)
     if len({c["noise"] for c in cells}) == 1:
-        labels = [label for label, _ in series(cells)]
-        cs = [next(iter(by_noise.values())) for _, by_noise in series(cells)]
-        y = [c["success_rate"] for c in cs]
-        err = [[c["success_rate"] - c["success_ci95"][0] for c in cs], [c["success_ci95"][1] - c["success_rate"] for c in cs]]
+        cs = [next(iter(by_noise.values())) for _, by_noise in lines]
+        y, err = _rates(cs)
         ax.bar(range(len(cs)), y, yerr=err, capsize=4, color="tab:blue")
-        ax.set_xticks(range(len(cs)), labels, fontsize=8)
+        ax.set_xticks(range(len(cs)), [label for label, _ in lines], fontsize=8)
         ax.set_ylabel(f"success rate (95% CI), noise {cs[0]['noise']:g}")
-        ax.set_title(title)
         ax.set_ylim(0, 1.02)
-        fig.tight_layout()
-        _save(fig, path)
-        plt.close(fig)
-        return
-    for label, by_noise in series(cells):
-        cs = [by_noise[n] for n in sorted(by_noise)]
-        y = [c["success_rate"] for c in cs]
-        err = [[c["success_rate"] - c["success_ci95"][0] for c in cs], [c["success_ci95"][1] - c["success_rate"] for c in cs]]
-        ax.errorbar([c["noise"] for c in cs], y, yerr=err, marker="o", capsize=3, label=label)
-    ax.set_xlabel("action noise level")
-    ax.set_ylabel("success rate (95% CI)")
+    else:
+        for label, by_noise in lines:
+            cs = [by_noise[n] for n in sorted(by_noise)]
+            y, err = _rates(cs)
+            ax.errorbar([c["noise"] for c in cs], y, yerr=err, marker="o", capsize=3, label=label)
+        ax.set_xlabel("action noise level")
+        ax.set_ylabel("success rate (95% CI)")
+        ax.set_ylim(-0.02, 1.02)
+        ax.legend(fontsize=8)
     ax.set_title(title)
-    ax.set_ylim(-0.02, 1.02)
-    ax.legend(fontsize=8)
     fig.tight_layout()
     _save(fig, path)
     plt.close(fig)
-
 
 def staged(reward) -> bool:
     """Whether a reward takes whole-number stages (ALOHA's 0..4) rather than a continuous value

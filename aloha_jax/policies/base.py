@@ -47,10 +47,10 @@ def split_obs(normalizer: Normalizer, obs: Any) -> tuple[dict, jax.Array | None]
 
     Non-image leaves are concatenated (sorted by key) into one state vector.
     """
+    obs = flatten_obs(obs)
     norm = normalizer.normalize_obs(obs)
     if not isinstance(obs, Mapping):
         return {}, norm
-    obs = flatten_obs(obs)
     images = {k: norm[k] for k in sorted(obs) if is_image(obs[k])}
     rest = [norm[k] for k in sorted(obs) if not is_image(obs[k])]
     return images, (jnp.concatenate(rest, axis=-1) if rest else None)
