@@ -10,6 +10,8 @@ Rows:
   classic    the same env with renderer="classic" (mujoco.Renderer per episode from a callback).
   reference  gym-aloha's way: MuJoCo C physics (mj_step x 10) and mujoco.Renderer per camera, one
              episode at a time in a Python loop on one CPU thread (E = 1).
+  policy:D   with --policy (a trained image-policy run): its fused evaluation with decoder D,
+             policy + decoder + env + renderer in one jit, E episodes (episode-steps/s).
 Cameras: 1 = top; 3 = top + both wrists. `--train_batches` adds how a training batch's images
 are best had: rendered from stored states in the step, or gathered from images stored with the
 demos. Each row's ratio is its env-steps/s over the reference
@@ -41,6 +43,9 @@ flags.DEFINE_integer("ref_steps", 20, "control steps timed for the reference")
 flags.DEFINE_float("max_pixels", 4e9, "skip rows whose E x cameras x pixels exceeds this (memory)")
 flags.DEFINE_list("train_batches", [], "also time a training batch's images (3 cameras, each of --sizes): "
                   "rendered from B states against gathered from stored images, for these B (e.g. 8,16,64)")
+flags.DEFINE_string("policy", "", "also time the fused evaluation of this trained image-policy run folder (decoder, "
+                    "env, renderer and policy in one jit) at each E of --episodes")
+flags.DEFINE_list("policy_decoders", ["temporal_ensemble", "open_loop"], "decoders timed with --policy")
 flags.DEFINE_string("out", os.path.join("benchmarks", "results", "render_throughput.json"), "rows file")
 
 CAMERA_SETS = {1: ("top",), 3: ("top", "left_wrist", "right_wrist")}
@@ -137,6 +142,38 @@ def time_train_batch(size: tuple, b: int) -> tuple[float, float]:
     return out[0], out[1]
 
 
+def time_policy(path: str, name: str, e: int) -> dict:
+    """A row of the fused image-policy evaluation: E episodes of the run in `path`, decoder `name`,
+    FLAGS.steps control steps in one jit (compiled before timing)."""
+    import jax
+
+    import envs
+    from aloha_jax import decoding, runs
+    from aloha_jax.eval import episode_keys, rollout
+    from aloha_jax.utils import overrides
+
+    config, env, policy, params, _ = runs.load(path)
+    settings = overrides.parse(envs.get_default_config(config.env), config.get("env_config", ""), config.env)
+    run = rollout.make_rollout(env, policy, decoding.make(name, policy), FLAGS.steps)
+    keys = episode_keys(0, e)
+    fn = jax.jit(run).lower(params, keys).compile()
+    jax.block_until_ready(fn(params, keys))
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(params, keys))
+    h, w = settings["image_size"]
+    return dict(impl=f"policy:{name}", cameras=len(settings["cameras"]), size=f"{h}x{w}", E=e,
+                env_steps_per_s=e * FLAGS.steps / (time.perf_counter() - t0), policy=os.path.basename(os.path.normpath(path)))
+
+
+def _ratio(rate: float, ref: float) -> float | None:
+    """rate / ref, None where the reference did not run (JSON has no NaN)."""
+    return rate / ref if ref == ref else None
+
+
+def _fmt(ratio: float | None) -> str:
+    return "n/a" if ratio is None else f"{ratio:.2f}"
+
+
 def merge_rows(path: str, rows: list[dict], key: tuple) -> None:
     from aloha_jax.utils import io
 
@@ -189,10 +226,19 @@ def main(argv):
                         continue
                     group.append(dict(impl=impl, cameras=n, size=tag, E=e, env_steps_per_s=sps))
             for r in group:
-                r["ratio"] = r["env_steps_per_s"] / ref
+                r["ratio"] = _ratio(r["env_steps_per_s"], ref)
                 print(f"  ... {r['impl']} {n} cam {tag} E={r['E']}: {r['env_steps_per_s']:,.0f} env-steps/s "
-                      f"({r['ratio']:.2f}x reference)", flush=True)
+                      f"({_fmt(r['ratio'])}x reference)", flush=True)
             rows += group
+    if FLAGS.policy:
+        refs = {(r["cameras"], r["size"]): r["env_steps_per_s"] for r in rows if r["impl"] == "reference"}
+        for dec in FLAGS.policy_decoders:
+            for e in batches:
+                r = time_policy(FLAGS.policy, dec, e)
+                r["ratio"] = _ratio(r["env_steps_per_s"], refs.get((r["cameras"], r["size"]), float("nan")))
+                print(f"  ... {r['impl']} ({r['policy']}) {r['cameras']} cam {r['size']} E={e}: "
+                      f"{r['env_steps_per_s']:,.0f} env-steps/s", flush=True)
+                rows.append(r)
     for r in rows:
         r.update(card=name, commit=commit, frames_per_s=r["env_steps_per_s"] * r["cameras"])
     merge_rows(FLAGS.out, rows, ("card", "impl", "cameras", "size", "E"))
@@ -209,7 +255,7 @@ def main(argv):
     print("|---|---:|---|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['impl']} | {r['cameras']} | {r['size']} | {r['E']} | {r['env_steps_per_s']:,.0f} | "
-              f"{r['frames_per_s']:,.0f} | {r['ratio']:.2f} |")
+              f"{r['frames_per_s']:,.0f} | {_fmt(r['ratio'])} |")
 
 
 if __name__ == "__main__":

@@ -215,3 +215,23 @@ def test_chosen_k_per_stage_counts_steps_before_success_only():
     assert out["1"] == {"steps": 4, "5": 0.25, "10": 0.75, "30": 0.0}
     assert out["2"]["steps"] == 3 and out["4"] == {"steps": 1, "5": 1.0, "10": 0.0, "30": 0.0}
     assert by_stage(k[:1], np.full((1, 6), 0.87, np.float32), np.array([6]), (5, 10, 30)).keys() == {"0.8"}
+
+
+def test_image_config_on_aloha_is_the_papers_three_views_into_a_vit_base():
+    import envs
+    from aloha_jax.policies.adaptive import config as adaptive_config
+    from aloha_jax.utils import overrides
+    from experiments.configs import adaptive
+
+    c = adaptive.get_config("transport_place,image")
+    env = overrides.parse(envs.get_default_config(c.env), c.env_config, c.env)
+    assert c.obs_type == "pixels_agent_pos"
+    assert tuple(env["cameras"]) == ("top", "left_wrist", "right_wrist") and tuple(env["image_size"]) == (224, 224)
+    p = c.policy
+    assert (p.vit_patch, p.vit_dim, p.vit_layers, p.vit_heads, p.vit_ff, p.embed_dim) == (16, 768, 12, 12, 3072, 768)
+    small = adaptive.get_config("transport_place,image,runlocal")
+    assert tuple(overrides.parse(envs.get_default_config(c.env), small.env_config, c.env)["image_size"]) == (32, 32)
+    adaptive_config.validate(small.policy)
+    p.vit_heads = 5
+    with pytest.raises(ValueError, match="vit_dim 768 must be a multiple of vit_heads 5"):
+        adaptive_config.validate(p)

@@ -152,3 +152,28 @@ def test_init_from_reads_a_datasets_initial_states_or_says_what_is_wrong(pusht_d
         dataset_initial_states(pusht_demo_dir, env, 100)
     with pytest.raises(ValueError, match="no dataset at"):
         dataset_initial_states(str(tmp_path), env, 1)
+
+
+def test_random_shift_translates_each_camera_of_each_sample_and_leaves_state_alone():
+    from aloha_jax.data import augment
+
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 256, (6, 2, 12, 16, 3), dtype=np.uint8)  # [B, T, H, W, 3]
+    obs = {"pixels.top": jnp.asarray(images), "pixels.wrist": jnp.asarray(images[::-1]),
+           "agent_pos": jnp.asarray(rng.normal(size=(6, 2, 14)), jnp.float32)}
+    pad = 3
+    out = augment.random_shift(obs, jax.random.PRNGKey(0), pad)
+    np.testing.assert_array_equal(out["agent_pos"], obs["agent_pos"])
+    padded = np.pad(images, [(0, 0), (0, 0), (pad, pad), (pad, pad), (0, 0)], mode="edge")
+    found = []
+    for b in range(6):  # every sample is one of the (2 pad + 1)^2 crops of its edge-padded image
+        got = np.asarray(out["pixels.top"][b])
+        hits = [(dy, dx) for dy in range(2 * pad + 1) for dx in range(2 * pad + 1)
+                if np.array_equal(padded[b, :, dy:dy + 12, dx:dx + 16], got)]
+        assert hits, b  # and the same crop for both observation steps (the slice covers both)
+        found.append(hits[0])
+    assert len(set(found)) > 1  # offsets differ between samples
+    assert not np.array_equal(out["pixels.top"], out["pixels.wrist"][::-1])  # and between cameras
+    np.testing.assert_array_equal(augment.random_shift(obs, jax.random.PRNGKey(0), 0)["pixels.top"], images)
+    with pytest.raises(ValueError, match="pad must be >= 0"):
+        augment.random_shift(obs, jax.random.PRNGKey(0), -1)

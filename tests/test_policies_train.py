@@ -136,6 +136,19 @@ def test_image_observations(name):
     assert policy.sample_chunk(params, hist, jax.random.PRNGKey(1), 2).shape == (2, policy.chunk_size, 2)
 
 
+def test_random_shift_reaches_the_training_step():
+    """With train.random_shift the update sees shifted images: its gradients (so the parameters
+    after one call of two steps; the warm-up's lr is 0 at the first) differ from the unshifted
+    run's, and the shift is seeded like the rest."""
+    obs, action, ends = synthetic(images=True)
+    policy, data = make("act", obs, action, ends, backbone_width=8)
+    start = train.Trainer(tconfig(), policy, data).init_state
+    steps = lambda **over: train.Trainer(tconfig(ema_decay=0.0, **over), policy, data).update(start())[0].params
+    plain, shifted, again = steps(), steps(random_shift=4), steps(random_shift=4)
+    diff = lambda a, b: max(float(jnp.abs(x - y).max()) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+    assert diff(plain, shifted) > 0 and diff(shifted, again) == 0
+
+
 def test_act_reads_gym_aloha_nested_pixels_as_its_dataset_stores_them():
     """A dataset stores {"pixels": {"top": ...}} as obs.pixels.top (flat keys); the env hands the
     policy the nested dict. Both reach the same normalised inputs and the same chunk, and
@@ -281,6 +294,10 @@ def test_bad_train_config_is_rejected():
         bad.lr_typo = 1.0
     with pytest.raises(ValueError, match="unknown train config key"):
         train.Trainer(bad, policy, data)
+    with pytest.raises(ValueError, match="random_shift .* the dataset has none"):
+        train.Trainer(tconfig(random_shift=4), policy, data)
+    with pytest.raises(ValueError, match="random_shift .* whole number"):
+        train.Trainer(tconfig(random_shift=-2), policy, data)
     cfg = policies.default_config("act")
     with cfg.unlocked():
         cfg.chunk = 5

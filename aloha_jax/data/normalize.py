@@ -91,6 +91,11 @@ class Normalizer:
         return cls(stats)
 
 
+def is_image(x) -> bool:
+    """uint8 leaves with a trailing [H, W, 3] are camera images."""
+    return x.dtype == jnp.uint8 and x.ndim >= 3 and x.shape[-1] == 3
+
+
 def _affine(x: np.ndarray, mode: str) -> dict[str, np.ndarray]:
     if x.dtype == np.uint8:  # images: fixed [0, 255] -> [-1, 1]
         shape = x.shape[-1:]

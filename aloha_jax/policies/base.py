@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
-from aloha_jax.data.normalize import Normalizer, flatten_obs
+from aloha_jax.data.normalize import Normalizer, flatten_obs, is_image
 from aloha_jax.policies.nets import chunk_head
 
 DTYPES = {"float32": jnp.float32, "bfloat16": jnp.bfloat16}
@@ -35,11 +35,6 @@ def dtype_of(name: str):
     if name not in DTYPES:
         raise ValueError(f"unknown dtype {name!r}; valid: {sorted(DTYPES)}")
     return DTYPES[name]
-
-
-def is_image(x) -> bool:
-    """uint8 leaves with a trailing [H, W, 3] are camera images."""
-    return x.dtype == jnp.uint8 and x.ndim >= 3 and x.shape[-1] == 3
 
 
 def split_obs(normalizer: Normalizer, obs: Any) -> tuple[dict, jax.Array | None]:

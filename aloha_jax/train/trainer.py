@@ -1,5 +1,6 @@
 """The training loop: one jitted update (optax AdamW, warmup + cosine, gradient clipping, an EMA of
-the parameters), data parallel over all local devices, orbax checkpoints, resumable step for step.
+the parameters, optionally DrQ's random shift of the camera images), data parallel over all local
+devices, orbax checkpoints, resumable step for step.
 
 Everything random is a function of (config.seed, step): batch k is `sampler(dataset, k)` and the
 update's key is `fold_in(key, k)`, so a run killed after step k and resumed from its checkpoint
@@ -26,6 +27,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 from orbax.checkpoint.checkpoint_managers import preservation_policy
 
 from aloha_jax import policies, runs
+from aloha_jax.data import augment
 from aloha_jax.data import dataset as dataset_lib
 from aloha_jax.train import metrics as metrics_lib
 
@@ -51,6 +53,9 @@ def default_config() -> ml_collections.ConfigDict:
     c.async_checkpoints = True
     c.max_seconds = 0.0  # > 0: stop (with a checkpoint) after this much training wall time,
     # counted from the end of the first call, which compiles (its time: `first_call_s`)
+    # > 0: DrQ's random shift of the camera images by up to this many pixels (DrQ: 4 at 84 x 84;
+    # ACT and LeRobot train without augmentation, so 0)
+    c.random_shift = 0
     c.stop_step = 0  # > 0: stop (with a checkpoint) at this step, the lr schedule still spanning
     # num_steps: replays exactly a run that max_seconds cut there (its checkpoint's step)
     return c
@@ -90,6 +95,8 @@ def check_config(config: ml_collections.ConfigDict) -> None:
             raise ValueError(f"train.{key} ({config[key]}) must be a multiple of steps_per_call ({config.steps_per_call})")
     if config.num_steps % config.steps_per_call:
         raise ValueError(f"train.num_steps ({config.num_steps}) must be a multiple of steps_per_call ({config.steps_per_call})")
+    if config.random_shift < 0 or config.random_shift != int(config.random_shift):
+        raise ValueError(f"train.random_shift ({config.random_shift}) must be a whole number of pixels >= 0")
     if config.stop_step and (config.stop_step % config.steps_per_call or not 0 < config.stop_step <= config.num_steps):
         raise ValueError(f"train.stop_step ({config.stop_step}) must be 0 or a multiple of steps_per_call "
                          f"({config.steps_per_call}) in (0, num_steps = {config.num_steps}]")
@@ -101,6 +108,9 @@ class Trainer:
     def __init__(self, config: ml_collections.ConfigDict, policy, dataset: dataset_lib.Dataset,
                  devices=None):
         check_config(config)
+        if config.random_shift and not augment.has_images(dataset.obs):
+            raise ValueError(f"train.random_shift ({config.random_shift}) shifts camera images, and the dataset has none; "
+                             "set it to 0")
         self.config, self.policy, self.dataset = config, policy, dataset
         self.mesh = Mesh(np.asarray(devices if devices is not None else jax.devices()), ("batch",))
         n = self.mesh.size
@@ -112,6 +122,7 @@ class Trainer:
         # Separate streams for the data order, the initial parameters and the per-step keys.
         self.sampler = dataset_lib.make_sampler(dataset, config.batch_size, config.seed * 2 + 1)
         self.init_key, self.key = jax.random.split(jax.random.PRNGKey(config.seed))
+        self.shift_key = jax.random.fold_in(jax.random.PRNGKey(config.seed), 2)  # augmentation's own stream
         self.data = jax.device_put(dataset, self.replicated)
         self._update = jax.jit(self._updates, donate_argnums=0)
         # Jitted: run eagerly, a network's initialisers compile one small program per op and
@@ -129,6 +140,9 @@ class Trainer:
         batch = self.sampler(data, state.step, perms)
         batch = jax.lax.with_sharding_constraint(batch, self.batch_sharding)
         rng = jax.random.fold_in(self.key, state.step)
+        if self.config.random_shift:
+            batch = dict(batch, obs=augment.random_shift(batch["obs"], jax.random.fold_in(self.shift_key, state.step),
+                                                           int(self.config.random_shift)))
         (_, metrics), grads = jax.value_and_grad(self.policy.loss, has_aux=True)(state.params, batch, rng)
         updates, opt_state = self.tx.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)

@@ -1,11 +1,16 @@
 """ACT on the ALOHA tasks, observations `qpos_object` (joint positions and object pose, no
-velocities: ACT's proprioception; see envs/aloha/base.py for why qvel is left out).
+velocities: ACT's proprioception; see envs/aloha/base.py for why qvel is left out), or camera
+images as the released code trains its simulated tasks.
 
     --config=experiments/configs/act_aloha.py:transfer_cube     (or insertion, transport_place)
+    --config=experiments/configs/act_aloha.py:transfer_cube,image   the released setting: the top
+                                  camera at 480 x 640 + joint positions, 40 of the 50 episodes
+                                  (the released 0.8 train split), batch 8, lr 1e-5 (constant),
+                                  weight decay 1e-4, dropout 0.1, 2000 epochs (10,000 steps)
     --config=experiments/configs/act_aloha.py:transfer_cube,runlocal
 Released defaults (d 512, 8 heads, FF 3200, 4 encoder layers, 1 decoder layer as the released
-code uses it, latent 32, kl 10, chunk 100, lr 1e-5, batch 8) except where noted; the results
-pages' paper-size runs set `--config.policy.dec_layers=7`.
+code uses it, latent 32, kl 10, chunk 100) except where noted; the state results pages'
+paper-size runs set `--config.policy.dec_layers=7`.
 """
 
 from experiments.configs import common
@@ -14,7 +19,7 @@ TASKS = {"transfer_cube", "insertion", "transport_place"}
 
 
 def get_config(arg: str = "transfer_cube"):
-    opts = common.parse(arg, TASKS | {"runlocal"})
+    opts = common.parse(arg, TASKS | {"image", "runlocal"})
     tasks = opts & TASKS
     if len(tasks) != 1:
         raise ValueError(f"name exactly one task of {sorted(TASKS)}, got {sorted(tasks)}")
@@ -43,8 +48,10 @@ def get_config(arg: str = "transfer_cube"):
     c.eval.weights = "params"
     c.eval.decoder = "temporal_ensemble"  # how ACT's paper evaluates (its 80-90% on transfer cube)
     c.eval.episodes = 100
+    if "image" in opts:
+        set_released_image(c, task)
     if "runlocal" in opts:
-        c.dataset = f"workdir/demos/aloha_{task}_qpos_object_small"
+        c.dataset += "_small"
         p = c.policy
         p.d_model, p.ff_dim, p.heads = 64, 128, 4
         p.enc_layers, p.dec_layers, p.cvae_layers = 1, 1, 1
@@ -53,4 +60,25 @@ def get_config(arg: str = "transfer_cube"):
         t.ckpt_every, t.log_every, t.steps_per_call = 50, 10, 10
         c.eval.episodes = c.eval.batch_size = 4
         c.eval.max_steps = 100
+        if "image" in opts:
+            c.env_config = "cameras=('top',);image_size=(48,64)"
+            p.backbone_width = 8
     return c
+
+
+def set_released_image(c, task: str) -> None:
+    """ACT's released training of a simulated task from its top camera (constants.py: camera
+    'top', 50 episodes; utils.load_data: 80% of them train, the rest validate; imitate_episodes.py:
+    batch 8, lr 1e-5 for the whole network, AdamW weight decay 1e-4, no schedule, dropout 0.1,
+    2000 epochs). It evaluates the checkpoint of least validation loss; ours the last one."""
+    c.obs_type = "pixels_agent_pos"
+    c.env_config = "cameras=('top',);image_size=(480,640)"
+    c.dataset = f"workdir/demos/aloha_{task}_pixels_top"
+    c.policy.dropout = c.policy.attention_dropout = 0.1  # camera features: the released dropout
+    t = c.train
+    c.max_episodes = 40  # the first 40 (the released split: a random 40)
+    t.batch_size, t.lr, t.weight_decay = 8, 1e-5, 1e-4
+    t.warmup_steps, t.final_lr_fraction = 0, 1.0  # a constant lr
+    # An epoch of ACT's EpisodicDataset draws one random step from each training episode:
+    # 40 / 8 = 5 batches, so 2000 epochs are 10,000 steps.
+    t.num_steps, t.ckpt_every = 10_000, 2000

@@ -4,7 +4,8 @@
     --config=experiments/configs/adaptive.py:transport_place,act    the chunk-size head on ACT
     --config=experiments/configs/adaptive.py:pusht                  Push-T (state)
     --config=experiments/configs/adaptive.py:pusht,diffusion        the head on a Diffusion Policy (multimodal)
-    (add ",image" for camera observations through the ViT, ",runlocal" for a CPU minute)
+    (add ",image" for camera observations through the ViT: on ALOHA the paper's top and two wrist
+    cameras at 224 x 224, stacked on channels; ",runlocal" for a CPU minute)
 The paper's training settings: AdamW, lr 3e-4, weight decay 0.1, batch 64, lambda 1. Labels:
 `aloha_jax.data.chunk_labels` (config `chunk_labels`, computed from the demos when training starts).
 """
@@ -13,6 +14,7 @@ from aloha_jax.data import chunk_labels
 from experiments.configs import common
 
 TASKS = {"transfer_cube", "insertion", "transport_place", "pusht"}
+CAMERAS = ("top", "left_wrist", "right_wrist")
 
 
 def get_config(arg: str = "transport_place"):
@@ -22,15 +24,15 @@ def get_config(arg: str = "transport_place"):
         raise ValueError(f"name exactly one task of {sorted(TASKS)}, got {sorted(tasks)}")
     task = tasks.pop()
     env = task if task == "pusht" else f"aloha_{task}"
-    if "image" in opts and task != "pusht":
-        raise ValueError("option 'image': the ALOHA tasks have state observations only; images work with pusht")
     # ALOHA: joint positions + object pose, no velocities (a state policy fed qvel goes unstable
-    # in closed loop: envs/aloha/base.py); Push-T: the agent and block pose, or pixels
+    # in closed loop: envs/aloha/base.py); Push-T: the agent and block pose; or pixels
     obs_type = "pixels_agent_pos" if "image" in opts else ("state" if task == "pusht" else "qpos_object")
     if {"act", "diffusion"} <= opts:
         raise ValueError("options 'act' and 'diffusion' each pick the policy: give one")
     backbone = "act" if "act" in opts else ("diffusion" if "diffusion" in opts else "adaptive")
     c = common.base(env, obs_type, f"workdir/demos/{env}" + ("" if obs_type == "state" else f"_{obs_type}"), backbone)
+    if "image" in opts and task != "pusht":  # the paper's views: a global camera and both wrists at 224 x 224
+        c.env_config = f"cameras={CAMERAS};image_size=(224,224)"
     p = c.policy
     p.chunk_sizes = chunk_labels.DEFAULT_SIZES
     if "act" in opts:  # ACT's defaults, a chunk long enough for the fixed-chunk baselines (10/30/50)
@@ -65,7 +67,10 @@ def get_config(arg: str = "transport_place"):
             p.enc_layers, p.dec_layers, p.cvae_layers = 1, 1, 1
         else:
             p.embed_dim, p.state_hidden, p.action_head, p.chunk_head = 64, (64,), (64,), (32,)
-            p.vit_dim, p.vit_layers, p.vit_ff = 32, 1, 64
+            p.vit_dim, p.vit_layers, p.vit_heads, p.vit_ff = 32, 1, 4, 64
+        if "image" in opts and task != "pusht":
+            c.env_config = f"cameras={CAMERAS};image_size=(32,32)"
+            p.vit_patch = 8
         t.batch_size, t.num_steps, t.warmup_steps = 16, 100, 10
         t.ckpt_every, t.log_every, t.steps_per_call = 50, 10, 10
         c.eval.episodes = c.eval.batch_size = 4

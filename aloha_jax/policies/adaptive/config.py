@@ -13,7 +13,8 @@ for K_max steps and a chunk-size head. Training settings (AdamW 3e-4, weight dec
     action_head    MLP widths of the action head (the paper: 512, 256)
     chunk_head     hidden widths of the chunk-size head
     vit_patch, vit_dim, vit_layers, vit_heads, vit_ff
-                   the ViT over the channel-stacked camera views (trained from scratch)
+                   the ViT over the channel-stacked camera views (ViT-Base: 16, 768, 12, 12,
+                   3072; trained from scratch)
     dropout        in the ViT
     dtype          compute dtype, "float32" or "bfloat16"
     norm_mode      "meanstd"
@@ -36,11 +37,13 @@ def default_config() -> ml_collections.ConfigDict:
     c.state_hidden = (512,)
     c.action_head = (512, 256)
     c.chunk_head = (256,)
+    # ViT-Base (the paper's encoder; its D = 768 feeds both heads), trained from scratch here
+    # where the paper starts from pre-trained weights
     c.vit_patch = 16
-    c.vit_dim = 256
-    c.vit_layers = 4
-    c.vit_heads = 8
-    c.vit_ff = 512
+    c.vit_dim = 768
+    c.vit_layers = 12
+    c.vit_heads = 12
+    c.vit_ff = 3072
     c.dropout = 0.0
     c.dtype = "float32"
     c.norm_mode = "meanstd"
@@ -54,3 +57,5 @@ def validate(c: ml_collections.ConfigDict) -> None:
                          f"got {c.obs_horizon}")
     if not c.chunk_sizes:
         raise ValueError("the adaptive policy needs chunk_sizes (the classes of its chunk-size head)")
+    if c.vit_dim % c.vit_heads:
+        raise ValueError(f"adaptive vit_dim {c.vit_dim} must be a multiple of vit_heads {c.vit_heads}")
