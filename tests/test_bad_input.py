@@ -97,6 +97,9 @@ CASES = [
     ("train", ["--config=experiments/configs/pusht_diffusion.py:runlocal,keypoints", "--config.dataset={demos_ok}"],
      2, "dataset observations have shape (5,), the env's are 18"),
     ("train", ["--config=experiments/configs/pusht_diffusion.py:bogus"], 1, "unknown config option"),
+    ("train", ["--config=experiments/configs/pusht_diffusion.py:runlocal", "--config.dataset={demos_ok}"],
+     2, "dataset observations have shape (5,), the env's are 20"),  # the default: Diffusion Policy's keypoints
+    ("train", ["--config=experiments/configs/pusht_diffusion.py:state,image"], 1, "each pick the observation"),
     ("train", ["--config=experiments/configs/pusht_diffusion.py", "--config.train.lr_typo=1"], 1, "'lr_typo'"),
     ("generate_demos", ["--env=pushq"], 2, "unknown environment 'pushq'"),
     ("generate_demos", ["--num_episodes=0"], 1, "flag --num_episodes=0"),

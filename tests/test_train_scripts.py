@@ -30,7 +30,7 @@ def _run(module, *args, extra_env=None):
 @pytest.fixture(scope="module")
 def trained_run(tmp_path_factory, pusht_demo_dir):
     run = str(tmp_path_factory.mktemp("run") / "dp")
-    res = _run("experiments.train", "--config=experiments/configs/pusht_diffusion.py:runlocal",
+    res = _run("experiments.train", "--config=experiments/configs/pusht_diffusion.py:runlocal,state",
                f"--config.dataset={pusht_demo_dir}", f"--workdir={run}", *TINY)
     assert res.returncode == 0, res.stderr[-3000:]
     return run, res

@@ -39,6 +39,7 @@ def default_config() -> ml_collections.ConfigDict:
     c.num_steps = 1000
     c.lr = 1e-4
     c.weight_decay = 1e-6
+    c.b1, c.b2 = 0.9, 0.999  # AdamW's betas (torch's defaults, ACT's; Diffusion Policy: 0.95, 0.999)
     c.warmup_steps = 500
     c.final_lr_fraction = 0.0  # cosine decays to lr * this
     c.grad_clip = 1.0
@@ -75,14 +76,16 @@ def make_optimizer(config: ml_collections.ConfigDict) -> tuple[optax.GradientTra
         decay_steps=max(int(config.num_steps), int(config.warmup_steps) + 1),
         end_value=config.lr * config.final_lr_fraction)
     tx = optax.chain(optax.clip_by_global_norm(config.grad_clip),
-                     optax.adamw(schedule, weight_decay=config.weight_decay))
+                     optax.adamw(schedule, b1=config.b1, b2=config.b2, weight_decay=config.weight_decay))
     return tx, schedule
 
 
 def ema_decay(config, step):
-    """Diffusion Policy's EMAModel warmup: 1 - (1 + step) ** -power, capped at ema_decay."""
-    d = 1.0 - (1.0 + step.astype(jnp.float32)) ** -config.ema_power
-    return jnp.clip(d, 0.0, config.ema_decay)
+    """Diffusion Policy's EMAModel warmup at the update after optimiser step `step` (0-based):
+    1 - (1 + s) ** -power with s = max(step - 1, 0) (its update_after_step 0, inv_gamma 1), capped
+    at ema_decay; the first two updates copy the parameters."""
+    s = jnp.maximum(step.astype(jnp.float32) - 1.0, 0.0)
+    return jnp.clip(1.0 - (1.0 + s) ** -config.ema_power, 0.0, config.ema_decay)
 
 
 def check_config(config: ml_collections.ConfigDict) -> None:

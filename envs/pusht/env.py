@@ -22,7 +22,9 @@ from envs.base import Env, State, apply_overrides, nan_guard
 from envs.pusht import geometry, render
 
 _XML = os.path.join(os.path.dirname(__file__), "pusht.xml")
-OBS_TYPES = ("state", "keypoints", "pixels", "pixels_agent_pos")
+# keypoints: gym-pusht's 8 corners + agent [18]; dp_keypoints: Diffusion Policy's pusht_lowdim,
+# its 9 block keypoints + agent [20]
+OBS_TYPES = ("state", "keypoints", "dp_keypoints", "pixels", "pixels_agent_pos")
 # qpos / qvel layout of pusht.xml.
 BLOCK = slice(0, 3)  # x, y, angle of the T's body origin
 AGENT = slice(3, 5)  # x, y of the disc
@@ -112,8 +114,9 @@ class PushT(Env):
         if obs_type == "state":
             angle = jnp.mod(pose[2], 2 * jnp.pi)  # gym-pusht reports angle % 2pi
             return jnp.concatenate([agent, pose[:2], angle[None]]).astype(jnp.float32)
-        if obs_type == "keypoints":
-            return jnp.concatenate([geometry.keypoints(pose).reshape(-1), agent]).astype(jnp.float32)
+        if obs_type in ("keypoints", "dp_keypoints"):
+            kps = geometry.keypoints(pose) if obs_type == "keypoints" else geometry.dp_keypoints(pose)
+            return jnp.concatenate([kps.reshape(-1), agent]).astype(jnp.float32)
         img = render.render(agent, pose, self.config.image_size, self.config.render_supersample)
         if obs_type == "pixels":
             return img

@@ -42,6 +42,24 @@ def keypoints(pose: jax.Array) -> jax.Array:
     return body_to_world(pose, jnp.asarray(RECTS.reshape(8, 2)))
 
 
+# Diffusion Policy's Push-T keypoints (`pusht_lowdim`, its PushTKeypointsEnv), in the body frame:
+# PymunkKeypointManager.create_from_pusht_env(n_block_kps=9, seed=0) draws the T at angle 0,
+# takes the pixels of that drawing (the T grown by its 2 px outline), runs farthest-point
+# sampling from a pixel chosen by numpy's default_rng(0) and adds U(0, 1) to each point. The
+# result is fixed; these are its values (the released policies were trained on them).
+DP_KEYPOINTS = np.array([
+    [9.269786713763871, 90.04097352393619], [-60.983472364471474, -1.1867297607997276],
+    [60.91275557727772, -1.3933642242328201], [-0.2705034390160016, 25.54362499146542],
+    [-14.064927576212233, 122.81585355412153], [39.002738500170146, 32.857404276587566],
+    [-39.966414424694534, 32.729655446429945], [-16.82434437939744, 62.86317892234989],
+    [23.54146122024909, -1.7002881094626152]], np.float32)
+
+
+def dp_keypoints(pose: jax.Array) -> jax.Array:
+    """pose: [..., 3] -> [..., 9, 2]: Diffusion Policy's nine block keypoints in world pixels."""
+    return body_to_world(pose, jnp.asarray(DP_KEYPOINTS))
+
+
 def _clip(verts: jax.Array, count: jax.Array, axis: int, bound: float, sign: float):
     """Sutherland-Hodgman step: keeps the part of a convex polygon where sign*(v[axis]-bound) <= 0.
 
