@@ -147,21 +147,18 @@ def time_policy(path: str, name: str, e: int) -> dict:
     FLAGS.steps control steps in one jit (compiled before timing)."""
     import jax
 
-    import envs
     from aloha_jax import decoding, runs
     from aloha_jax.eval import episode_keys, rollout
-    from aloha_jax.utils import overrides
 
-    config, env, policy, params, _ = runs.load(path)
-    settings = overrides.parse(envs.get_default_config(config.env), config.get("env_config", ""), config.env)
+    _, env, policy, params, _ = runs.load(path)
     run = rollout.make_rollout(env, policy, decoding.make(name, policy), FLAGS.steps)
     keys = episode_keys(0, e)
     fn = jax.jit(run).lower(params, keys).compile()
     jax.block_until_ready(fn(params, keys))
     t0 = time.perf_counter()
     jax.block_until_ready(fn(params, keys))
-    h, w = settings["image_size"]
-    return dict(impl=f"policy:{name}", cameras=len(settings["cameras"]), size=f"{h}x{w}", E=e,
+    h, w = env.config.image_size
+    return dict(impl=f"policy:{name}", cameras=len(env.config.cameras), size=f"{h}x{w}", E=e,
                 env_steps_per_s=e * FLAGS.steps / (time.perf_counter() - t0), policy=os.path.basename(os.path.normpath(path)))
 
 

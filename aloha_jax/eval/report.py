@@ -138,6 +138,7 @@ def plot_success_vs_noise(cells, path: str, title: str) -> None:
     _save(fig, path)
     plt.close(fig)
 
+
 def staged(reward) -> bool:
     """Whether a reward takes whole-number stages (ALOHA's 0..4) rather than a continuous value
     (Push-T's coverage), judged from the rewards themselves so that no task is named."""
