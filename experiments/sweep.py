@@ -40,6 +40,8 @@ flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_l
 flags.DEFINE_integer("bid_samples", 15, "BID: candidates from each policy", lower_bound=2)
 flags.DEFINE_integer("inference_steps", 0, "diffusion sampler steps (0: the policy's own; fewer = faster, coarser)",
                      lower_bound=0)
+flags.DEFINE_enum("sampler", "", ["", "ddpm", "ddim"], "diffusion sampler ('': the policy's own; the released "
+                  "Diffusion Policy samples ddpm with --inference_steps=100)")
 flags.DEFINE_enum("timestep_spacing", "", ["", "leading", "trailing"], "DDIM timesteps ('': the policy's own; "
                   "'trailing' starts from t = T - 1, which few steps need)")
 flags.DEFINE_float("init_shift", 0.0, "robustness: objects' initial pose moved up to this far (env units: m / px)",
@@ -58,7 +60,7 @@ flags.DEFINE_float("video_noise", -1.0, "noise level of the videos, one of --noi
 flags.DEFINE_bool("progress", True, "show each cell's progress (a bar on a terminal, lines otherwise)")
 flags.register_validator("noise", cli.nonnegative_numbers, "--noise must be a list of numbers >= 0, e.g. 0,1.0,1.5")
 FLAG_NAMES = ("env", "policy", "weak_policy", "weak_step", "decoders", "noise", "noise_model", "episodes", "seeds",
-              "seed", "batch_size", "max_steps", "bid_samples", "inference_steps", "timestep_spacing", "init_shift",
+              "seed", "batch_size", "max_steps", "bid_samples", "inference_steps", "sampler", "timestep_spacing", "init_shift",
               "init_yaw_deg", "obs_noise", "settings")
 
 
@@ -73,20 +75,21 @@ def load_policies():
     wcfg, _, weak, weak_params, weak_step = runs.load(weak_dir, step=None if FLAGS.weak_step < 0 else FLAGS.weak_step)
     if wcfg.env != config.env:
         raise ValueError(f"--weak_policy: its env {wcfg.env} differs from the strong policy's {config.env}")
-    if FLAGS.inference_steps or FLAGS.timestep_spacing:
+    if FLAGS.inference_steps or FLAGS.sampler or FLAGS.timestep_spacing:
         policy, weak = with_sampler(policy), with_sampler(weak)
     return config, env, policy, params, step, weak, weak_params, weak_step
 
 
 def with_sampler(policy):
-    """The same diffusion policy sampling with --inference_steps steps / --timestep_spacing."""
+    """The same diffusion policy sampling with --sampler / --inference_steps steps / --timestep_spacing."""
     from aloha_jax import policies
 
     if "num_inference_steps" not in policy.config:
-        raise ValueError(f"--inference_steps and --timestep_spacing apply to diffusion policies; this one is "
+        raise ValueError(f"--sampler, --inference_steps and --timestep_spacing apply to diffusion policies; this one is "
                          f"{policy.config.name}")
     cfg = policy.config.copy_and_resolve_references()
     with cfg.unlocked():
+        cfg.sampler = FLAGS.sampler or cfg.sampler
         cfg.num_inference_steps = FLAGS.inference_steps or cfg.num_inference_steps
         cfg.timestep_spacing = FLAGS.timestep_spacing or cfg.timestep_spacing
     return policies.make(cfg, policy.normalizer, policy.action_size)
@@ -128,7 +131,14 @@ def main(argv):
     def keep(name, setting, level, result):
         if level == video_level:
             recorded[name] = result
-    named = lambda cs: [{"task": config.env, "obs_type": config.obs_type, **c} for c in cs]  # each cell says what it ran
+
+    denoise = f"{policy.config.sampler}{policy.config.num_inference_steps}" if "sampler" in policy.config else None
+
+    def named(cs):  # each cell says what it ran; a gate's horizon is its K_t, so none is recorded
+        horizon = lambda d: None if isinstance(d, decoding.Gate) else d.replan_every
+        return [{"task": config.env, "obs_type": config.obs_type, "action_horizon": horizon(decoders[c["decoder"]]),
+                 "denoise": denoise, **c} for c in cs]
+
     cells = evaluation.sweep(env, policy, params, decoders, noise, FLAGS.episodes, FLAGS.seeds, seed,
                              FLAGS.batch_size, FLAGS.max_steps, weak_policy=weak, weak_params=weak_params,
                              on_cell=lambda cs: report.write_sweep(FLAGS.workdir, named(cs), sweep_config, commit, False),
