@@ -82,6 +82,9 @@ class Env(abc.ABC):
     observation types they offer in `obs_types`."""
 
     obs_types: tuple[str, ...] = ("state",)
+    # Shorter step limits whose success evaluations also report (another release's episode
+    # length), beside success within the episode.
+    success_within: tuple[int, ...] = ()
 
     def __init__(self, config: ml_collections.ConfigDict, mj_model: mujoco.MjModel):
         """Checks the shared config keys and applies the solver settings before MJX sees the model."""

@@ -54,6 +54,28 @@ def test_insertion_expert_solves_two_episodes(insertion):
         assert np.all(np.diff(e["phase"]) >= 0) and set(e["phase"]) == set(range(len(expert.PHASES)))
 
 
+def test_finger_pads_press_on_the_table(insertion):
+    """At the insertion expert's former 4 mm grasp height the pitched pads aim below the table
+    top; the pad-table contact stops them as gym-aloha's table does (without it they sink 11 mm)."""
+    from aloha_jax.experts import InsertionExpert
+
+    env, reset, step = insertion
+    expert = InsertionExpert(env)
+    expert.grasp_height = 0.004
+    act = _act(expert)
+    m = env.mj_model
+    pads = np.array([m.geom(f"{s}/{p}").id for s in ("left", "right") for p in ("left_pad", "right_pad")])
+    k_env, k_exp = jax.random.split(jax.random.PRNGKey(0))
+    state, es = reset(k_env), jax.jit(expert.init)(k_exp)
+    lowest = np.inf
+    for _ in range(230):  # through the grasp
+        action, es, _ = act(es, state)
+        state = step(state, action)
+        rot, centre = np.asarray(state.data.geom_xmat)[pads].reshape(-1, 3, 3), np.asarray(state.data.geom_xpos)[pads]
+        lowest = min(lowest, float(np.min(centre[:, 2] - np.einsum("gj,gj->g", np.abs(rot[:, 2]), m.geom_size[pads]))))
+    assert -0.003 < lowest < 0.0  # they reach the table and stay on it
+
+
 def test_transport_place_stages_and_goal_observation(transport):
     env, reset, _ = transport
     reset_to = jax.jit(env.reset_to)

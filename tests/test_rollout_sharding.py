@@ -218,3 +218,15 @@ def test_sharded_rollout_equals_unsharded(sharded, open_loop_rollout):
                             decoding.make("open_loop", policy).traced()))
     for k, v in out.items():
         np.testing.assert_allclose(v, sharded[f"rollout_{k}"], rtol=1e-4, atol=1e-4)
+
+
+def test_summary_counts_success_within_a_shorter_limit():
+    from aloha_jax.eval import report
+
+    result = {"success": np.array([1.0, 1.0, 1.0, 0.0]), "nan": np.zeros(4), "steps_to_success": np.array([120, 300, 301, 400]),
+              "max_reward": np.array([4.0, 4.0, 4.0, 2.0])}
+    s = report.summarize(result, within=(300, 100))
+    assert s["success_rate"] == 0.75 and s["success_within_300"] == 0.5 and s["success_within_100"] == 0.0
+    lo, hi = s["success_within_300_ci95"]
+    assert lo < 0.5 < hi
+    assert "success_within_300" not in report.summarize(result)

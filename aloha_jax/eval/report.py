@@ -13,9 +13,10 @@ import numpy as np
 from aloha_jax.utils import io, stats
 
 
-def summarize(result: dict) -> dict:
-    """Per-episode arrays [E] -> success rate with its Wilson 95% interval, NaN episodes, and the
-    mean of every max metric with its 95% interval (`stats.mean_interval`)."""
+def summarize(result: dict, within: tuple[int, ...] = ()) -> dict:
+    """Per-episode arrays [E] -> success rate with its Wilson 95% interval, NaN episodes, the
+    mean of every max metric with its 95% interval (`stats.mean_interval`), and for each step
+    limit w of `within` the success within w steps (`success_within_w`, with its interval)."""
     n = int(len(result["success"]))
     k = int(np.sum(result["success"] > 0.5))
     out = {"episodes": n, "successes": k, "success_rate": k / n, "success_ci95": list(stats.wilson_interval(k, n)),
@@ -25,6 +26,9 @@ def summarize(result: dict) -> dict:
             m, lo, hi = stats.mean_interval(v)
             out[f"mean_{key}"], out[f"mean_{key}_ci95"] = m, [lo, hi]
     solved = result["success"] > 0.5
+    for w in within:
+        k_w = int(np.sum(solved & (result["steps_to_success"] <= w)))
+        out[f"success_within_{w}"], out[f"success_within_{w}_ci95"] = k_w / n, list(stats.wilson_interval(k_w, n))
     out["mean_steps_to_success"] = float(np.mean(result["steps_to_success"][solved])) if k else None
     return out
 
@@ -34,6 +38,9 @@ def format_summary(env_name: str, s: dict) -> str:
     lo, hi = s["success_ci95"]
     extra = "".join(f", {k} {v:.3f} (95% CI {s[k + '_ci95'][0]:.3f}-{s[k + '_ci95'][1]:.3f})"
                     for k, v in s.items() if k.startswith("mean_max_") and not k.endswith("_ci95"))
+    extra += "".join(f", within {k.rsplit('_', 1)[1]} steps {v:.3f} (95% CI {s[k + '_ci95'][0]:.3f}-"
+                     f"{s[k + '_ci95'][1]:.3f})" for k, v in s.items()
+                     if k.startswith("success_within_") and not k.endswith("_ci95"))
     return (f"{env_name} [{s['decoder']}, step {s['checkpoint_step']}]: success {s['successes']}/{s['episodes']}"
             f" = {s['success_rate']:.3f} (95% CI {lo:.3f}-{hi:.3f}){extra}; NaN episodes {s['nan_episodes']};"
             f" {s['episodes_per_s']:.1f} episodes/s"

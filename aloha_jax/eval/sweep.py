@@ -28,17 +28,18 @@ def robust_magnitudes(settings: dict) -> tuple[dict, dict]:
     return kinds, magnitudes
 
 
-def make_cell(name: str, setting: str, level: float, results: list[dict], wall: float) -> dict:
-    """One cell of the grid from its per-seed result arrays."""
+def make_cell(name: str, setting: str, level: float, results: list[dict], wall: float,
+              within: tuple[int, ...] = ()) -> dict:
+    """One cell of the grid from its per-seed result arrays (`within`: `report.summarize`'s)."""
     merged = {key: np.concatenate([r[key] for r in results]) for key in results[0]}
-    summ = report.summarize(merged)
+    summ = report.summarize(merged, within)
     cell = {"decoder": name, "setting": setting, "noise": float(level), "episodes": summ["episodes"],
             "success_rate": summ["success_rate"], "success_ci95": summ["success_ci95"],
             "mean_max_reward": summ.get("mean_max_reward"), "mean_max_reward_ci95": summ.get("mean_max_reward_ci95"),
             "seed_success_rates": [float(np.mean(r["success"] > 0.5)) for r in results],
             "mean_steps_to_success": summ["mean_steps_to_success"], "nan_episodes": summ["nan_episodes"],
             "wall_s": round(wall, 2)}
-    cell.update({k: v for k, v in summ.items() if k.startswith("mean_max_") and k not in cell})
+    cell.update({k: v for k, v in summ.items() if k.startswith(("mean_max_", "success_within_")) and k not in cell})
     return cell
 
 
@@ -87,7 +88,8 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
                 label = name if len(settings) == 1 else f"{name} [{setting}]"
                 runs = _cell_runs(ev, params, keys, level, weak_params if bid else None, dec, robust,
                                   progress and progress(f"{label} noise {level:.2f}", len(keys) * episodes * ev.steps))
-                cells.append(make_cell(name, setting, level, [r for r, _ in runs], sum(w for _, w in runs)))
+                cells.append(make_cell(name, setting, level, [r for r, _ in runs], sum(w for _, w in runs),
+                                       env.unwrapped.success_within))
                 if on_episodes is not None:
                     on_episodes(name, setting, level, runs[0][0])
                 if on_cell is not None:

@@ -166,6 +166,10 @@ class InsertionExpert(ScriptedAlohaExpert):
 
     STRATEGIES = ("bimanual",)
     PHASES = ("approach", "grasp", "transport", "insert", "hold")
+    # Tool point above each object's centre at the grasp (the same for both). At 4 mm the
+    # pitched pads reach below the table top: with pad-table contact they are stopped there, the
+    # peg ends up low in the fingers and 13 of 30 insertions miss; 16 mm keeps the pads clear.
+    grasp_height = 0.016
 
     def _plans(self, object_qpos, rng):
         k1, k2, k3 = jax.random.split(rng, 3)
@@ -174,10 +178,10 @@ class InsertionExpert(ScriptedAlohaExpert):
         meet = jnp.array([0.0, 0.5, 0.15]) + v * jax.random.uniform(k2, (3,), minval=-0.02, maxval=0.02)
         jitter = v * jax.random.uniform(k3, (2, 3), minval=-0.002, maxval=0.002) * jnp.array([1.0, 1.0, 0.0])
         # Resting heights: the peg's centre 1 cm above the table, the socket's 2.2 cm. Both
-        # are taken 4 mm above their centre, so at the meeting point they line up.
+        # are taken grasp_height above their centre, so at the meeting point they line up.
         peg = object_qpos[0:3].at[2].set(0.01) + jitter[0]
         socket = object_qpos[7:10].at[2].set(0.022) + jitter[1]
-        grasp = jnp.array([0.0, 0.0, 0.004])
+        grasp = jnp.array([0.0, 0.0, self.grasp_height])
         above = jnp.array([0.0, 0.0, 0.08])
         r_right = _frame([-C60, 0.0, -S60], [0.0, -1.0, 0.0])
         r_left = _frame([C60, 0.0, -S60], [0.0, 1.0, 0.0])

@@ -61,6 +61,10 @@ def default_config(timestep: float = 0.002, n_substeps: int = 10) -> ml_collecti
     config.cameras = ("top",)
     config.image_size = (480, 640)  # (height, width)
     config.renderer = "auto"  # envs.cameras.BACKENDS
+    # The finger pads press on the table as in ACT's and gym-aloha's scenes, where every geom
+    # collides; without it the insertion grasp sinks its pads 11 mm into the table and holds the
+    # peg higher than a gym-aloha replay does. False: the scenes of results measured before.
+    config.pad_table_contact = True
     config.lock()
     return config
 
@@ -73,6 +77,7 @@ class AlohaEnv(Env):
     object_joints: tuple[str, ...] = ()
     obs_types = ("state", "qpos_object") + PIXEL_OBS
     max_reward: int = 4
+    success_within = (300,)  # gym-aloha registers its ALOHA tasks with 300 steps; ACT runs 400
     # (timestep s, substeps) per 20 ms control step: ACT's 2 ms x 10 by default. A task may set
     # a coarser step only where the experts were measured as successful with it on 1000 resets
     # (benchmarks/RESULTS.md, "ALOHA experts with a coarser physics step").
@@ -80,7 +85,7 @@ class AlohaEnv(Env):
 
     def __init__(self, **overrides):
         config = apply_overrides(self.default_config(), overrides, type(self).__name__)
-        super().__init__(config, mujoco.MjModel.from_xml_path(os.path.join(XML_DIR, self.xml)))
+        super().__init__(config, self._load_model(config))
         m = self.mj_model
         jnt = m.joint
         self._arm_qpos = np.array([jnt(f"{s}/{j}").qposadr[0] for s in SIDES for j in ARM_JOINTS]).reshape(2, 6)
@@ -103,6 +108,18 @@ class AlohaEnv(Env):
         layout = jax.jit(lambda d: contacts(mjx.collision(self.mjx_model, d))[:2])
         self._contact_geoms = tuple(np.asarray(x) for x in layout(mjx.make_data(self.mjx_model)))
         self._cameras = self._make_cameras() if self.config.obs_type in PIXEL_OBS else None
+
+    def _load_model(self, config) -> mujoco.MjModel:
+        """The task's scene; with `pad_table_contact`, a pair per finger pad and the table, with
+        the settings of the task's own pairs."""
+        spec = mujoco.MjSpec.from_file(os.path.join(XML_DIR, self.xml))
+        if config.pad_table_contact:
+            like = spec.pairs[0]
+            for side in SIDES:
+                for pad in ("left_pad", "right_pad"):
+                    spec.add_pair(geomname1=f"{side}/{pad}", geomname2="table", condim=like.condim,
+                                  friction=like.friction, solref=like.solref, solimp=like.solimp)
+        return spec.compile()
 
     def _make_cameras(self) -> Cameras:
         names = tuple(self.config.cameras)

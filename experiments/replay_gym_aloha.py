@@ -1,0 +1,142 @@
+"""Replays expert demonstrations in gym-aloha's scenes and reports how closely they agree.
+
+The demos of `experiments.generate_demos` (ALOHA tasks, obs_type state or qpos_object) hold each
+episode's initial object poses and its joint-target actions. This script puts the same objects
+in gym-aloha's scene (the ACT / LeRobot simulation: dm_control, mujoco 3.x), executes the same
+actions open loop and prints, per task, the success agreement (within the episode and within
+gym-aloha's registered 300 steps) and the tracking error of the joints and the objects.
+
+It runs in its own environment, since gym-aloha pins mujoco 3.x and imports nothing of this
+project but the demos file:
+
+    python -m venv /tmp/gym_aloha && /tmp/gym_aloha/bin/pip install gym-aloha==0.1.5 absl-py
+    /tmp/gym_aloha/bin/python experiments/replay_gym_aloha.py --demos=workdir/demos/insertion_30 \
+        --episodes=30 --out=workdir/replay/insertion.json
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+
+import numpy as np
+from absl import app, flags
+
+flags.DEFINE_string("demos", None, "a demos folder written by experiments.generate_demos (ALOHA task)", required=True)
+flags.DEFINE_integer("episodes", 30, "episodes to replay (the first ones)", lower_bound=1)
+flags.DEFINE_integer("within", 300, "also report success within this many steps (gym-aloha's limit)", lower_bound=1)
+flags.DEFINE_string("out", "", "write the figures here as JSON (optional)")
+FLAGS = flags.FLAGS
+
+# our task -> (gym-aloha scene, its task class name, objects of 7 qpos each)
+TASKS = {"aloha_transfer_cube": ("bimanual_viperx_transfer_cube.xml", "TransferCubeTask", 1),
+         "aloha_insertion": ("bimanual_viperx_insertion.xml", "InsertionTask", 2)}
+OBS_TYPES = ("state", "qpos_object")  # both start with the 14 normalised joint positions
+ARM, GRIPPERS = [*range(6), *range(7, 13)], [6, 13]  # of those 14 (per arm 6 joints, then the gripper 0..1)
+
+
+def load_demos(folder: str):
+    """-> (meta dict, demos npz) with a one-line error for what cannot be replayed."""
+    meta_path, npz_path = os.path.join(folder, "meta.json"), os.path.join(folder, "demos.npz")
+    if not (os.path.isfile(meta_path) and os.path.isfile(npz_path)):
+        raise SystemExit(f"--demos={folder}: no meta.json and demos.npz there (write them with experiments.generate_demos)")
+    with open(meta_path) as f:
+        meta = json.load(f)
+    if meta["env"] not in TASKS:
+        raise SystemExit(f"--demos={folder}: task {meta['env']!r} has no gym-aloha scene; valid: {list(TASKS)}")
+    if meta["env_config"]["obs_type"] not in OBS_TYPES:
+        raise SystemExit(f"--demos={folder}: obs_type {meta['env_config']['obs_type']!r}; replay needs one of {OBS_TYPES}")
+    return meta, np.load(npz_path, allow_pickle=False)
+
+
+def replay(physics, task, sim, initial_state, actions, n_sub):
+    """One episode open loop -> (joints [T, 14], objects [T, 7 n] before each action, rewards [T] after)."""
+    sim.BOX_POSE[0] = initial_state
+    task.initialize_episode(physics)
+    joints, objects, rewards = [], [], []
+    for a in actions:
+        joints.append(task.get_qpos(physics))
+        objects.append(physics.data.qpos[16:].copy())
+        task.before_step(a, physics)
+        for _ in range(n_sub):
+            physics.step()
+        task.after_step(physics)
+        rewards.append(task.get_reward(physics))
+    return np.array(joints), np.array(objects), np.array(rewards)
+
+
+def first_success(rewards, max_reward):
+    """The 1-based step at which `rewards` first reach `max_reward` (None: never)."""
+    hit = np.flatnonzero(np.asarray(rewards) >= max_reward)
+    return int(hit[0]) + 1 if hit.size else None
+
+
+def main(argv):
+    del argv
+    from dm_control import mujoco
+    from gym_aloha.constants import ASSETS_DIR, DT
+    from gym_aloha.tasks import sim
+
+    meta, d = load_demos(FLAGS.demos)
+    xml, task_name, n_obj = TASKS[meta["env"]]
+    physics = mujoco.Physics.from_xml_path(str(ASSETS_DIR / xml))
+    task = getattr(sim, task_name)()
+    n_sub = int(round(DT / physics.timestep()))
+    ends = np.asarray(d["episode_ends"])
+    starts = np.concatenate([[0], ends[:-1]])
+    n = min(FLAGS.episodes, len(ends))
+    rows = []
+    for e in range(n):
+        sl = slice(int(starts[e]), int(ends[e]))
+        obs, act = d["obs"][sl], d["action"][sl]
+        joints, objects, rewards = replay(physics, task, sim, d["initial_state"][e].astype(np.float64), act, n_sub)
+        ours_objects, err = obs[:, -7 * n_obj:], np.abs(joints - obs[:, :14])
+        pos = lambda o: o.reshape(len(o), n_obj, 7)[:, :, :3]
+        ours_success = first_success(d["success"][sl], 1)
+        rows.append({"episode": e, "steps": len(act), "ours_success_step": ours_success,
+                     "gym_success_step": first_success(rewards, task.max_reward),
+                     "arm_joint_err_max_rad": float(np.max(err[:, ARM])), "arm_joint_err_mean_rad": float(np.mean(err[:, ARM])),
+                     "gripper_err_max": float(np.max(err[:, GRIPPERS])),
+                     "object_err_max_m": float(np.max(np.linalg.norm(pos(objects) - pos(ours_objects), axis=-1))),
+                     "object_err_final_m": float(np.max(np.linalg.norm(pos(objects)[-1] - pos(ours_objects)[-1], axis=-1)))})
+        print(f"episode {e}: ours {ours_success}, gym-aloha {rows[-1]['gym_success_step']} (first success step); "
+              f"arm joints max err {rows[-1]['arm_joint_err_max_rad']:.4f} rad, objects max err {rows[-1]['object_err_max_m'] * 1e3:.1f} mm")
+    summary = summarize(rows, FLAGS.within)
+    summary.update(env=meta["env"], demos=FLAGS.demos, demos_git_commit=meta.get("git_commit"),
+                   env_config=meta["env_config"], command=" ".join(sys.argv))
+    print(json.dumps({k: v for k, v in summary.items() if k != "episodes_detail"}, indent=1))
+    if FLAGS.out:
+        write_json(FLAGS.out, summary)
+
+
+def summarize(rows, within):
+    """Success counts and agreement (within the episode and within `within` steps) and the
+    tracking errors' medians and maxima over the replayed episodes."""
+    ok = lambda s, limit=None: s is not None and (limit is None or s <= limit)
+    out = {"episodes": len(rows), "within": within}
+    for tag, limit in (("", None), (f"_within_{within}", within)):
+        ours = [ok(r["ours_success_step"], limit) for r in rows]
+        gym = [ok(r["gym_success_step"], limit) for r in rows]
+        out[f"ours_successes{tag}"], out[f"gym_successes{tag}"] = sum(ours), sum(gym)
+        out[f"agreement{tag}"] = float(np.mean(np.equal(ours, gym)))
+    for key in ("arm_joint_err_max_rad", "arm_joint_err_mean_rad", "gripper_err_max", "object_err_max_m",
+                "object_err_final_m"):
+        v = np.array([r[key] for r in rows])
+        out[f"{key}_median"], out[f"{key}_worst"] = float(np.median(v)), float(np.max(v))
+    out["episodes_detail"] = rows
+    return out
+
+
+def write_json(path, obj):
+    """Atomic: a temporary file in the same folder, renamed over `path`."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=1)
+    os.replace(tmp, path)
+
+
+if __name__ == "__main__":
+    app.run(main)
