@@ -48,7 +48,7 @@ def test_insertion_expert_solves_two_episodes(insertion):
     env, reset, step = insertion
     expert = InsertionExpert(env)
     episodes = expert_episodes(reset, step, _act(expert), jax.jit(expert.init), demos.episode_seeds(0, 2), 400)
-    # 1000/1000 on 1000 resets (benchmarks/RESULTS.md); both of two is the floor here.
+    # 200/200 on 200 resets (benchmarks/RESULTS.md); both of two is the floor here.
     assert all(e["success"] for e in episodes)
     for e in episodes:  # every phase, in order
         assert np.all(np.diff(e["phase"]) >= 0) and set(e["phase"]) == set(range(len(expert.PHASES)))
