@@ -134,9 +134,10 @@ class ChunkNoise:
             raise ValueError(f"ChunkNoise align must be 'released' or 'ahead', got {self.align!r}")
 
     def init(self, rng: jax.Array, action_size: int, chunk_size: int | None = None) -> ChunkNoiseState:
-        """chunk_size: the length of the decoder's `chunk_view` chunk (past steps included)."""
-        if chunk_size is None or chunk_size < 2:
-            raise ValueError(f"ChunkNoise needs the policy's chunk size (>= 2), got {chunk_size}")
+        """chunk_size: the length of the decoder's `chunk_view` chunk (past steps included). A
+        chunk of one action has no differences to draw from, so it is executed without noise."""
+        if chunk_size is None or chunk_size < 1:
+            raise ValueError(f"ChunkNoise needs the policy's chunk size (>= 1), got {chunk_size}")
         return ChunkNoiseState(rng=rng, step_noise=jnp.zeros((chunk_size - 1, action_size)),
                                started=jnp.zeros((), bool))
 
@@ -157,7 +158,7 @@ class ChunkNoise:
         fresh = _draw_factor(k, action.shape[-1]) * (chunk[1:] - chunk[:-1])
         blended = jnp.where(ns.started, self.correlation * ns.step_noise + (1.0 - self.correlation) * fresh, fresh)
         step_noise = jnp.where(replanned, blended, ns.step_noise)
-        c = jnp.concatenate([jnp.zeros_like(step_noise[:1]), jnp.cumsum(step_noise, axis=0)])  # c[k]: first k rows
+        c = jnp.concatenate([jnp.zeros((1, step_noise.shape[1])), jnp.cumsum(step_noise, axis=0)])  # c[k]: first k rows
         ahead = c[jnp.minimum(index + 1, c.shape[0] - 1)] - c[start]
         offset = jnp.where(start > 0, c[index], ahead) if self.align == "released" else ahead
         executed = action + level * offset

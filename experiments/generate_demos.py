@@ -22,6 +22,8 @@ flags.DEFINE_integer("seed", 0, "run seed; episode seeds derive from it", lower_
 flags.DEFINE_integer("batch_size", 64, "episodes simulated at once", lower_bound=1)
 flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_length)", lower_bound=0)
 flags.DEFINE_string("env_config", "", "env config overrides 'key=value;key=value' (e.g. 'n_substeps=5;timestep=0.004')")
+flags.DEFINE_string("demonstrator", "scripted", "ALOHA experts' variability (aloha_jax.experts.demonstrator.LEVELS): "
+                    "scripted (ACT-like scripts), varied, human (uneven speed, hesitations, re-grasps)")
 flags.DEFINE_bool("progress", True, "show progress (a bar on a terminal, lines otherwise)")
 flags.DEFINE_string("obs_type", "state", "observation stored with each step (Push-T: state, keypoints, pixels, "
                     "pixels_agent_pos; ALOHA: state, qpos_object)")
@@ -37,7 +39,7 @@ def main(argv):
     from aloha_jax.utils.progress import Progress
 
     env = envs.load(FLAGS.env, obs_type=FLAGS.obs_type, **cli.env_overrides(FLAGS.env, FLAGS.env_config))
-    expert = experts.make(FLAGS.env, env)
+    expert = experts.make(FLAGS.env, env, FLAGS.demonstrator)
     max_steps = FLAGS.max_steps or int(env.config.episode_length)
     bar = Progress(FLAGS.num_episodes, f"{FLAGS.env} expert", unit="ep", enabled=FLAGS.progress)
 
@@ -51,6 +53,7 @@ def main(argv):
     summary = demos.summary(FLAGS.env, counts)
     meta = {
         "env": FLAGS.env, "env_config": env.config.to_dict(), "expert": type(expert).__name__,
+        "demonstrator": FLAGS.demonstrator,
         "strategy_names": list(expert.STRATEGIES), "seed": FLAGS.seed, "max_steps": max_steps,
         "phase_names": list(getattr(expert, "PHASES", ())),
         "kept_episodes": counts["successes"], "kept_steps": int(len(arrays.get("action", []))),

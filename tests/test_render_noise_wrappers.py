@@ -114,6 +114,18 @@ def test_chunk_noise_matches_the_reference_noise_generator(start):
         ChunkNoise(align="late")
 
 
+def test_chunk_noise_on_a_one_action_chunk_adds_nothing():
+    """A policy predicting one action (ACT with chunk 1) has no differences to draw noise from."""
+    noise = ChunkNoise()
+    state = noise.init(jax.random.PRNGKey(0), 3, 1)
+    action = jnp.array([0.1, -0.2, 0.3])
+    for replanned in (True, True, False):
+        out, state = noise.apply(state, action, 1.5, replanned, (action[None], jnp.int32(0), jnp.int32(0)))
+        np.testing.assert_array_equal(np.asarray(out), np.asarray(action))
+    with pytest.raises(ValueError, match="chunk size"):
+        noise.init(jax.random.PRNGKey(0), 3, 0)
+
+
 def test_brax_training_wrappers_take_the_env_as_it_is(pusht):
     """brax's episode length, auto-reset and vmap (`brax.envs.wrappers.training.wrap`, what its
     agents train through) run on our State: done and truncation at the limit, and the step that

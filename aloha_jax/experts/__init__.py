@@ -7,18 +7,26 @@ experts with phases also have `expert.phase(es)` (an index into `expert.PHASES`)
 
 from __future__ import annotations
 
-from aloha_jax.experts.aloha import InsertionExpert, TransferCubeExpert, TransportPlaceExpert
+from aloha_jax.experts.aloha import InsertionExpert, ScriptedAlohaExpert, TransferCubeExpert, TransportPlaceExpert
+from aloha_jax.experts.demonstrator import LEVELS, Demonstrator
 from aloha_jax.experts.pusht import PushTExpert
 
 _EXPERTS = {"pusht": PushTExpert, "aloha_transfer_cube": TransferCubeExpert,
             "aloha_insertion": InsertionExpert, "aloha_transport_place": TransportPlaceExpert}
 
 
-def make(env_name: str, env):
-    """The expert for `env_name` (an `envs` name), bound to `env`."""
+def make(env_name: str, env, demonstrator: str = "scripted"):
+    """The expert for `env_name` (an `envs` name), bound to `env`; `demonstrator` (a LEVELS name)
+    sets the ALOHA experts' variability."""
     if env_name not in _EXPERTS:
         raise ValueError(f"no expert for environment {env_name!r}; experts exist for: {sorted(_EXPERTS)}")
-    return _EXPERTS[env_name](env)
+    cls = _EXPERTS[env_name]
+    if issubclass(cls, ScriptedAlohaExpert):
+        return cls(env, demonstrator=demonstrator)
+    if demonstrator != "scripted":
+        raise ValueError(f"demonstrator {demonstrator!r}: levels apply to the ALOHA experts; {env_name} has one expert")
+    return cls(env)
 
 
-__all__ = ["InsertionExpert", "PushTExpert", "TransferCubeExpert", "TransportPlaceExpert", "make"]
+__all__ = ["LEVELS", "Demonstrator", "InsertionExpert", "PushTExpert", "ScriptedAlohaExpert", "TransferCubeExpert",
+           "TransportPlaceExpert", "make"]

@@ -21,6 +21,7 @@ import numpy as np
 from flax import struct
 from jax.scipy.spatial.transform import Rotation
 
+from aloha_jax.experts import demonstrator as demonstrators
 from aloha_jax.experts.aloha_kinematics import ArmKinematics
 from envs.aloha.base import START_ARM_POSE
 
@@ -65,11 +66,15 @@ C60, S60 = float(np.cos(np.pi / 3)), float(np.sin(np.pi / 3))
 
 
 class ScriptedAlohaExpert:
-    """Base: subclasses define STRATEGIES, PHASES and `_plans(object_qpos, rng)` ->
-    ((left Plan, right Plan), first step of each phase [len(PHASES)])."""
+    """Base: subclasses define STRATEGIES, PHASES, REGRASP_PHASE and `_plans(object_qpos, rng)` ->
+    ((left Plan, right Plan), first step of each phase [len(PHASES)]). `demonstrator` (a
+    demonstrator.LEVELS name or a Demonstrator) sets how unevenly the plan is executed: the
+    plan is followed at the nominal times of its random clock."""
 
     STRATEGIES: tuple[str, ...] = ()
     PHASES: tuple[str, ...] = ()
+    REGRASP_PHASE: str = ""  # the phase whose start follows the grasp: where a re-grasp turns back
+    PLAN_STEPS = 400  # the plans' length (ACT's episode), over which the clock is drawn
     ik_rot_weight = 0.3  # orientation vs position in the IK residual (metres per radian)
     # [6] per joint, pulling the IK towards START_ARM_POSE (None: off). Without it the IK reaches
     # steep grasp pitches by rolling the forearm and the wrist half a turn each (roll +-3.14,
@@ -79,10 +84,12 @@ class ScriptedAlohaExpert:
     # light wrist joints until the physics diverged (results/adaptive_transport_place/).
     ik_posture_weight = (0.0, 0.0, 0.0, 0.02, 0.0, 0.02)
 
-    def __init__(self, env, variation: float = 1.0, ik_iters: int = 5):
+    def __init__(self, env, variation: float = 1.0, ik_iters: int = 5,
+                 demonstrator: str | demonstrators.Demonstrator = "scripted"):
         self.env = env.unwrapped
         self.kin = (ArmKinematics(self.env.mj_model, "left"), ArmKinematics(self.env.mj_model, "right"))
-        self.variation = float(variation)
+        self.demonstrator = demonstrators.get(demonstrator)
+        self.variation = float(variation) * self.demonstrator.variation
         self.ik_iters = ik_iters
         self.q_start = jnp.asarray(START_ARM_POSE.reshape(2, 8)[:, :6])
         self.start_pose = [k.fk(self.q_start[i]) for i, k in enumerate(self.kin)]
@@ -92,7 +99,13 @@ class ScriptedAlohaExpert:
         return es.strategy
 
     def phase(self, es: ExpertState) -> jax.Array:
-        return jnp.sum(es.t >= es.phase_times) - 1
+        """The phase of the plan at the nominal time the last action was planned for."""
+        return jnp.sum(self._clock(es.rng, es.phase_times)[es.t] >= es.phase_times) - 1
+
+    def _clock(self, rng, phase_times):
+        """[PLAN_STEPS + 1] nominal plan time per control step (demonstrator.Demonstrator.clock)."""
+        turn = phase_times[self.PHASES.index(self.REGRASP_PHASE)] if self.REGRASP_PHASE else jnp.inf
+        return self.demonstrator.clock(jax.random.fold_in(rng, 1), self.PLAN_STEPS, turn)
 
     def _plans(self, object_qpos, rng):
         raise NotImplementedError
@@ -108,7 +121,7 @@ class ScriptedAlohaExpert:
     def act(self, es: ExpertState, state) -> tuple[jax.Array, ExpertState]:
         # The plan is a function of the episode's initial object poses and the expert's key only.
         plans, phase_times = self._plans(state.info["init_state"], es.rng)
-        t = es.t.astype(jnp.float32) + 1.0  # the target for the end of this control step
+        t = self._clock(es.rng, phase_times)[es.t + 1]  # the target for the end of this control step
         actions, qs = [], []
         for side in range(2):
             pos, rot, grip = interpolate(plans[side], t)
@@ -127,6 +140,7 @@ class TransferCubeExpert(ScriptedAlohaExpert):
 
     STRATEGIES = ("right_to_left",)
     PHASES = ("approach", "grasp", "transport", "handover", "release", "retreat")
+    REGRASP_PHASE = "transport"
 
     def _plans(self, object_qpos, rng):
         cube_xyz = object_qpos[:3]
@@ -166,6 +180,7 @@ class InsertionExpert(ScriptedAlohaExpert):
 
     STRATEGIES = ("bimanual",)
     PHASES = ("approach", "grasp", "transport", "insert", "hold")
+    REGRASP_PHASE = "transport"
     # Tool point above each object's centre at the grasp (the same for both). At 4 mm the
     # pitched pads reach below the table top: with pad-table contact they are stopped there, the
     # peg ends up low in the fingers and 13 of 30 insertions miss; 16 mm keeps the pads clear.
@@ -213,6 +228,7 @@ class TransportPlaceExpert(ScriptedAlohaExpert):
 
     STRATEGIES = ("bimanual",)
     PHASES = ("approach", "grasp", "lift", "transport", "place", "release", "retreat")
+    REGRASP_PHASE = "lift"
     # Near the goal (y ~ 0.33, 17 cm in front of the bases) a 0.3 weight lets the IK settle on a
     # compromise 2-3 cm short of the target; weighting position more reaches it exactly.
     ik_rot_weight = 0.1
