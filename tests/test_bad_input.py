@@ -106,6 +106,8 @@ CASES = [
     ("generate_demos", ["--env_config=substeps=5"], 2, "unknown config key 'substeps' for pusht"),
     ("generate_demos", ["--obs_type=rgb"], 2, "unknown obs_type 'rgb'"),
     ("generate_demos", ["--demonstrator=human"], 2, "levels apply to the ALOHA experts"),
+    ("merge_sweeps", ["--sweeps={no_run}", "--keys=chunk"], 2, "'chunk' is not NAME=dotted.key"),
+    ("merge_sweeps", ["--sweeps={no_run}"], 2, "results.json is missing"),
     ("label_chunks", ["--demos={demos_truncated}"], 2, "cannot read dataset"),
     ("label_chunks", ["--demos={no_run}"], 2, "no dataset at"),
     ("plot_chunks", [P], 2, "has no chunk-size head"),

@@ -1,0 +1,41 @@
+"""experiments.merge_sweeps: the cells of several sweeps in one table, each with its policy."""
+
+import json
+import os
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _sweep(folder, horizon, rate, complete=True):
+    os.makedirs(folder)
+    cell = {"decoder": "open_loop", "noise": 0.0, "episodes": 10, "success_rate": rate, "success_ci95": [0.0, 1.0]}
+    with open(os.path.join(folder, "results.json"), "w") as f:
+        json.dump({"config": {"policy": f"runs/k{horizon}", "policy_step": 2000,
+                              "policy_config": {"policy": {"horizon": horizon}}},
+                   "git_commit": "abc", "complete": complete, "cells": [cell]}, f)
+
+
+def test_merged_cells_carry_their_policy_and_keys(tmp_path):
+    _sweep(tmp_path / "k1", 1, 0.1)
+    _sweep(tmp_path / "k10", 10, 0.4)
+    out = tmp_path / "merged"
+    res = subprocess.run([sys.executable, "-m", "experiments.merge_sweeps", f"--sweeps={tmp_path}/k1,{tmp_path}/k10",
+                          "--keys=chunk=policy.horizon", f"--workdir={out}"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    cells = json.load(open(out / "results.json"))["cells"]
+    assert [(c["chunk"], c["success_rate"], c["checkpoint"]) for c in cells] == [
+        (1, 0.1, "runs/k1@2000"), (10, 0.4, "runs/k10@2000")]
+
+
+def test_an_unfinished_sweep_or_missing_key_is_refused(tmp_path):
+    _sweep(tmp_path / "k1", 1, 0.1, complete=False)
+    _sweep(tmp_path / "k10", 10, 0.4)
+    for sweeps, keys, message in ((f"{tmp_path}/k1", "chunk=policy.horizon", "did not finish"),
+                                  (f"{tmp_path}/k10", "chunk=policy.chunk", "has no key 'policy.chunk'")):
+        res = subprocess.run([sys.executable, "-m", "experiments.merge_sweeps", f"--sweeps={sweeps}", f"--keys={keys}",
+                              f"--workdir={tmp_path}/out"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+        assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr, res.stderr[-2000:]
+        assert not (tmp_path / "out").exists()
