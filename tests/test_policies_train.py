@@ -107,6 +107,26 @@ def test_unet_convolution_is_flax_conv(kernel, strides, padding):
     np.testing.assert_allclose(ours.apply(p, x), flax_conv.apply(p, x), atol=1e-5)
 
 
+@pytest.mark.parametrize("name", ["diffusion", "act"])
+def test_bfloat16_computes_in_bf16_on_float32_weights_and_agrees(name):
+    """`policy.dtype="bfloat16"`: the same float32 parameters, matmuls and convolutions in bf16
+    (normalisation statistics stay float32 in flax). Stated tolerance on this toy: chunks within
+    0.05 of the float32 policy's (actions span [-1, 1]), the loss within 1%; and they do differ,
+    so the bf16 path ran."""
+    obs, action, ends = synthetic()
+    p32, data = make(name, obs, action, ends)
+    p16, _ = make(name, obs, action, ends, dtype="bfloat16")
+    batch = data.gather(jnp.arange(8))
+    params = jax.jit(p32.init)(jax.random.PRNGKey(0), batch)
+    assert {x.dtype for x in jax.tree.leaves(params)} == {jnp.dtype("float32")}
+    hist = jax.tree.map(lambda x: x[0], batch["obs"])
+    a, b = (p.sample_chunk(params, hist, jax.random.PRNGKey(2), 4) for p in (p32, p16))
+    diff = float(jnp.max(jnp.abs(a - b)))
+    assert b.dtype == jnp.float32 and 1e-4 < diff < 0.05, diff
+    l32, l16 = (float(p.loss(params, batch, jax.random.PRNGKey(1))[0]) for p in (p32, p16))
+    assert abs(l16 - l32) < 0.01 * abs(l32) and l16 != l32, (l32, l16)
+
+
 def test_act_dropout_switches_act_where_they_say():
     """`dropout` (residual / feed-forward) and `attention_dropout` (attention weights) each make
     the training-mode forward differ from the evaluation one; with both 0 the two agree, which is
