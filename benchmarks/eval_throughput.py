@@ -10,14 +10,20 @@ the reference code does: a Python loop calling the jitted policy once per step, 
 the host and stepping the environment with one dispatch per step. "policy" and "physics" time
 the two halves alone (the same sampler calls on the same batch; env steps with fixed actions).
 The policy's weights are a fresh initialisation (speed does not depend on training).
+`--precisions=fp32,bf16` times each row with the U-Net's matmuls and convolutions in float32 and in
+bfloat16 (`policy.dtype`; float32 weights either way). Rows are also merged, by card, policy,
+decoder, samples, denoising, E and precision, into `--out` (benchmarks/results/eval_throughput.json),
+with minutes per 1000 x 300 cell and the fraction of `--peak_tflops`.
 """
 
 from __future__ import annotations
 
+import os
 import time
 
 from absl import app, flags
 
+from benchmarks.rows import card, merge_rows
 from experiments import cli
 
 FLAGS = flags.FLAGS
@@ -30,10 +36,22 @@ flags.DEFINE_string("down_dims", "256,512,1024", "U-Net widths (Diffusion Policy
 flags.DEFINE_float("peak_tflops", 790.0, "the card's dense bf16 matmul peak, TFLOP/s")
 flags.DEFINE_list("rows", [], "decoder:sampler:E rows to time, in this order (instead of decoders x samplers x "
                   "episodes), e.g. closed_loop:ddpm100:1024,bid:ddim10:1024")
+flags.DEFINE_list("precisions", ["fp32"], "U-Net compute precision per row: fp32, bf16")
+flags.DEFINE_string("out", os.path.join("benchmarks", "results", "eval_throughput.json"), "rows file (merged)")
 flags.DEFINE_integer("compile_threads", 8, "programs compiled side by side before the first row is timed")
 
 
-def make_policy(sampler: str):
+PRECISIONS = {"fp32": "float32", "bf16": "bfloat16"}
+KEY = ("card", "policy", "decoder", "samples", "denoise", "E", "precision")
+
+
+def policy_name() -> str:
+    """unet_released at Diffusion Policy's widths, unet_small at the shipped policy's, else unet_<widths>."""
+    named = {"256,512,1024": "unet_released", "32,64,128": "unet_small"}
+    return named.get(FLAGS.down_dims, "unet_" + FLAGS.down_dims.replace(",", "_"))
+
+
+def make_policy(sampler: str, precision: str = "fp32"):
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -45,6 +63,7 @@ def make_policy(sampler: str):
     kind, k = sampler[:4], int(sampler[4:])
     cfg.sampler, cfg.num_inference_steps = kind, k
     cfg.down_dims = tuple(int(x) for x in FLAGS.down_dims.split(","))
+    cfg.dtype = PRECISIONS[precision]
     rng = np.random.default_rng(0)
     obs = np.concatenate([rng.uniform(0, 512, (64, 4)), rng.uniform(-3, 3, (64, 1))], 1).astype(np.float32)
     act = rng.uniform(0, 512, (64, 2)).astype(np.float32)
@@ -119,7 +138,7 @@ def row_programs(env, policy, params, name: str, e: int) -> dict:
     }
     return {"lowered": {k: jax.jit(f).lower(*a) for k, (f, a) in fns.items()},
             "args": {k: a for k, (f, a) in fns.items()},
-            "flops": policy_flops(policy, params, e * n, -(-FLAGS.steps // dec.replan_every)),
+            "samples": n, "flops": policy_flops(policy, params, e * n, -(-FLAGS.steps // dec.replan_every)),
             "keys": keys, "obs": obs, "state": state, "ds": ds}
 
 
@@ -153,6 +172,19 @@ def time_row(p: dict, e: int) -> dict:
                 phys=t_phys / fused, tflops=p["flops"] / fused / 1e12)
 
 
+def write_rows(rows: list[dict]) -> None:
+    """The timed rows as `--out`'s rows (merged by KEY with the file's other rows)."""
+    from aloha_jax.utils import io
+
+    name, commit = card(), io.git_commit()
+    out = [{"card": name, "commit": commit, "policy": policy_name(), "decoder": r["decoder"], "samples": r["samples"],
+            "denoise": r["sampler"], "E": r["e"], "precision": r["precision"], "episode_steps_per_s": r["fused"],
+            "min_per_cell": 1000 * 300 / r["fused"] / 60,
+            "frac_peak": r["tflops"] / FLAGS.peak_tflops if r["tflops"] == r["tflops"] else None,
+            "host_loop_steps_per_s": r["host"]} for r in rows]
+    merge_rows(FLAGS.out, out, KEY)
+
+
 def main(argv):
     del argv
     from concurrent.futures import ThreadPoolExecutor
@@ -165,6 +197,9 @@ def main(argv):
     print(f"# eval throughput, Push-T + Diffusion Policy (down_dims {FLAGS.down_dims}) on {d.platform}: "
           f"{getattr(d, 'device_kind', '')}, jax {jax.__version__}, {FLAGS.steps} steps per rollout", flush=True)
     env = envs.load("pusht")
+    bad = sorted(set(FLAGS.precisions) - set(PRECISIONS))
+    if bad:
+        raise app.UsageError(f"--precisions: unknown {bad}; valid: {list(PRECISIONS)}")
     wanted = [(n, s, int(e)) for n in FLAGS.decoders for s in FLAGS.samplers for e in FLAGS.episodes]
     if FLAGS.rows:
         try:
@@ -172,10 +207,11 @@ def main(argv):
         except ValueError:
             raise app.UsageError(f"--rows must be decoder:sampler:E items, got {FLAGS.rows}")
     policies, specs = {}, []
-    for name, sampler, e in wanted:
-        if sampler not in policies:
-            policies[sampler] = make_policy(sampler)
-        specs.append((name, sampler, e, row_programs(env, *policies[sampler], name, e)))
+    for prec in FLAGS.precisions:
+        for name, sampler, e in wanted:
+            if (sampler, prec) not in policies:
+                policies[sampler, prec] = make_policy(sampler, prec)
+            specs.append((name, sampler, e, prec, row_programs(env, *policies[sampler, prec], name, e)))
     # XLA compiles with the GIL released, so the rows' programs (five each) compile side by side
     # on the host's cores; tracing and lowering above are Python and ran one at a time.
     t0 = time.perf_counter()
@@ -187,24 +223,25 @@ def main(argv):
     print(f"# {len(jobs)} programs of {len(specs)} rows compiled in {time.perf_counter() - t0:.0f} s "
           f"({FLAGS.compile_threads} threads)", flush=True)
     rows = []
-    for name, sampler, e, p in specs:
+    for name, sampler, e, prec, p in specs:
         try:
-            rows.append(dict(decoder=name, sampler=sampler, e=e, **time_row(p, e)))
+            rows.append(dict(decoder=name, sampler=sampler, e=e, precision=prec, samples=p["samples"], **time_row(p, e)))
         except Exception as err:  # e.g. out of device memory at the largest E: the other rows still run
-            print(f"  ... {name} {sampler} E={e}: failed: {str(err).splitlines()[0][:200]}", flush=True)
+            print(f"  ... {name} {sampler} {prec} E={e}: failed: {str(err).splitlines()[0][:200]}", flush=True)
             continue
         finally:
             del p["compiled"]  # the row's executables and buffers go before the next row runs
         r = rows[-1]
         # every column as soon as the row is timed
-        print(f"  ... {name} {sampler} E={e}: fused {r['fused']:,.0f} steps/s, host loop {r['host']:,.0f} "
+        print(f"  ... {name} {sampler} {prec} E={e}: fused {r['fused']:,.0f} steps/s, host loop {r['host']:,.0f} "
               f"({r['fused'] / r['host']:.2f}x), policy share {r['pol']:.2f}, physics share {r['phys']:.2f}, "
               f"{r['tflops']:.1f} TFLOP/s", flush=True)  # nan: no FLOP count (benchmarks.flops)
     print()
-    print("| decoder | sampler | E | fused episode-steps/s | episodes/s (300 steps) | host loop steps/s | fused / host | policy share | physics share | TFLOP/s | % peak |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    write_rows(rows)
+    print("| decoder | sampler | precision | E | fused episode-steps/s | episodes/s (300 steps) | host loop steps/s | fused / host | policy share | physics share | TFLOP/s | % peak |")
+    print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
-        print(f"| {r['decoder']} | {r['sampler']} | {r['e']} | {r['fused']:,.0f} | {r['fused'] / 300:,.1f} | "
+        print(f"| {r['decoder']} | {r['sampler']} | {r['precision']} | {r['e']} | {r['fused']:,.0f} | {r['fused'] / 300:,.1f} | "
               f"{r['host']:,.0f} | {r['fused'] / r['host']:.1f} | {r['pol']:.2f} | {r['phys']:.2f} | "
               f"{r['tflops']:.1f} | {100 * r['tflops'] / FLAGS.peak_tflops:.1f} |")
 

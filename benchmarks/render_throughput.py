@@ -30,6 +30,7 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")  # before mujoco is imported
 
 from absl import app, flags
 
+from benchmarks.rows import card, merge_rows
 from experiments import cli
 
 FLAGS = flags.FLAGS
@@ -49,17 +50,6 @@ flags.DEFINE_list("policy_decoders", ["temporal_ensemble", "open_loop"], "decode
 flags.DEFINE_string("out", os.path.join("benchmarks", "results", "render_throughput.json"), "rows file")
 
 CAMERA_SETS = {1: ("top",), 3: ("top", "left_wrist", "right_wrist")}
-
-
-def card() -> str:
-    import jax
-
-    d = jax.devices()[0]
-    if d.platform != "cpu":
-        return d.device_kind
-    model = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")),
-                 "cpu") if os.path.exists("/proc/cpuinfo") else "cpu"
-    return f"{model} ({os.cpu_count()} threads)"
 
 
 def time_fused(impl: str, cams: tuple, size: tuple, e: int) -> float:
@@ -169,15 +159,6 @@ def _ratio(rate: float, ref: float) -> float | None:
 
 def _fmt(ratio: float | None) -> str:
     return "n/a" if ratio is None else f"{ratio:.2f}"
-
-
-def merge_rows(path: str, rows: list[dict], key: tuple) -> None:
-    from aloha_jax.utils import io
-
-    old = io.read_json(path)["rows"] if os.path.exists(path) else []
-    new_keys = {tuple(r[k] for k in key) for r in rows}
-    kept = [r for r in old if tuple(r[k] for k in key) not in new_keys]
-    io.write_json(path, {"rows": kept + rows})
 
 
 def main(argv):

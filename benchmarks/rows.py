@@ -1,0 +1,28 @@
+"""What every benchmark's JSON rows share: the card a row was measured on, and rows merged by key
+into one file, so that rows of several cards (or runs) live side by side."""
+
+from __future__ import annotations
+
+import os
+
+
+def card() -> str:
+    """The device the rows run on: the GPU's kind, or the CPU's model and thread count."""
+    import jax
+
+    d = jax.devices()[0]
+    if d.platform != "cpu":
+        return d.device_kind
+    model = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")),
+                 "cpu") if os.path.exists("/proc/cpuinfo") else "cpu"
+    return f"{model} ({os.cpu_count()} threads)"
+
+
+def merge_rows(path: str, rows: list[dict], key: tuple) -> None:
+    """path's {"rows": [...]} with `rows` replacing those of the same `key` values, atomically."""
+    from aloha_jax.utils import io
+
+    old = io.read_json(path)["rows"] if os.path.exists(path) else []
+    new_keys = {tuple(r[k] for k in key) for r in rows}
+    kept = [r for r in old if tuple(r[k] for k in key) not in new_keys]
+    io.write_json(path, {"rows": kept + rows})
