@@ -116,3 +116,17 @@ def test_transport_place_expert_solves_two_episodes(transport):
     # not the equivalent one at their +-3.14 joint limits (ik_posture_weight).
     roll_rotate = np.stack([e["action"] for e in episodes])[..., [3, 5, 10, 12]]
     assert np.abs(roll_rotate).max() < 1.5, np.abs(roll_rotate).max()
+
+
+def test_transport_place_bar_yaw_turns_the_bar_and_nothing_else():
+    import envs
+
+    keys = jax.random.split(jax.random.PRNGKey(0), 64)
+    straight = jax.vmap(envs.load("aloha_transport_place").sample_object_qpos)(keys)
+    turned = jax.vmap(envs.load("aloha_transport_place", bar_yaw_deg=10.0).sample_object_qpos)(keys)
+    np.testing.assert_array_equal(np.asarray(straight[:, 3:7]), np.tile([1.0, 0, 0, 0], (64, 1)))
+    np.testing.assert_array_equal(np.asarray(turned[:, [0, 1, 2, 7, 8]]), np.asarray(straight[:, [0, 1, 2, 7, 8]]))
+    q = np.asarray(turned[:, 3:7])
+    yaw = np.degrees(2 * np.arctan2(q[:, 3], q[:, 0]))
+    assert np.all(np.abs(yaw) <= 10.0) and yaw.min() < -5 and yaw.max() > 5
+    np.testing.assert_allclose(q[:, 1:3], 0.0)

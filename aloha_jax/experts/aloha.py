@@ -239,6 +239,8 @@ class TransportPlaceExpert(ScriptedAlohaExpert):
         speed = 1.0 + v * jax.random.uniform(k1, (), minval=-0.08, maxval=0.08)
         jitter = v * jax.random.uniform(k2, (3,), minval=-0.003, maxval=0.003) * jnp.array([1.0, 1.0, 0.0])
         bar = object_qpos[0:3].at[2].set(0.015) + jitter  # resting centre
+        # a bar turned about the vertical (the task's bar_yaw_deg) is taken turned and set down straight
+        turn = Rotation.from_quat(jnp.roll(object_qpos[3:7], -1)).as_matrix()  # MuJoCo quats are w first
         goal = jnp.concatenate([object_qpos[7:9], jnp.array([0.015])])
         grasp, above = jnp.array([0.0, 0.0, 0.004]), jnp.array([0.0, 0.0, 0.08])
         lift, set_down = jnp.array([0.0, 0.0, 0.12]), jnp.array([0.0, 0.0, 0.007])
@@ -250,11 +252,11 @@ class TransportPlaceExpert(ScriptedAlohaExpert):
         grip = jnp.array([0, 1, 1, 0, 0, 0, 0, 1, 1, 1], jnp.float32)
 
         def arm(end, start_pos, start_rot, rot):
-            at_bar, at_goal = bar + end, goal + end
+            at_bar, at_goal = bar + turn @ end, goal + end
             pos = jnp.stack([start_pos, at_bar + above, at_bar + grasp, at_bar + grasp, at_bar + lift,
                              at_goal + lift, at_goal + set_down, at_goal + set_down,
                              at_goal + set_down + above, at_goal + set_down + above])
-            return Plan(times=times, pos=pos, rot=jnp.stack([start_rot] + [rot] * 9), grip=grip)
+            return Plan(times=times, pos=pos, rot=jnp.stack([start_rot] + [turn @ rot] * 4 + [rot] * 5), grip=grip)
 
         left = arm(jnp.array([-0.07, 0.0, 0.0]), pl, rl, r_left)
         right = arm(jnp.array([0.07, 0.0, 0.0]), pr, rr, r_right)

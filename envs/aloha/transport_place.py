@@ -22,12 +22,21 @@ class TransportPlace(AlohaEnv):
     at least 26 cm. init_state = bar qpos [7] + goal centre [2]; the observation ends with the
     goal centre. Stages: 1 both grippers touch the bar, 2 both hold it off the table, 3 it is
     above the goal region (its whole footprint inside, off the table), 4 placed: resting on the
-    table wholly inside the region with both grippers released (success).
+    table wholly inside the region with both grippers released (success). `bar_yaw_deg` > 0 also
+    turns the bar about the vertical by up to that many degrees (the adaptive-chunking seed's
+    robustness test turns its objects by +-10 degrees); 0, the default, keeps it along x.
     """
 
     xml = "transport_place.xml"
     object_joints = ("bar_joint",)
     rest_speed = 0.02  # m/s: below this the bar counts as at rest
+
+    @classmethod
+    def default_config(cls):
+        config = super().default_config()
+        with config.unlocked():
+            config.bar_yaw_deg = 0.0  # the bar's initial yaw ~ U[-this, this] degrees
+        return config
 
     @property
     def init_state_size(self) -> int:
@@ -37,7 +46,11 @@ class TransportPlace(AlohaEnv):
         k1, k2 = jax.random.split(rng)
         bar = jax.random.uniform(k1, (2,), minval=jnp.array([-0.05, 0.62]), maxval=jnp.array([0.05, 0.70]))
         goal = jax.random.uniform(k2, (2,), minval=jnp.array([-0.05, 0.33]), maxval=jnp.array([0.05, 0.36]))
-        return jnp.concatenate([bar, jnp.array([0.05, 1.0, 0.0, 0.0, 0.0]), goal])
+        # its own key stream, so the positions above stay those of the untilted task
+        half = 0.5 * jnp.deg2rad(self.config.bar_yaw_deg) * jax.random.uniform(jax.random.fold_in(rng, 3), (),
+                                                                                minval=-1.0, maxval=1.0)
+        quat = jnp.stack([jnp.cos(half), 0.0, 0.0, jnp.sin(half)])
+        return jnp.concatenate([bar, jnp.array([0.05]), quat, goal])
 
     def _place(self, data: mjx.Data, init_state: jax.Array) -> mjx.Data:
         data = super()._place(data, init_state)
