@@ -11,7 +11,6 @@ table; reads nothing but the sweeps' results.json.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 
@@ -62,8 +61,7 @@ def main(argv):
         path = os.path.join(folder, "results.json")
         if not os.path.isfile(path):
             raise ValueError(f"--sweeps: {path} is missing (written by experiments.sweep)")
-        with open(path) as f:
-            sweep = json.load(f)
+        sweep = io.read_json(path)
         if not sweep.get("complete"):
             raise ValueError(f"--sweeps: {path} is a sweep that did not finish (complete: false)")
         sweeps.append(sweep)

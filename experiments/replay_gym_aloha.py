@@ -6,11 +6,11 @@ in gym-aloha's scene (the ACT / LeRobot simulation: dm_control, mujoco 3.x), exe
 actions open loop and prints, per task, the success agreement (within the episode and within
 gym-aloha's registered 300 steps) and the tracking error of the joints and the objects.
 
-It runs in its own environment, since gym-aloha pins mujoco 3.x and imports nothing of this
-project but the demos file:
+It runs in its own environment, since gym-aloha pins mujoco 3.x; of this project it imports only
+the JAX-free `experiments.cli` and `aloha_jax.utils.io`, so run it from the project root:
 
     python -m venv /tmp/gym_aloha && /tmp/gym_aloha/bin/pip install gym-aloha==0.1.5 absl-py
-    /tmp/gym_aloha/bin/python experiments/replay_gym_aloha.py --demos=workdir/demos/insertion_30 \
+    /tmp/gym_aloha/bin/python -m experiments.replay_gym_aloha --demos=workdir/demos/insertion_30 \
         --episodes=30 --out=workdir/replay/insertion.json
 """
 
@@ -19,10 +19,12 @@ from __future__ import annotations
 import json
 import os
 import sys
-import tempfile
 
 import numpy as np
-from absl import app, flags
+from absl import flags
+
+from aloha_jax.utils import io
+from experiments import cli
 
 flags.DEFINE_string("demos", None, "a demos folder written by experiments.generate_demos (ALOHA task)", required=True)
 flags.DEFINE_integer("episodes", 30, "episodes to replay (the first ones)", lower_bound=1)
@@ -38,16 +40,15 @@ ARM, GRIPPERS = [*range(6), *range(7, 13)], [6, 13]  # of those 14 (per arm 6 jo
 
 
 def load_demos(folder: str):
-    """-> (meta dict, demos npz) with a one-line error for what cannot be replayed."""
+    """-> (meta dict, demos npz); a one-line ValueError for what cannot be replayed."""
     meta_path, npz_path = os.path.join(folder, "meta.json"), os.path.join(folder, "demos.npz")
     if not (os.path.isfile(meta_path) and os.path.isfile(npz_path)):
-        raise SystemExit(f"--demos={folder}: no meta.json and demos.npz there (write them with experiments.generate_demos)")
-    with open(meta_path) as f:
-        meta = json.load(f)
+        raise ValueError(f"--demos={folder}: no meta.json and demos.npz there (write them with experiments.generate_demos)")
+    meta = io.read_json(meta_path)
     if meta["env"] not in TASKS:
-        raise SystemExit(f"--demos={folder}: task {meta['env']!r} has no gym-aloha scene; valid: {list(TASKS)}")
+        raise ValueError(f"--demos={folder}: task {meta['env']!r} has no gym-aloha scene; valid: {list(TASKS)}")
     if meta["env_config"]["obs_type"] not in OBS_TYPES:
-        raise SystemExit(f"--demos={folder}: obs_type {meta['env_config']['obs_type']!r}; replay needs one of {OBS_TYPES}")
+        raise ValueError(f"--demos={folder}: obs_type {meta['env_config']['obs_type']!r}; replay needs one of {OBS_TYPES}")
     return meta, np.load(npz_path, allow_pickle=False)
 
 
@@ -105,10 +106,11 @@ def main(argv):
               f"arm joints max err {rows[-1]['arm_joint_err_max_rad']:.4f} rad, objects max err {rows[-1]['object_err_max_m'] * 1e3:.1f} mm")
     summary = summarize(rows, FLAGS.within)
     summary.update(env=meta["env"], demos=FLAGS.demos, demos_git_commit=meta.get("git_commit"),
-                   env_config=meta["env_config"], command=" ".join(sys.argv))
+                   env_config=meta["env_config"], command=" ".join(sys.argv), git_commit=io.git_commit())
     print(json.dumps({k: v for k, v in summary.items() if k != "episodes_detail"}, indent=1))
     if FLAGS.out:
-        write_json(FLAGS.out, summary)
+        io.write_json(FLAGS.out, summary)
+    return 0
 
 
 def summarize(rows, within):
@@ -129,14 +131,5 @@ def summarize(rows, within):
     return out
 
 
-def write_json(path, obj):
-    """Atomic: a temporary file in the same folder, renamed over `path`."""
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=1)
-    os.replace(tmp, path)
-
-
 if __name__ == "__main__":
-    app.run(main)
+    cli.run(main)
