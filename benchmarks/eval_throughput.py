@@ -47,8 +47,9 @@ KEY = ("card", "policy", "decoder", "samples", "denoise", "E", "precision")
 
 def policy_name() -> str:
     """unet_released at Diffusion Policy's widths, unet_small at the shipped policy's, else unet_<widths>."""
-    named = {"256,512,1024": "unet_released", "32,64,128": "unet_small"}
-    return named.get(FLAGS.down_dims, "unet_" + FLAGS.down_dims.replace(",", "_"))
+    from aloha_jax.policies.diffusion import unet_size
+
+    return "unet_" + unet_size(FLAGS.down_dims.split(","))
 
 
 def make_policy(sampler: str, precision: str = "fp32"):

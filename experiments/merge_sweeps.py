@@ -46,6 +46,19 @@ def merge(sweeps: list[dict], names: list[str], keys: dict[str, str]) -> list[di
     return cells
 
 
+def shared(sweeps: list[dict]) -> dict:
+    """The sweep-config entries every sweep agrees on (the policy, its config and size, the noise
+    model, ...), so the merged table says what it measured; the entries that differ are in each
+    cell (decoder, noise, episodes, ...) or its `checkpoint`."""
+    from aloha_jax import policies
+
+    first = sweeps[0]["config"]
+    common = {k: v for k, v in first.items() if k != "command" and all(s["config"].get(k) == v for s in sweeps[1:])}
+    if "policy_config" in common:
+        common.update(policies.size(common["policy_config"].get("policy", {})))
+    return common
+
+
 def main(argv):
     del argv
     from aloha_jax.utils import io
@@ -66,7 +79,7 @@ def main(argv):
             raise ValueError(f"--sweeps: {path} is a sweep that did not finish (complete: false)")
         sweeps.append(sweep)
     cells = merge(sweeps, FLAGS.sweeps, keys)
-    config = {"sweeps": FLAGS.sweeps, "keys": keys, "command": " ".join(sys.argv),
+    config = {**shared(sweeps), "sweeps": FLAGS.sweeps, "keys": keys, "command": " ".join(sys.argv),
               "sweep_commits": [s["git_commit"] for s in sweeps]}
     io.write_json(os.path.join(FLAGS.workdir, "results.json"), {"config": config, "git_commit": io.git_commit(),
                                                                 "cells": cells})

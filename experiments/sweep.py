@@ -97,7 +97,7 @@ def with_sampler(policy):
 
 def main(argv):
     del argv
-    from aloha_jax import decoding, eval as evaluation, runs
+    from aloha_jax import decoding, eval as evaluation, policies, runs
     from aloha_jax.eval import report
     from aloha_jax.utils import io
     from aloha_jax.utils.progress import Progress
@@ -121,7 +121,7 @@ def main(argv):
         print("# the policy run records no demo seeds: unknown whether episodes start from training demos' states")
     sweep_config = dict({f: getattr(FLAGS, f) for f in FLAG_NAMES}, seed=seed, train_seed_overlap=overlap,
                         env=config.env, policy_step=int(step), weak_step=int(weak_step),
-                        policy_config=config.to_dict(), command=" ".join(sys.argv))
+                        policy_config=config.to_dict(), command=" ".join(sys.argv), **policies.size(config.policy.to_dict()))
     # Read once, before any cell runs: a commit made while a long sweep runs must not be
     # recorded as the code that produced the cells.
     commit = io.git_commit()

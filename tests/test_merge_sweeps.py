@@ -8,12 +8,12 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _sweep(folder, horizon, rate, complete=True):
+def _sweep(folder, horizon, rate, complete=True, policy=None, run=None):
     os.makedirs(folder)
     cell = {"decoder": "open_loop", "noise": 0.0, "episodes": 10, "success_rate": rate, "success_ci95": [0.0, 1.0]}
     with open(os.path.join(folder, "results.json"), "w") as f:
-        json.dump({"config": {"policy": f"runs/k{horizon}", "policy_step": 2000,
-                              "policy_config": {"policy": {"horizon": horizon}}},
+        json.dump({"config": {"policy": run or f"runs/k{horizon}", "policy_step": 2000, "command": str(folder),
+                              "policy_config": {"policy": policy or {"horizon": horizon}}},
                    "git_commit": "abc", "complete": complete, "cells": [cell]}, f)
 
 
@@ -25,9 +25,24 @@ def test_merged_cells_carry_their_policy_and_keys(tmp_path):
                           "--keys=chunk=policy.horizon", f"--workdir={out}"], cwd=ROOT, capture_output=True, text=True,
                          timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
-    cells = json.load(open(out / "results.json"))["cells"]
-    assert [(c["chunk"], c["success_rate"], c["checkpoint"]) for c in cells] == [
+    merged = json.load(open(out / "results.json"))
+    assert [(c["chunk"], c["success_rate"], c["checkpoint"]) for c in merged["cells"]] == [
         (1, 0.1, "runs/k1@2000"), (10, 0.4, "runs/k10@2000")]
+    # the config keeps what the sweeps agree on and leaves out what differs
+    assert merged["config"]["policy_step"] == 2000
+    assert "policy" not in merged["config"] and "policy_config" not in merged["config"]
+
+
+def test_one_policys_sweeps_name_its_size(tmp_path):
+    unet = {"name": "diffusion", "down_dims": [256, 512, 1024]}
+    for name, rate in (("closed", 0.9), ("open", 0.5)):
+        _sweep(tmp_path / name, 16, rate, policy=unet, run="runs/dp")
+    out = tmp_path / "merged"
+    res = subprocess.run([sys.executable, "-m", "experiments.merge_sweeps", f"--sweeps={tmp_path}/closed,{tmp_path}/open",
+                          f"--workdir={out}"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    config = json.load(open(out / "results.json"))["config"]
+    assert (config["unet"], config["policy"], config["policy_config"]["policy"]) == ("released", "runs/dp", unet)
 
 
 def test_an_unfinished_sweep_or_missing_key_is_refused(tmp_path):

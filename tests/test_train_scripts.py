@@ -95,6 +95,7 @@ def test_sweep_script_writes_table_files(tmp_path):
     assert r["git_commit"] == "commit-1", r["git_commit"]
     # (BID through the script is the README's main job; its selection is tested in test_decoding.)
     assert r["complete"] is True and r["config"]["decoders"] == ["open_loop@4"]
+    assert r["config"]["unet"] == "small"  # the shipped policy's widths, by name
     assert [(c["decoder"], c["setting"], c["noise"]) for c in r["cells"]] == [
         ("open_loop@4", s, n) for s in ("nominal", "pose") for n in (0.0, 1.5)]
     for c in r["cells"]:

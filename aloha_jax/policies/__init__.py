@@ -38,4 +38,10 @@ def make(config: ml_collections.ConfigDict, normalizer, action_size: int) -> Pol
     return _POLICIES[name][0](merged, normalizer, action_size)
 
 
-__all__ = ["NAMES", "Policy", "default_config", "make"]
+def size(config: dict) -> dict:
+    """A policy config's size by name, as results record it: {"unet": "released" | "small" |
+    "<widths>"} for a diffusion policy, {} for the others (their configs hold their sizes)."""
+    return {"unet": diffusion.unet_size(config["down_dims"])} if config.get("name") == "diffusion" else {}
+
+
+__all__ = ["NAMES", "Policy", "default_config", "make", "size"]

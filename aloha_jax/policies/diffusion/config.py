@@ -29,6 +29,8 @@ import ml_collections
 
 SAMPLERS = ("ddpm", "ddim")
 SPACINGS = ("leading", "trailing")
+# U-Net widths by name: the released code's and the CPU-sized one of the shipped pusht_dp
+SIZES = {(256, 512, 1024): "released", (32, 64, 128): "small"}
 
 
 def default_config() -> ml_collections.ConfigDict:
@@ -53,6 +55,12 @@ def default_config() -> ml_collections.ConfigDict:
     c.chunk_head = (256,)
     c.ce_weight = 1.0
     return c
+
+
+def unet_size(down_dims) -> str:
+    """(256, 512, 1024) -> "released", (32, 64, 128) -> "small", other widths -> "64_128_256"."""
+    dims = tuple(int(d) for d in down_dims)
+    return SIZES.get(dims, "_".join(map(str, dims)))
 
 
 def validate(c: ml_collections.ConfigDict) -> None:
