@@ -40,8 +40,10 @@ def make_env(config: ml_collections.ConfigDict):
     import envs
 
     text = config.get("env_config", "")
-    return envs.load(config.env, obs_type=config.obs_type,
-                     **overrides.parse(envs.get_default_config(config.env), text, config.env))
+    given = overrides.parse(envs.get_default_config(config.env), text, config.env)
+    if "obs_type" in given:
+        raise ValueError(f"env_config {text!r}: the observation is the config's obs_type, not an env_config key")
+    return envs.load(config.env, obs_type=config.obs_type, **given)
 
 
 def write(workdir: str, config: ml_collections.ConfigDict, normalizer: Normalizer, **meta) -> dict:

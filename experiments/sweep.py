@@ -49,6 +49,8 @@ flags.DEFINE_float("init_shift", 0.0, "robustness: objects' initial pose moved u
 flags.DEFINE_float("init_yaw_deg", 0.0, "robustness: and turned up to this many degrees", lower_bound=0.0)
 flags.DEFINE_float("obs_noise", 0.0, "robustness: Gaussian noise std on the policy's non-image observations",
                    lower_bound=0.0)
+flags.DEFINE_string("env_config", "", "evaluate in a changed scene: key=value overrides of the run's env config "
+                    "(e.g. goal_half=(0.12,0.025) on transport_place); the observations must stay the policy's")
 flags.DEFINE_list("settings", [], "robustness settings, each a cell row per decoder on one compiled rollout: nominal, "
                   "pose (--init_shift / --init_yaw_deg), obs (--obs_noise), pose+obs (empty: the one setting the "
                   "flags above give)")
@@ -61,7 +63,7 @@ flags.DEFINE_bool("progress", True, "show each cell's progress (a bar on a termi
 flags.register_validator("noise", cli.nonnegative_numbers, "--noise must be a list of numbers >= 0, e.g. 0,1.0,1.5")
 FLAG_NAMES = ("env", "policy", "weak_policy", "weak_step", "decoders", "noise", "noise_model", "episodes", "seeds",
               "seed", "batch_size", "max_steps", "bid_samples", "inference_steps", "sampler", "timestep_spacing", "init_shift",
-              "init_yaw_deg", "obs_noise", "settings")
+              "init_yaw_deg", "obs_noise", "settings", "env_config")
 
 
 def load_policies():
@@ -77,7 +79,26 @@ def load_policies():
         raise ValueError(f"--weak_policy: its env {wcfg.env} differs from the strong policy's {config.env}")
     if FLAGS.inference_steps or FLAGS.sampler or FLAGS.timestep_spacing:
         policy, weak = with_sampler(policy), with_sampler(weak)
+    if FLAGS.env_config:
+        env = changed_scene(config, env)
     return config, env, policy, params, step, weak, weak_params, weak_step
+
+
+def changed_scene(config, env):
+    """The run's env with --env_config over its own env_config (later keys win); it must give the
+    policy the observations it was trained on."""
+    from aloha_jax import runs
+
+    changed = config.copy_and_resolve_references()
+    changed.env_config = ";".join(filter(None, [config.get("env_config", ""), FLAGS.env_config]))
+    try:
+        new = runs.make_env(changed)
+    except ValueError as e:
+        raise ValueError(f"--env_config={FLAGS.env_config}: {e}") from None
+    if new.observation_size != env.observation_size:
+        raise ValueError(f"--env_config={FLAGS.env_config} changes the observations ({env.observation_size} -> "
+                         f"{new.observation_size}); only settings that keep the policy's inputs can change")
+    return new
 
 
 def with_sampler(policy):

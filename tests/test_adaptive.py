@@ -235,3 +235,18 @@ def test_image_config_on_aloha_is_the_papers_three_views_into_a_vit_base():
     p.vit_heads = 5
     with pytest.raises(ValueError, match="vit_dim 768 must be a multiple of vit_heads 5"):
         adaptive_config.validate(p)
+
+
+def test_adaptive_mlp_uses_the_papers_relu_and_gelu_as_an_option():
+    """The same weights give different chunks under relu (the default, the paper's) and gelu."""
+    policy, data = _labelled_data("adaptive", **TINY["adaptive"])
+    gelu, _ = _labelled_data("adaptive", **TINY["adaptive"], activation="gelu")
+    assert policy.config.activation == "relu"
+    batch = data.gather(jnp.arange(4))
+    params = policy.init(jax.random.PRNGKey(0), batch)
+    hist = jax.tree.map(lambda x: x[0], batch["obs"])
+    a = policy.sample_chunk(params, hist, jax.random.PRNGKey(0), 1)
+    b = gelu.sample_chunk(params, hist, jax.random.PRNGKey(0), 1)
+    assert float(jnp.max(jnp.abs(a - b))) > 1e-3
+    with pytest.raises(ValueError, match="unknown adaptive activation 'tanh'; valid: \\['relu', 'gelu'\\]"):
+        _labelled_data("adaptive", **TINY["adaptive"], activation="tanh")

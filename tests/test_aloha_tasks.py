@@ -130,3 +130,25 @@ def test_transport_place_bar_yaw_turns_the_bar_and_nothing_else():
     yaw = np.degrees(2 * np.arctan2(q[:, 3], q[:, 0]))
     assert np.all(np.abs(yaw) <= 10.0) and yaw.min() < -5 and yaw.max() > 5
     np.testing.assert_allclose(q[:, 1:3], 0.0)
+
+
+def test_transport_place_goal_half_is_the_placement_tolerance():
+    """A bar set down 2 cm off the goal's centre line is inside the default region (its edge 3.5
+    cm off, the region's 4 cm) but not inside one of half width 2.5 cm; the drawn region is the
+    tolerance."""
+    import envs
+
+    default, tight = envs.load("aloha_transport_place"), envs.load("aloha_transport_place", goal_half=(0.12, 0.025))
+    np.testing.assert_allclose(tight.mj_model.geom("goal_region").size[:2], [0.12, 0.025])
+    np.testing.assert_allclose(default.mj_model.geom("goal_region").size[:2], [0.15, 0.04])
+    inside = {}
+    for name, env in (("default", default), ("tight", tight)):
+        state = env.reset(jax.random.PRNGKey(0))
+        goal = np.asarray(env.goal_xy(state.data))
+        i = env._object_qpos
+        for dy in (0.0, 0.02):
+            qpos = state.data.qpos.at[i[:2]].set(jnp.asarray(goal + [0.0, dy])).at[i[2]].set(0.015)
+            inside[name, dy] = bool(env.footprint_inside(state.data.replace(qpos=qpos)))
+    assert inside == {("default", 0.0): True, ("default", 0.02): True, ("tight", 0.0): True, ("tight", 0.02): False}
+    with pytest.raises(ValueError, match="goal_half .*larger than the bar's own"):
+        envs.load("aloha_transport_place", goal_half=(0.09, 0.03))

@@ -230,3 +230,7 @@ def test_summary_counts_success_within_a_shorter_limit():
     lo, hi = s["success_within_300_ci95"]
     assert lo < 0.5 < hi
     assert "success_within_300" not in report.summarize(result)
+    # completion time of the successful episodes at the control period (ALOHA: 0.02 s)
+    timed = report.summarize(result, dt=0.02)
+    np.testing.assert_allclose([timed["mean_time_s"], timed["std_time_s"]], [np.mean([2.4, 6.0, 6.02]), np.std([2.4, 6.0, 6.02])])
+    assert "mean_time_s" not in s

@@ -148,7 +148,7 @@ def evaluate(env, policy, params, decoder, episodes: int, batch_size: int, seed:
              max_steps: int = 0, **kwargs) -> dict:
     """-> `report.summarize` of the episodes, with their wall time and rate."""
     result, wall = run_episodes(env, policy, params, decoder, episodes, batch_size, seed, max_steps, **kwargs)
-    summary = report.summarize(result, env.unwrapped.success_within)
+    summary = report.summarize(result, env.unwrapped.success_within, env.unwrapped.dt)
     summary["wall_s"] = round(wall, 2)
     summary["episodes_per_s"] = round(episodes / wall, 2)
     return summary

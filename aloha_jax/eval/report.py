@@ -13,10 +13,12 @@ import numpy as np
 from aloha_jax.utils import io, stats
 
 
-def summarize(result: dict, within: tuple[int, ...] = ()) -> dict:
+def summarize(result: dict, within: tuple[int, ...] = (), dt: float = 0.0) -> dict:
     """Per-episode arrays [E] -> success rate with its Wilson 95% interval, NaN episodes, the
-    mean of every max metric with its 95% interval (`stats.mean_interval`), and for each step
-    limit w of `within` the success within w steps (`success_within_w`, with its interval)."""
+    mean of every max metric with its 95% interval (`stats.mean_interval`), for each step
+    limit w of `within` the success within w steps (`success_within_w`, with its interval), and
+    with the control period `dt` (s) the successful episodes' completion time (`mean_time_s`,
+    `std_time_s`: the adaptive-chunking seed's "32.2 +- 2.3 s")."""
     n = int(len(result["success"]))
     k = int(np.sum(result["success"] > 0.5))
     out = {"episodes": n, "successes": k, "success_rate": k / n, "success_ci95": list(stats.wilson_interval(k, n)),
@@ -30,6 +32,9 @@ def summarize(result: dict, within: tuple[int, ...] = ()) -> dict:
         k_w = int(np.sum(solved & (result["steps_to_success"] <= w)))
         out[f"success_within_{w}"], out[f"success_within_{w}_ci95"] = k_w / n, list(stats.wilson_interval(k_w, n))
     out["mean_steps_to_success"] = float(np.mean(result["steps_to_success"][solved])) if k else None
+    if dt > 0:
+        times = result["steps_to_success"][solved] * dt
+        out["mean_time_s"], out["std_time_s"] = (float(np.mean(times)), float(np.std(times))) if k else (None, None)
     return out
 
 

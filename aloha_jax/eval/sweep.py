@@ -29,17 +29,18 @@ def robust_magnitudes(settings: dict) -> tuple[dict, dict]:
 
 
 def make_cell(name: str, setting: str, level: float, results: list[dict], wall: float,
-              within: tuple[int, ...] = ()) -> dict:
-    """One cell of the grid from its per-seed result arrays (`within`: `report.summarize`'s)."""
+              within: tuple[int, ...] = (), dt: float = 0.0) -> dict:
+    """One cell of the grid from its per-seed result arrays (`within`, `dt`: `report.summarize`'s)."""
     merged = {key: np.concatenate([r[key] for r in results]) for key in results[0]}
-    summ = report.summarize(merged, within)
+    summ = report.summarize(merged, within, dt)
     cell = {"decoder": name, "setting": setting, "noise": float(level), "episodes": summ["episodes"],
             "success_rate": summ["success_rate"], "success_ci95": summ["success_ci95"],
             "mean_max_reward": summ.get("mean_max_reward"), "mean_max_reward_ci95": summ.get("mean_max_reward_ci95"),
             "seed_success_rates": [float(np.mean(r["success"] > 0.5)) for r in results],
             "mean_steps_to_success": summ["mean_steps_to_success"], "nan_episodes": summ["nan_episodes"],
             "wall_s": round(wall, 2)}
-    cell.update({k: v for k, v in summ.items() if k.startswith(("mean_max_", "success_within_")) and k not in cell})
+    cell.update({k: v for k, v in summ.items()
+                 if k.startswith(("mean_max_", "success_within_", "mean_time_", "std_time_")) and k not in cell})
     return cell
 
 
@@ -89,7 +90,7 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
                 runs = _cell_runs(ev, params, keys, level, weak_params if bid else None, dec, robust,
                                   progress and progress(f"{label} noise {level:.2f}", len(keys) * episodes * ev.steps))
                 cells.append(make_cell(name, setting, level, [r for r, _ in runs], sum(w for _, w in runs),
-                                       env.unwrapped.success_within))
+                                       env.unwrapped.success_within, env.unwrapped.dt))
                 if on_episodes is not None:
                     on_episodes(name, setting, level, runs[0][0])
                 if on_cell is not None:

@@ -119,7 +119,11 @@ class AlohaEnv(Env):
                 for pad in ("left_pad", "right_pad"):
                     spec.add_pair(geomname1=f"{side}/{pad}", geomname2="table", condim=like.condim,
                                   friction=like.friction, solref=like.solref, solimp=like.solimp)
+        self._edit_spec(spec, config)
         return spec.compile()
+
+    def _edit_spec(self, spec: mujoco.MjSpec, config) -> None:
+        """A task's own changes of its scene from its config (none by default)."""
 
     def _make_cameras(self) -> Cameras:
         names = tuple(self.config.cameras)

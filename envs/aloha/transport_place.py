@@ -25,6 +25,8 @@ class TransportPlace(AlohaEnv):
     table wholly inside the region with both grippers released (success). `bar_yaw_deg` > 0 also
     turns the bar about the vertical by up to that many degrees (the adaptive-chunking seed's
     robustness test turns its objects by +-10 degrees); 0, the default, keeps it along x.
+    `goal_half` is the placement tolerance: the region's half sizes in metres (default
+    (0.15, 0.04), so a bar set down at the centre has 5 cm to spare along it and 2.5 cm across).
     """
 
     xml = "transport_place.xml"
@@ -36,7 +38,16 @@ class TransportPlace(AlohaEnv):
         config = super().default_config()
         with config.unlocked():
             config.bar_yaw_deg = 0.0  # the bar's initial yaw ~ U[-this, this] degrees
+            config.goal_half = tuple(float(h) for h in GOAL_HALF)  # the goal region's half sizes (m)
         return config
+
+    def _edit_spec(self, spec, config) -> None:
+        """The drawn goal region is the placement tolerance, so cameras see what counts."""
+        if len(config.goal_half) != 2 or not (config.goal_half[0] > BAR_HALF[0] and config.goal_half[1] > BAR_HALF[1]):
+            raise ValueError(f"transport_place goal_half {tuple(config.goal_half)}: expected two half sizes (m), "
+                             f"larger than the bar's own, > ({BAR_HALF[0]:g}, {BAR_HALF[1]:g})")
+        geom = spec.geom("goal_region")
+        geom.size = [*config.goal_half, geom.size[2]]
 
     @property
     def init_state_size(self) -> int:
@@ -71,7 +82,7 @@ class TransportPlace(AlohaEnv):
         rot = brax_math.quat_to_3x3(quat)
         world = pos + corners @ rot.T
         rel = jnp.abs(world[:, :2] - self.goal_xy(data))
-        return jnp.all(rel <= jnp.asarray(GOAL_HALF))
+        return jnp.all(rel <= jnp.asarray(self.config.goal_half, jnp.float32))
 
     def stage(self, data: mjx.Data) -> jax.Array:
         t = lambda a, b: self.touching(data, "bar", a) | self.touching(data, "bar", b)

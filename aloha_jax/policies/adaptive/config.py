@@ -12,6 +12,7 @@ for K_max steps and a chunk-size head. Training settings (AdamW 3e-4, weight dec
     state_hidden   MLP widths of the state encoder
     action_head    MLP widths of the action head (the paper: 512, 256)
     chunk_head     hidden widths of the chunk-size head
+    activation     between the MLP layers: "relu" (the paper's) or "gelu"
     vit_patch, vit_dim, vit_layers, vit_heads, vit_ff
                    the ViT over the channel-stacked camera views (ViT-Base: 16, 768, 12, 12,
                    3072; trained from scratch)
@@ -37,6 +38,7 @@ def default_config() -> ml_collections.ConfigDict:
     c.state_hidden = (512,)
     c.action_head = (512, 256)
     c.chunk_head = (256,)
+    c.activation = "relu"
     # ViT-Base (the paper's encoder; its D = 768 feeds both heads), trained from scratch here
     # where the paper starts from pre-trained weights
     c.vit_patch = 16
@@ -50,8 +52,13 @@ def default_config() -> ml_collections.ConfigDict:
     return c
 
 
+ACTIVATIONS = ("relu", "gelu")
+
+
 def validate(c: ml_collections.ConfigDict) -> None:
     """Raises ValueError, quoting the values, where fields contradict each other."""
+    if c.activation not in ACTIVATIONS:
+        raise ValueError(f"unknown adaptive activation {c.activation!r}; valid: {list(ACTIVATIONS)}")
     if c.obs_horizon != 1:
         raise ValueError(f"the adaptive policy conditions on the current observation: obs_horizon must be 1, "
                          f"got {c.obs_horizon}")

@@ -35,11 +35,13 @@ class _Net(nn.Module):
     chunk_head: Sequence[int]
     vit: dict
     dtype: jnp.dtype
+    activation: str = "relu"
 
     @nn.compact
     def __call__(self, images: dict, state, train: bool = False):
         """images {key: [B, H, W, 3]} in [-1, 1], state [B, D] or None -> (actions [B, K_max, A]
         normalised, chunk-size logits [B, num_sizes])."""
+        act = getattr(nn, self.activation)
         feats = []
         if images:
             shapes = {k: v.shape[1:3] for k, v in images.items()}
@@ -50,14 +52,14 @@ class _Net(nn.Module):
         if state is not None:
             x = state.astype(self.dtype)
             for h in self.state_hidden:
-                x = nn.gelu(nn.Dense(h, dtype=self.dtype)(x))
+                x = act(nn.Dense(h, dtype=self.dtype)(x))
             feats.append(x)
-        h = nn.gelu(nn.Dense(self.embed_dim, dtype=self.dtype)(jnp.concatenate(feats, axis=-1)))
+        h = act(nn.Dense(self.embed_dim, dtype=self.dtype)(jnp.concatenate(feats, axis=-1)))
         x = h
         for width in self.action_head:
-            x = nn.gelu(nn.Dense(width, dtype=self.dtype)(x))
+            x = act(nn.Dense(width, dtype=self.dtype)(x))
         actions = nn.Dense(self.chunk * self.action_size)(x.astype(jnp.float32))
-        logits = chunk_head.ChunkSizeHead(self.num_sizes, tuple(self.chunk_head))(h)
+        logits = chunk_head.ChunkSizeHead(self.num_sizes, tuple(self.chunk_head), self.activation)(h)
         return actions.reshape(-1, self.chunk, self.action_size), logits
 
 
@@ -69,7 +71,7 @@ class AdaptivePolicy(Policy):
                    ff_dim=config.vit_ff, dropout=config.dropout)
         self.net = _Net(config.horizon, self.action_size, len(self.sizes), config.embed_dim,
                         tuple(config.state_hidden), tuple(config.action_head), tuple(config.chunk_head), vit,
-                        dtype_of(config.dtype))
+                        dtype_of(config.dtype), config.activation)
 
     def _inputs(self, obs):
         images, state = split_obs(self.normalizer, obs)

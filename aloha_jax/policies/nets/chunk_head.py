@@ -22,12 +22,13 @@ from aloha_jax.data import chunk_labels
 class ChunkSizeHead(nn.Module):
     num_sizes: int
     hidden: Sequence[int] = (256,)
+    activation: str = "gelu"  # the adaptive policy's config picks the paper's relu
 
     @nn.compact
     def __call__(self, x):
         x = x.astype(jnp.float32)
         for h in self.hidden:
-            x = nn.gelu(nn.Dense(h)(x))
+            x = getattr(nn, self.activation)(nn.Dense(h)(x))
         return nn.Dense(self.num_sizes)(x)
 
 
