@@ -37,12 +37,13 @@ def get_default_config(name: str):
     return _REGISTRY[name].default_config()
 
 
-from envs.aloha import Insertion, TransferCube, TransportPlace  # noqa: E402
+from envs.aloha import FlipHandover, Insertion, TransferCube, TransportPlace  # noqa: E402
 from envs.pusht import PushT  # noqa: E402
 
 register("pusht", PushT)
 register("aloha_transfer_cube", TransferCube)
 register("aloha_insertion", Insertion)
 register("aloha_transport_place", TransportPlace)
+register("aloha_flip_handover", FlipHandover)
 
 __all__ = ["ALL_ENVS", "Env", "State", "get_default_config", "load", "register"]

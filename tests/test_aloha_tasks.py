@@ -152,3 +152,49 @@ def test_transport_place_goal_half_is_the_placement_tolerance():
     assert inside == {("default", 0.0): True, ("default", 0.02): True, ("tight", 0.0): True, ("tight", 0.02): False}
     with pytest.raises(ValueError, match="goal_half .*larger than the bar's own"):
         envs.load("aloha_transport_place", goal_half=(0.09, 0.03))
+
+
+def test_flip_handover_counts_only_a_flipped_cuboid_set_down_in_the_region():
+    """Stage 4 needs the marker facing -y: the cuboid resting at the goal unturned is stage 0,
+    turned half a turn about its long axis stage 4; outside the region it is not placed."""
+    import envs
+
+    env = envs.load("aloha_flip_handover")
+    reset_to = jax.jit(env.reset_to)
+    key = jax.random.PRNGKey(0)
+    stage = lambda xy, quat: int(reset_to(key, jnp.array([*xy, 0.0148, *quat])).metrics["stage"])
+    assert stage((0.0, 0.5), (1.0, 0.0, 0.0, 0.0)) == 0
+    assert stage((0.0, 0.5), (0.0, 1.0, 0.0, 0.0)) == 4
+    assert stage((0.0, 0.6), (0.0, 1.0, 0.0, 0.0)) == 0
+    with pytest.raises(ValueError, match="face_tol_deg 95.0: expected an angle in"):
+        envs.load("aloha_flip_handover", face_tol_deg=95.0)
+
+
+def test_flip_handover_expert_turns_and_places_the_cuboid():
+    """The scripted expert solves at least 9 of 10 episodes (39 of 40 measured), each ending with
+    the marker facing -y and the cuboid in the goal region at the table's centre."""
+    import envs
+    from aloha_jax import experts
+    from aloha_jax.data import demos
+
+    env = envs.load("aloha_flip_handover", obs_type="qpos_object")
+    expert = experts.make("aloha_flip_handover", env)
+
+    def episode(seed):
+        k_env, k_exp = jax.random.split(jax.random.PRNGKey(seed))
+        state, es = env.reset(k_env), expert.init(k_exp)
+
+        def step(carry, _):
+            state, es, solved = carry
+            action, es = expert.act(es, state)
+            state = env.step(state, action)
+            return (state, es, solved | (state.metrics["success"] > 0)), None
+
+        (state, _, solved), _ = jax.lax.scan(step, (state, es, False), None, length=600)
+        return solved & (state.metrics["nan"] == 0), env.marker_normal(state.data), env.object_state(state.data)[:2]
+
+    seeds = jnp.asarray(demos.episode_seeds(0, 10))
+    solved, normal, xy = (np.asarray(x) for x in jax.jit(jax.vmap(episode))(seeds))
+    assert solved.sum() >= 9, solved
+    np.testing.assert_array_less(normal[solved, 1], -0.94)  # within 20 degrees of -y
+    np.testing.assert_array_less(np.abs(xy[solved] - [0.0, 0.5]), [0.03, 0.03])

@@ -133,7 +133,9 @@ def plot_success_vs_noise(cells, path: str, title: str) -> None:
         cs = [next(iter(by_noise.values())) for _, by_noise in lines]
         y, err = _rates(cs)
         ax.bar(range(len(cs)), y, yerr=err, capsize=4, color="tab:blue")
-        ax.set_xticks(range(len(cs)), [label for label, _ in lines], fontsize=8)
+        many = len(cs) > 4  # slanted, so that long decoder names do not run into each other
+        ax.set_xticks(range(len(cs)), [label for label, _ in lines], fontsize=8, rotation=30 if many else 0,
+                      ha="right" if many else "center")
         ax.set_ylabel(f"success rate (95% CI), noise {cs[0]['noise']:g}")
         ax.set_ylim(0, 1.02)
     else:

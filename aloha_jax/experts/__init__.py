@@ -7,12 +7,14 @@ experts with phases also have `expert.phase(es)` (an index into `expert.PHASES`)
 
 from __future__ import annotations
 
-from aloha_jax.experts.aloha import InsertionExpert, ScriptedAlohaExpert, TransferCubeExpert, TransportPlaceExpert
+from aloha_jax.experts.aloha import (FlipHandoverExpert, InsertionExpert, ScriptedAlohaExpert, TransferCubeExpert,
+                                    TransportPlaceExpert)
 from aloha_jax.experts.demonstrator import LEVELS, Demonstrator
 from aloha_jax.experts.pusht import PushTExpert
 
 _EXPERTS = {"pusht": PushTExpert, "aloha_transfer_cube": TransferCubeExpert,
-            "aloha_insertion": InsertionExpert, "aloha_transport_place": TransportPlaceExpert}
+            "aloha_insertion": InsertionExpert, "aloha_transport_place": TransportPlaceExpert,
+            "aloha_flip_handover": FlipHandoverExpert}
 
 
 def make(env_name: str, env, demonstrator: str = "scripted"):
@@ -28,5 +30,5 @@ def make(env_name: str, env, demonstrator: str = "scripted"):
     return cls(env)
 
 
-__all__ = ["LEVELS", "Demonstrator", "InsertionExpert", "PushTExpert", "ScriptedAlohaExpert", "TransferCubeExpert",
+__all__ = ["LEVELS", "Demonstrator", "FlipHandoverExpert", "InsertionExpert", "PushTExpert", "ScriptedAlohaExpert", "TransferCubeExpert",
            "TransportPlaceExpert", "make"]

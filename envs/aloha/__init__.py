@@ -1,8 +1,9 @@
 """Bimanual ALOHA tasks (ACT's simulation benchmark) in MJX."""
 
 from envs.aloha.base import START_ARM_POSE, AlohaEnv
+from envs.aloha.flip_handover import FlipHandover
 from envs.aloha.insertion import Insertion
 from envs.aloha.transfer_cube import TransferCube
 from envs.aloha.transport_place import TransportPlace
 
-__all__ = ["START_ARM_POSE", "AlohaEnv", "Insertion", "TransferCube", "TransportPlace"]
+__all__ = ["START_ARM_POSE", "AlohaEnv", "FlipHandover", "Insertion", "TransferCube", "TransportPlace"]

@@ -2,6 +2,7 @@
 
     --config=experiments/configs/adaptive.py:transport_place        the MLP/ViT adaptive policy
     --config=experiments/configs/adaptive.py:transport_place,act    the chunk-size head on ACT
+    --config=experiments/configs/adaptive.py:flip_handover          the paper's second task
     --config=experiments/configs/adaptive.py:pusht                  Push-T (state)
     --config=experiments/configs/adaptive.py:pusht,diffusion        the head on a Diffusion Policy (multimodal)
     (add ",image" for camera observations through the ViT: on ALOHA the paper's top and two wrist
@@ -13,7 +14,7 @@ The paper's training settings: AdamW, lr 3e-4, weight decay 0.1, batch 64, lambd
 from aloha_jax.data import chunk_labels
 from experiments.configs import common
 
-TASKS = {"transfer_cube", "insertion", "transport_place", "pusht"}
+TASKS = {"transfer_cube", "insertion", "transport_place", "flip_handover", "pusht"}
 CAMERAS = ("top", "left_wrist", "right_wrist")
 
 
