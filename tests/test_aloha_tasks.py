@@ -196,5 +196,5 @@ def test_flip_handover_expert_turns_and_places_the_cuboid():
     seeds = jnp.asarray(demos.episode_seeds(0, 10))
     solved, normal, xy = (np.asarray(x) for x in jax.jit(jax.vmap(episode))(seeds))
     assert solved.sum() >= 9, solved
-    np.testing.assert_array_less(normal[solved, 1], -0.94)  # within 20 degrees of -y
-    np.testing.assert_array_less(np.abs(xy[solved] - [0.0, 0.5]), [0.03, 0.03])
+    assert np.all(normal[solved, 1] < -0.94), normal[solved]  # within 20 degrees of -y
+    assert np.all(np.abs(xy[solved] - [0.0, 0.5]) < 0.03), xy[solved]
