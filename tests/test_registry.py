@@ -7,7 +7,8 @@ from envs.base import State
 
 
 def test_all_envs_lists_every_registered_task_once():
-    assert envs.ALL_ENVS == ["pusht", "aloha_transfer_cube", "aloha_insertion", "aloha_transport_place"]
+    assert envs.ALL_ENVS == ["pusht", "aloha_transfer_cube", "aloha_insertion", "aloha_transport_place",
+                             "aloha_flip_handover"]
     assert envs.ALL_ENVS == list(envs._REGISTRY)
 
 
