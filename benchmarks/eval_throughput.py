@@ -18,7 +18,7 @@ or bfloat16 (`policy.dtype`; float32 weights either way). FLOPs and bytes are XL
 one denoiser call (`benchmarks.flops`) times the calls. After the rows, a scaling table: time per
 step against E, N and denoising steps, and the regime each group is in, with its evidence.
 `--trace_dir` writes a `jax.profiler` trace of the first row's fused rollout (TensorBoard /
-Perfetto). Rows are merged, by card, policy, decoder, samples, denoising, E, precision,
+Perfetto) and prints its device time by kernel kind (`benchmarks.trace_summary`). Rows are merged, by card, policy, decoder, samples, denoising, E, precision,
 convolution and weak call, into `--out` (benchmarks/results/eval_throughput.json), with minutes per
 1000 x 300 cell and the fraction of `--peak_tflops`.
 """
@@ -30,7 +30,7 @@ import time
 
 from absl import app, flags
 
-from benchmarks.rows import card, merge_rows
+from benchmarks.rows import card, merge_rows, traced
 from experiments import cli
 
 FLAGS = flags.FLAGS
@@ -197,8 +197,7 @@ def time_row(p: dict, row: dict, trace: bool = False) -> dict:
 
     c, a, e, steps = p["compiled"], p["args"], row["e"], row["steps"]
     if trace:
-        with jax.profiler.trace(FLAGS.trace_dir):
-            jax.block_until_ready(c["fused"](*a["fused"]))
+        traced(lambda: c["fused"](*a["fused"]), FLAGS.trace_dir, f"fused rollout, {label(row)}")
     fused = timed(c["fused"], *a["fused"])
     t_pol = timed(c["sample"], *a["sample"]) * p["calls"]
     t_phys = timed(c["physics"], *a["physics"])

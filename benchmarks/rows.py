@@ -26,3 +26,19 @@ def merge_rows(path: str, rows: list[dict], key: tuple) -> None:
     new_keys = {tuple(r[k] for k in key) for r in rows}
     kept = [r for r in old if tuple(r[k] for k in key) not in new_keys]
     io.write_json(path, {"rows": kept + rows})
+
+
+def traced(call, trace_dir: str, what: str) -> None:
+    """Runs `call()` (a jitted call, compiled already) under `jax.profiler.trace` into `trace_dir`
+    and prints where its device time went (`benchmarks.trace_summary`), or why it cannot say."""
+    import jax
+
+    from benchmarks import trace_summary
+
+    with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
+        jax.block_until_ready(call())
+    print(f"\n# trace of one {what}: {trace_dir}")
+    try:
+        print(trace_summary.report(trace_summary.summarize(trace_summary.load(trace_dir))), flush=True)
+    except ValueError as e:
+        print(f"# {e}", flush=True)

@@ -20,7 +20,7 @@ import time
 
 from absl import app, flags
 
-from benchmarks.rows import card, merge_rows
+from benchmarks.rows import card, merge_rows, traced
 from experiments import cli
 
 FLAGS = flags.FLAGS
@@ -30,6 +30,10 @@ flags.DEFINE_list("batches", ["0"], "batch sizes per model (0: the model's defau
 flags.DEFINE_integer("calls", 5, "timed jit calls (each steps_per_call updates)")
 flags.DEFINE_integer("steps_per_call", 10, "updates per jit call")
 flags.DEFINE_float("peak_tflops", 790.0, "the card's dense bf16 matmul peak, TFLOP/s (790: what a large bf16 matmul reaches on an H100 / H200)")
+flags.DEFINE_string("conv_impl", "auto", "the U-Net's convolution (policies.diffusion config conv_impl; auto: ncw "
+                    "on a GPU, im2col on the CPU)")
+flags.DEFINE_string("trace_dir", "", "write a jax.profiler trace of one jitted call of each row under this folder "
+                    "and print its device time by kernel kind")
 flags.DEFINE_bool("small", False, "tiny shapes (a CPU smoke run)")
 flags.DEFINE_string("out", os.path.join("benchmarks", "results", "train_throughput.json"), "rows file (merged)")
 
@@ -55,8 +59,8 @@ def build(model: str, dtype: str, batch_size: int = 0, conv_impl: str = ""):
     cfg = policies.default_config(name)
     cfg.update(over)
     cfg.dtype = dtype
-    if conv_impl and name == "diffusion":
-        cfg.conv_impl = conv_impl
+    if name == "diffusion":
+        cfg.conv_impl = conv_impl or FLAGS.conv_impl
     if FLAGS.small:
         if name == "act":
             cfg.update(dict(d_model=32, ff_dim=64, heads=2, enc_layers=1, dec_layers=1, cvae_layers=1, horizon=10,
@@ -99,6 +103,7 @@ def policy_name(model: str, config) -> str:
 def time_model(model: str, dtype: str, batch_size: int = 0):
     import jax
 
+    from aloha_jax.policies.nets.unet1d import resolve_conv_impl
     from benchmarks.flops import hlo_flops
 
     trainer, batch = build(model, dtype, batch_size)
@@ -116,9 +121,13 @@ def time_model(model: str, dtype: str, batch_size: int = 0):
         state, m = trainer.update(state)
     jax.block_until_ready(m)
     dt = time.perf_counter() - t0
+    if FLAGS.trace_dir:
+        traced(lambda: trainer.update(state)[1], os.path.join(FLAGS.trace_dir, f"{model}_{dtype}_{batch}"),
+               f"jitted call ({FLAGS.steps_per_call} updates), {model} {dtype} batch {batch}")
     steps = FLAGS.calls * FLAGS.steps_per_call
     tflops = flops_step * steps / dt / 1e12
-    return {"model": model, "policy": policy_name(model, trainer.policy.config), "dtype": dtype, "batch": batch,
+    conv = resolve_conv_impl(trainer.policy.config.conv_impl) if "conv_impl" in trainer.policy.config else None
+    return {"model": model, "policy": policy_name(model, trainer.policy.config), "dtype": dtype, "batch": batch, "conv": conv,
             "params_M": params / 1e6, "steps_s": steps / dt,
             "samples_s": steps * batch / dt, "tflops": tflops, "gflop_step": flops_step / 1e9, "loss": float(m["loss"])}
 
@@ -131,7 +140,7 @@ def write_rows(rows: list[dict]) -> None:
     mfu = lambda r: r["tflops"] / FLAGS.peak_tflops if r["tflops"] == r["tflops"] else None
     merge_rows(FLAGS.out, [{"card": name, "commit": commit, "policy": r["policy"],
                             "batch": r["batch"], "precision": PRECISION[r["dtype"]], "steps_per_s": r["steps_s"],
-                            "mfu": mfu(r), "gflop_step": r["gflop_step"], "params_M": r["params_M"]} for r in rows], KEY)
+                            "mfu": mfu(r), "conv": r["conv"], "gflop_step": r["gflop_step"], "params_M": r["params_M"]} for r in rows], KEY)
 
 
 def main(argv):

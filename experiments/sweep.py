@@ -47,6 +47,8 @@ flags.DEFINE_enum("sampler", "", ["", "ddpm", "ddim"], "diffusion sampler ('': t
                   "Diffusion Policy samples ddpm with --inference_steps=100)")
 flags.DEFINE_enum("timestep_spacing", "", ["", "leading", "trailing"], "DDIM timesteps ('': the policy's own; "
                   "'trailing' starts from t = T - 1, which few steps need)")
+flags.DEFINE_enum("dtype", "", ["", "float32", "bfloat16"], "the policies' compute dtype ('': each run's own); "
+                  "parameters stay float32, so one checkpoint can be evaluated in both")
 flags.DEFINE_float("init_shift", 0.0, "robustness: objects' initial pose moved up to this far (env units: m / px)",
                    lower_bound=0.0)
 flags.DEFINE_float("init_yaw_deg", 0.0, "robustness: and turned up to this many degrees", lower_bound=0.0)
@@ -67,7 +69,7 @@ flags.DEFINE_bool("stack_weak", False, "BID: draw the strong and weak candidates
 flags.DEFINE_bool("progress", True, "show each cell's progress (a bar on a terminal, lines otherwise)")
 flags.register_validator("noise", cli.nonnegative_numbers, "--noise must be a list of numbers >= 0, e.g. 0,1.0,1.5")
 FLAG_NAMES = ("env", "policy", "weak_policy", "weak_step", "decoders", "noise", "noise_model", "episodes", "seeds",
-              "seed", "batch_size", "max_steps", "bid_samples", "inference_steps", "sampler", "timestep_spacing", "init_shift",
+              "seed", "batch_size", "max_steps", "bid_samples", "inference_steps", "sampler", "timestep_spacing", "dtype", "init_shift",
               "init_yaw_deg", "obs_noise", "settings", "env_config", "stack_weak")
 
 
@@ -82,8 +84,8 @@ def load_policies():
     wcfg, _, weak, weak_params, weak_step = runs.load(weak_dir, step=None if FLAGS.weak_step < 0 else FLAGS.weak_step)
     if wcfg.env != config.env:
         raise ValueError(f"--weak_policy: its env {wcfg.env} differs from the strong policy's {config.env}")
-    if FLAGS.inference_steps or FLAGS.sampler or FLAGS.timestep_spacing:
-        policy, weak = with_sampler(policy), with_sampler(weak)
+    if FLAGS.inference_steps or FLAGS.sampler or FLAGS.timestep_spacing or FLAGS.dtype:
+        policy, weak = with_overrides(policy), with_overrides(weak)
     if FLAGS.env_config:
         env = changed_scene(config, env)
     return config, env, policy, params, step, weak, weak_params, weak_step
@@ -106,18 +108,22 @@ def changed_scene(config, env):
     return new
 
 
-def with_sampler(policy):
-    """The same diffusion policy sampling with --sampler / --inference_steps steps / --timestep_spacing."""
+def with_overrides(policy):
+    """The same policy computing in --dtype and, for a diffusion policy, sampling with --sampler /
+    --inference_steps steps / --timestep_spacing."""
     from aloha_jax import policies
 
-    if "num_inference_steps" not in policy.config:
+    sampling = FLAGS.inference_steps or FLAGS.sampler or FLAGS.timestep_spacing
+    if sampling and "num_inference_steps" not in policy.config:
         raise ValueError(f"--sampler, --inference_steps and --timestep_spacing apply to diffusion policies; this one is "
                          f"{policy.config.name}")
     cfg = policy.config.copy_and_resolve_references()
     with cfg.unlocked():
-        cfg.sampler = FLAGS.sampler or cfg.sampler
-        cfg.num_inference_steps = FLAGS.inference_steps or cfg.num_inference_steps
-        cfg.timestep_spacing = FLAGS.timestep_spacing or cfg.timestep_spacing
+        cfg.dtype = FLAGS.dtype or cfg.dtype
+        if sampling:
+            cfg.sampler = FLAGS.sampler or cfg.sampler
+            cfg.num_inference_steps = FLAGS.inference_steps or cfg.num_inference_steps
+            cfg.timestep_spacing = FLAGS.timestep_spacing or cfg.timestep_spacing
     return policies.make(cfg, policy.normalizer, policy.action_size)
 
 
@@ -163,7 +169,7 @@ def main(argv):
     def named(cs):  # each cell says what it ran; a gate's horizon is its K_t, so none is recorded
         horizon = lambda d: None if isinstance(d, decoding.Gate) else d.replan_every
         return [{"task": config.env, "obs_type": config.obs_type, "action_horizon": horizon(decoders[c["decoder"]]),
-                 "denoise": denoise, **c} for c in cs]
+                 "denoise": denoise, "dtype": policy.config.dtype, **c} for c in cs]
 
     writes = distributed.is_main()  # every process computes every cell; one writes the files
 

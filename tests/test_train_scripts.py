@@ -88,7 +88,7 @@ def test_sweep_script_writes_table_files(tmp_path):
                "--weak_policy=experiments/policies/pusht_dp_weak", "--decoders=open_loop@4",
                "--noise=0,1.5", "--episodes=3", "--batch_size=3", "--max_steps=6",
                "--inference_steps=1", "--settings=nominal,pose", "--init_shift=20", "--video_decoders=open_loop@4",
-               f"--workdir={out}",
+               "--dtype=bfloat16", f"--workdir={out}",
                extra_env={"PYTHONPATH": os.pathsep.join(filter(None, [str(hook), os.environ.get("PYTHONPATH")]))})
     assert res.returncode == 0, res.stderr[-3000:]
     r = json.load(open(out / "results.json"))
@@ -101,6 +101,7 @@ def test_sweep_script_writes_table_files(tmp_path):
     for c in r["cells"]:
         k = round(c["success_rate"] * 3)
         assert c["episodes"] == 3 and c["success_ci95"] == list(wilson_interval(k, 3)) and c["nan_episodes"] == 0
+        assert c["dtype"] == "bfloat16" and c["denoise"] == "ddim1"  # the overrides, recorded per cell
     assert len(open(out / "results.csv").read().strip().splitlines()) == 5
     assert (out / "success_vs_noise.png").stat().st_size > 1000
     assert "| open_loop@4 [nominal] |" in res.stdout and "| open_loop@4 [pose] |" in res.stdout
