@@ -165,6 +165,60 @@ def test_bid_released_matches_a_transcription_of_the_reference(started):
     assert np.mean(picks[True] != picks[False]) > 0.2  # the indexing changes the choice
 
 
+def _lerobot_selection(strong, weak, prior, num_sample=20, beta=0.90, factor=2):
+    """A NumPy transcription of VQ-BeT's reference selection (Jubayer-Hamid/bid_lerobot @347306d,
+    lerobot/common/samplers/multi.py, bidirectional_sampler, after its select_action calls):
+    strong, weak [B, N, PH, AD] action_pred; prior [B, CH, AD] or None -> the chosen index [B]."""
+    def euclidean_distance(src, tar, reduction="mean"):
+        dist = np.linalg.norm(src - tar, axis=-1)
+        return dist.mean(axis=-1) if reduction == "mean" else dist
+
+    B = strong.shape[0]
+    rows = np.arange(B)[:, None]
+    if prior is not None:
+        CH = prior.shape[1]
+        num_sample = num_sample // factor
+        weights = np.array([beta ** i for i in range(CH)])
+        weights = weights / weights.sum()
+        dist_strong_sum = (euclidean_distance(strong[:, :, :CH], prior[:, None], "none") * weights).sum(axis=2)
+        index = np.argsort(dist_strong_sum, axis=1, kind="stable")[:, :num_sample]
+        strong = strong[rows, index]
+        dist_weak_sum = (euclidean_distance(weak[:, :, :CH], prior[:, None], "none") * weights).sum(axis=2)
+        weak = weak[rows, np.argsort(dist_weak_sum, axis=1, kind="stable")[:, :num_sample]]
+    else:
+        index = np.broadcast_to(np.arange(num_sample), (B, num_sample))
+    dist_pos = euclidean_distance(strong[:, None], strong[:, :, None])
+    topk = num_sample // factor
+    dist_avg_pos = np.sort(dist_pos, axis=-1)[..., :topk][:, :, 1:].mean(axis=-1)
+    dist_neg = euclidean_distance(strong[:, None], weak[:, :, None])
+    dist_avg_neg = np.sort(dist_neg, axis=-1)[..., :topk][:, :, 0:].mean(axis=-1)
+    return index[np.arange(B), (dist_avg_pos - dist_avg_neg).argmin(axis=-1)]
+
+
+@pytest.mark.parametrize("started", [True, False])
+def test_bid_lerobot_matches_a_transcription_of_vqbets_reference(started):
+    """bid_lerobot (VQ-BeT's chunks of 5, closed loop: the previous prediction's 4 remaining
+    steps as the prior) picks the reference's index on 1000 random cases."""
+    rng = np.random.default_rng(10 + int(started))
+    b, n, h = 1000, 20, 5
+    strong, weak = _candidates(rng, b, n=n, h=h), _candidates(rng, b, n=n, h=h)
+    prior = _candidates(rng, b, n=1, h=h)[:, 0, 1:]
+    prior_full = np.concatenate([prior, prior[:, -1:]], axis=1)
+    class Fake:
+        action_horizon, past_steps = 5, 0
+    dec = decoding.make("bid_lerobot", Fake(), action_horizon=1)
+    assert (dec.num_samples, dec.num_mode, dec.rho) == (20, 2, 0.9)
+    picks = np.asarray(jax.jit(jax.vmap(dec.select))(jnp.asarray(strong), jnp.asarray(weak), jnp.asarray(prior_full),
+                                                       jnp.full((b,), started)))
+    expected = _lerobot_selection(strong.astype(np.float64), weak.astype(np.float64),
+                                  prior.astype(np.float64) if started else None)
+    np.testing.assert_array_equal(picks, expected)
+    if started:  # Diffusion Policy's reference selection at the same N picks otherwise, often
+        other = decoding.make("bid_released", Fake(), action_horizon=1, num_samples=20, num_mode=2, rho=0.9)
+        assert np.mean(np.asarray(jax.vmap(other.select)(jnp.asarray(strong), jnp.asarray(weak), jnp.asarray(prior_full),
+                                                         jnp.full((b,), True))) != expected) > 0.2
+
+
 def test_bid_first_version_stays_an_option():
     """score_past=False, first_all=False: distances from step t on, and a first plan among the
     first N // num_mode samples (this project's first version, which results/ was measured with)."""
@@ -205,8 +259,16 @@ def test_bid_rejects_incoherent_candidates_and_reads_the_past_step():
     assert seen == [{"with_past": True}] and s["chunk"].shape == (4, 1)
     a, _ = past.act(s)
     assert float(a[0]) == float(s["chunk"][1, 0])
-    with pytest.raises(ValueError, match="overlap"):
-        decoding.BID(num_samples=6, num_mode=3, action_horizon=3).init(1, 3)
+    with pytest.raises(ValueError, match="exceeds"):
+        decoding.BID(num_samples=6, num_mode=3, action_horizon=5).init(1, 3)
+    # Executing the whole prediction leaves no prior: every plan is a first plan (forward
+    # contrast over all samples), the reference's rule for its empty prior.
+    whole = decoding.BID(num_samples=15, num_mode=3, action_horizon=16)
+    rng = np.random.default_rng(3)
+    strong, weak, prior = _candidates(rng, 20), _candidates(rng, 20), _candidates(rng, 20, n=1)[:, 0]
+    for started in (True, False):
+        picks = np.asarray(jax.vmap(whole.select)(strong, weak, prior, jnp.full((20,), started)))
+        np.testing.assert_array_equal(picks, [_paper_selection(strong[i], weak[i], None, 15, 0.5, 3) for i in range(20)])
 
 
 def test_chunk_decoders_execute_after_the_past_steps():

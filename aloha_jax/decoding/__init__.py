@@ -42,6 +42,10 @@ _REFERENCE = {
     "bid": lambda p: (BID, _BID, {}),
     # the reference code's selection exactly, its negative-term indexing included (see BID)
     "bid_released": lambda p: (BID, _BID, {"released": True}),
+    # VQ-BeT's reference (bid_lerobot's bidirectional_sampler): 20 + 20 samples, beta 0.9, the
+    # 10 most coherent survive, scored by forward contrast alone
+    "bid_lerobot": lambda p: (BID, {**_BID, "num_samples": 20, "num_mode": 2, "rho": 0.9},
+                              {"released": True, "score_back": False, "pos_counts_self": True}),
     # the paper's Ours-Frozen: the gate with K fixed, i.e. K actions of each chunk open loop and
     # then a replan; as OpenLoop it shares the fixed-chunk rows' compiled rollout
     "frozen": lambda p: (OpenLoop, {"action_horizon": 25}, {}),
@@ -80,9 +84,9 @@ def _arguments(name: str, reference: dict, defaults: dict | None, kw: dict, suff
 def make(name: str, policy, defaults: dict | None = None, **kw) -> Decoder:
     """A decoder by name, with the reference defaults (closed loop for the resampling decoders;
     BID: N 15, num_mode 3, rho 0.5 (`bid_released`: the same with the reference code's
-    selection); EMA beta 0.5; low-variance noise scale 0.5; temporal
-    ensembling m 0.01; adaptive: the policy's K_t; frozen: K = 25, open loop); keyword arguments override
-    them. `name@K` sets the action horizon (`open_loop@10`: execute 10 actions per chunk),
+    selection; `bid_lerobot`: VQ-BeT's reference, N 20, num_mode 2, rho 0.9); EMA beta 0.5;
+    low-variance noise scale 0.5; temporal ensembling m 0.01; adaptive: the policy's K_t; frozen:
+    K = 25, open loop); keyword arguments override them. `name@K` sets the action horizon (`open_loop@10`: execute 10 actions per chunk),
     `frozenK` the frozen gate's K (`frozen25`, the same as `frozen@25`), and `:key=value` suffixes any other argument
     (`temporal_ensemble:noise_scale=0`, `bid:rho=0.9:num_samples=8`), so that a sweep's decoder
     list can name them. `defaults` replaces reference defaults of whichever decoder takes those

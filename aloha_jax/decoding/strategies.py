@@ -97,14 +97,16 @@ def _pairwise(a: jax.Array, b: jax.Array) -> jax.Array:
     return jnp.mean(jnp.linalg.norm(a[:, None] - b[None], axis=-1), axis=-1)
 
 
-def _contrast(strong: jax.Array, weak: jax.Array | None, released: bool) -> jax.Array:
+def _contrast(strong: jax.Array, weak: jax.Array | None, released: bool, pos_counts_self: bool = False) -> jax.Array:
     """Forward contrast of each of n strong chunks [n, H, A] against the other strong ones and
     n weak ones (or None) -> [n]: mean distance to its n // 2 nearest other strong chunks minus
     mean distance to its n // 2 nearest weak chunks. `released`: the reference code's
     indexing, where row i of the negative term is weak chunk i's distance to its nearest
-    strong chunks, so the subtracted value does not depend on candidate i."""
+    strong chunks, so the subtracted value does not depend on candidate i. `pos_counts_self`:
+    the n // 2 nearest strong chunks include the candidate itself (VQ-BeT's reference), so
+    n // 2 - 1 others."""
     half = strong.shape[0] // 2
-    pos = jnp.mean(jnp.sort(_pairwise(strong, strong), axis=-1)[:, 1:half + 1], axis=-1)  # skips self
+    pos = jnp.mean(jnp.sort(_pairwise(strong, strong), axis=-1)[:, 1:half + (0 if pos_counts_self else 1)], axis=-1)
     if weak is None:
         return pos
     neg = _pairwise(weak, strong) if released else _pairwise(strong, weak)
@@ -123,11 +125,16 @@ class BID(ChunkDecoder):
         survivors;
     and the strong survivor minimising backward + forward is executed. On an episode's first
     plan there is no previous prediction: every sample survives and backward is 0 (the
-    reference's rule: 15 + 15 samples, 7 neighbours). Without a weak policy the negative term
+    reference's rule: 15 + 15 samples, 7 neighbours). Where the previous prediction leaves nothing
+    (action_horizon = the whole prediction, VQ-BeT's open loop) every plan is such a first plan:
+    the reference's empty prior, forward contrast alone. Without a weak policy the negative term
     is dropped. `released` (the `bid_released` decoder) is the reference code's selection exactly,
     its negative-term indexing included (see `_contrast`); the default is the paper's equation.
     This project's first version is `score_past=False` (every distance from step t on) with
     `first_all=False` (the first plan keeps the first N // num_mode samples of each set).
+    VQ-BeT's reference (`bid_lerobot`) filters by backward coherence but scores the survivors by
+    forward contrast alone (`score_back=False`), its positive neighbours counting the candidate
+    (`pos_counts_self`).
     Everything is array code: a vmapped argmin, no host round trip."""
 
     num_samples: int = 15
@@ -136,17 +143,13 @@ class BID(ChunkDecoder):
     released: bool = False
     score_past: bool = True
     first_all: bool = True
+    score_back: bool = True
+    pos_counts_self: bool = False
 
     def __post_init__(self):
         super().__post_init__()
         if self.num_samples // self.num_mode < 2:
             raise ValueError(f"BID needs num_samples // num_mode >= 2 survivors, got {self.num_samples}//{self.num_mode}")
-
-    def init(self, action_size, chunk_size):
-        if self.past + chunk_size - self.action_horizon < 1:
-            raise ValueError(f"BID's backward term needs an overlap: action_horizon {self.action_horizon} must be "
-                             f"below the policy's prediction of {self.past + chunk_size}")
-        return super().init(action_size, chunk_size)
 
     def select(self, strong, weak, prior, started):
         """strong, weak [N, H, A] (weak may be None), prior [H, A] (the previous prediction
@@ -154,17 +157,19 @@ class BID(ChunkDecoder):
         if not self.score_past:
             strong, prior = strong[:, self.past:], prior[self.past:]
             weak = None if weak is None else weak[:, self.past:]
-        overlap = strong.shape[1] - self.action_horizon
+        overlap, keep = strong.shape[1] - self.action_horizon, self.num_samples // self.num_mode
+        first_n = self.num_samples if self.first_all else keep
+        contrast = lambda c, w: _contrast(c, w, self.released, self.pos_counts_self)
+        first = contrast(strong[:first_n], None if weak is None else weak[:first_n])
+        if overlap == 0:  # nothing of the previous prediction is left to cohere with
+            return jnp.argmin(first)
         w = self.rho ** jnp.arange(overlap)
         w = w / w.sum()
         back = lambda c: jnp.sum(jnp.linalg.norm(c[:, :overlap] - prior[None, :overlap], axis=-1) * w, -1)
-        keep = self.num_samples // self.num_mode
         b_strong = back(strong)
         s_idx = jnp.argsort(b_strong)[:keep]
         w_surv = None if weak is None else weak[jnp.argsort(back(weak))[:keep]]
-        later = b_strong[s_idx] + _contrast(strong[s_idx], w_surv, self.released)
-        first_n = self.num_samples if self.first_all else keep
-        first = _contrast(strong[:first_n], None if weak is None else weak[:first_n], self.released)
+        later = contrast(strong[s_idx], w_surv) + (b_strong[s_idx] if self.score_back else 0.0)
         return jnp.where(started, s_idx[jnp.argmin(later)], jnp.argmin(first))
 
     def plan(self, s, sample_fn, rng, weak_fn=None):
