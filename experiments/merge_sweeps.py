@@ -41,7 +41,7 @@ def merge(sweeps: list[dict], names: list[str], keys: dict[str, str]) -> list[di
     for sweep, name in zip(sweeps, names):
         cfg = sweep["config"]
         extra = {k: lookup(cfg["policy_config"], dotted, name) for k, dotted in keys.items()}
-        checkpoint = f"{cfg['policy']}@{cfg['policy_step']}"
+        checkpoint = f"{cfg.get('policy_run', cfg['policy'])}@{cfg['policy_step']}"  # older sweeps: "policy"
         cells += [{**c, **extra, "checkpoint": checkpoint} for c in sweep["cells"]]
     return cells
 

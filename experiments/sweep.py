@@ -15,6 +15,7 @@ process computes the whole table and process 0 writes OUT.
 from __future__ import annotations
 
 import os
+import re
 import sys
 
 from absl import flags
@@ -27,7 +28,9 @@ flags.DEFINE_string("env", "", "environment the policy was trained on (checked a
 flags.DEFINE_string("policy", None, "strong policy: a run folder written by experiments.train", required=True)
 flags.DEFINE_string("weak_policy", "", "BID's weak policy: a run folder (default: the strong run itself)")
 flags.DEFINE_integer("weak_step", -1, "checkpoint step of the weak run (-1: its latest; BID's 'early checkpoint')")
-flags.DEFINE_list("decoders", ["open_loop", "closed_loop", "ema", "temporal_ensemble", "bid"], "decoders to compare")
+flags.DEFINE_list("decoders", ["open_loop", "closed_loop", "ema", "temporal_ensemble", "bid"], "decoders to compare, "
+                  "each a name (aloha_jax.decoding.make: open_loop@5, bid:rho=0.9, ...) or LABEL=NAME, whose cells "
+                  "are labelled LABEL (e.g. bid_open_loop=bid_lerobot@5)")
 flags.DEFINE_list("noise", ["0", "1.0", "1.5"], "action-noise levels (numbers >= 0) of --noise_model")
 flags.DEFINE_enum("noise_model", "chunk", ["chunk", "chunk_ahead", "step"], "action noise: 'chunk' "
                   "(envs.noise.ChunkNoise, the BID reference code's: from each planned prediction, t-1 included, "
@@ -40,7 +43,8 @@ flags.DEFINE_integer("seed", -1, "first episode seed (-1: the policy run's eval.
                      "their initial states)", lower_bound=-1)
 flags.DEFINE_integer("batch_size", 1000, "episodes per jitted rollout", lower_bound=1)
 flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_length)", lower_bound=0)
-flags.DEFINE_integer("bid_samples", 15, "BID: candidates from each policy", lower_bound=2)
+flags.DEFINE_integer("bid_samples", 0, "BID: candidates from each policy (0: each BID decoder's own, 15; "
+                     "bid_lerobot 20)", lower_bound=0)
 flags.DEFINE_integer("inference_steps", 0, "diffusion sampler steps (0: the policy's own; fewer = faster, coarser)",
                      lower_bound=0)
 flags.DEFINE_enum("sampler", "", ["", "ddpm", "ddim"], "diffusion sampler ('': the policy's own; the released "
@@ -49,6 +53,8 @@ flags.DEFINE_enum("timestep_spacing", "", ["", "leading", "trailing"], "DDIM tim
                   "'trailing' starts from t = T - 1, which few steps need)")
 flags.DEFINE_enum("dtype", "", ["", "float32", "bfloat16"], "the policies' compute dtype ('': each run's own); "
                   "parameters stay float32, so one checkpoint can be evaluated in both")
+flags.DEFINE_float("temperature", -1.0, "VQ-BeT's code-sampling temperature for both policies (-1: each run's own; "
+                   "LeRobot samples at 0.1, BID's VQ-BeT runs at 0.5; 0: the most likely codes)")
 flags.DEFINE_float("init_shift", 0.0, "robustness: objects' initial pose moved up to this far (env units: m / px)",
                    lower_bound=0.0)
 flags.DEFINE_float("init_yaw_deg", 0.0, "robustness: and turned up to this many degrees", lower_bound=0.0)
@@ -69,8 +75,8 @@ flags.DEFINE_bool("stack_weak", False, "BID: draw the strong and weak candidates
 flags.DEFINE_bool("progress", True, "show each cell's progress (a bar on a terminal, lines otherwise)")
 flags.register_validator("noise", cli.nonnegative_numbers, "--noise must be a list of numbers >= 0, e.g. 0,1.0,1.5")
 FLAG_NAMES = ("env", "policy", "weak_policy", "weak_step", "decoders", "noise", "noise_model", "episodes", "seeds",
-              "seed", "batch_size", "max_steps", "bid_samples", "inference_steps", "sampler", "timestep_spacing", "dtype", "init_shift",
-              "init_yaw_deg", "obs_noise", "settings", "env_config", "stack_weak")
+              "seed", "batch_size", "max_steps", "bid_samples", "inference_steps", "sampler", "timestep_spacing", "dtype",
+              "temperature", "init_shift", "init_yaw_deg", "obs_noise", "settings", "env_config", "stack_weak")
 
 
 def load_policies():
@@ -84,7 +90,7 @@ def load_policies():
     wcfg, _, weak, weak_params, weak_step = runs.load(weak_dir, step=None if FLAGS.weak_step < 0 else FLAGS.weak_step)
     if wcfg.env != config.env:
         raise ValueError(f"--weak_policy: its env {wcfg.env} differs from the strong policy's {config.env}")
-    if FLAGS.inference_steps or FLAGS.sampler or FLAGS.timestep_spacing or FLAGS.dtype:
+    if FLAGS.inference_steps or FLAGS.sampler or FLAGS.timestep_spacing or FLAGS.dtype or FLAGS.temperature >= 0:
         policy, weak = with_overrides(policy), with_overrides(weak)
     if FLAGS.env_config:
         env = changed_scene(config, env)
@@ -109,17 +115,21 @@ def changed_scene(config, env):
 
 
 def with_overrides(policy):
-    """The same policy computing in --dtype and, for a diffusion policy, sampling with --sampler /
-    --inference_steps steps / --timestep_spacing."""
+    """The same policy computing in --dtype, for a diffusion policy sampling with --sampler /
+    --inference_steps steps / --timestep_spacing, for VQ-BeT at --temperature."""
     from aloha_jax import policies
 
     sampling = FLAGS.inference_steps or FLAGS.sampler or FLAGS.timestep_spacing
     if sampling and "num_inference_steps" not in policy.config:
         raise ValueError(f"--sampler, --inference_steps and --timestep_spacing apply to diffusion policies; this one is "
                          f"{policy.config.name}")
+    if FLAGS.temperature >= 0 and "temperature" not in policy.config:
+        raise ValueError(f"--temperature applies to VQ-BeT policies; this one is {policy.config.name}")
     cfg = policy.config.copy_and_resolve_references()
     with cfg.unlocked():
         cfg.dtype = FLAGS.dtype or cfg.dtype
+        if FLAGS.temperature >= 0:
+            cfg.temperature = FLAGS.temperature
         if sampling:
             cfg.sampler = FLAGS.sampler or cfg.sampler
             cfg.num_inference_steps = FLAGS.inference_steps or cfg.num_inference_steps
@@ -137,8 +147,10 @@ def main(argv):
     noise = [float(x) for x in FLAGS.noise]
     config, env, policy, params, step, weak, weak_params, weak_step = load_policies()
     # --bid_samples as BID's default: a name's own suffix (bid:num_samples=8) overrides it
-    make = lambda name: decoding.make(name, policy, defaults={"num_samples": FLAGS.bid_samples})
-    decoders = {name: make(name) for name in FLAGS.decoders}
+    defaults = {"num_samples": FLAGS.bid_samples} if FLAGS.bid_samples else None
+    make = lambda name: decoding.make(name, policy, defaults=defaults)
+    specs = decoder_specs(FLAGS.decoders)
+    decoders = {label: make(spec) for label, spec in specs.items()}
     video_level = check_videos(noise)
     settings = evaluation.robustness_settings(FLAGS.settings, FLAGS.init_shift, FLAGS.init_yaw_deg, FLAGS.obs_noise)
     seed = config.eval.seed if FLAGS.seed < 0 else FLAGS.seed
@@ -151,7 +163,10 @@ def main(argv):
               "states of training demos (same episode seeds); pick another --seed for unseen states")
     elif overlap is None:
         print("# the policy run records no demo seeds: unknown whether episodes start from training demos' states")
-    sweep_config = dict({f: getattr(FLAGS, f) for f in FLAG_NAMES}, seed=seed, train_seed_overlap=overlap,
+    # "policy": the kind ("diffusion", "vqbet", ...); the runs are "policy_run" and "weak_policy_run"
+    sweep_config = dict({f: getattr(FLAGS, f) for f in FLAG_NAMES if f not in ("policy", "weak_policy")},
+                        policy=config.policy.name, policy_run=FLAGS.policy, weak_policy_run=FLAGS.weak_policy or FLAGS.policy,
+                        seed=seed, train_seed_overlap=overlap,
                         env=config.env, policy_step=int(step), weak_step=int(weak_step),
                         policy_config=config.to_dict(), command=" ".join(sys.argv), **policies.size(config.policy.to_dict()))
     # Read once, before any cell runs: a commit made while a long sweep runs must not be
@@ -169,7 +184,9 @@ def main(argv):
     def named(cs):  # each cell says what it ran; a gate's horizon is its K_t, so none is recorded
         horizon = lambda d: None if isinstance(d, decoding.Gate) else d.replan_every
         return [{"task": config.env, "obs_type": config.obs_type, "action_horizon": horizon(decoders[c["decoder"]]),
-                 "denoise": denoise, "dtype": policy.config.dtype, **c} for c in cs]
+                 "decoder_spec": specs[c["decoder"]],
+                 "denoise": denoise, "dtype": policy.config.dtype,
+                 **({"temperature": policy.config.temperature} if "temperature" in policy.config else {}), **c} for c in cs]
 
     writes = distributed.is_main()  # every process computes every cell; one writes the files
 
@@ -200,12 +217,28 @@ def main(argv):
     return 0
 
 
+def decoder_specs(entries) -> dict:
+    """--decoders entries -> {cell label: decoder name}: NAME labels its cells NAME, LABEL=NAME
+    (an '=' before any ':') labels them LABEL; a label given twice raises."""
+    specs = {}
+    for entry in entries:
+        head, sep, tail = entry.partition("=")
+        aliased = bool(sep) and ":" not in head
+        label, spec = (head, tail) if aliased else (entry, entry)
+        if not spec or (aliased and not re.fullmatch(r"[A-Za-z0-9_@.+-]+", label)):
+            raise ValueError(f"--decoders: {entry!r} is not a decoder name or LABEL=NAME")
+        if label in specs:
+            raise ValueError(f"--decoders: the label {label!r} is given twice")
+        specs[label] = spec
+    return specs
+
+
 def check_videos(noise) -> float | None:
     """The videos' noise level (None without --video_decoders); a ValueError names a video decoder
     or level the sweep does not run."""
     if not FLAGS.video_decoders:
         return None
-    missing = [d for d in FLAGS.video_decoders if d not in FLAGS.decoders]
+    missing = [d for d in FLAGS.video_decoders if d not in decoder_specs(FLAGS.decoders)]
     if missing:
         raise ValueError(f"--video_decoders {missing} are not in --decoders {FLAGS.decoders}")
     level = max(noise) if FLAGS.video_noise < 0 else FLAGS.video_noise

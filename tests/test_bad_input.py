@@ -81,6 +81,8 @@ CASES = [
      "--env_config=goal_half=(0.1,0.03): unknown config key 'goal_half' for pusht"),
     ("sweep", [P, "--env_config=obs_type=pixels_agent_pos"], 2, "the observation is the config's obs_type"),
     ("sweep", [P, "--decoders=open_loop,bogus"], 2, "unknown decoder 'bogus'"),
+    ("sweep", [P, "--decoders=a=open_loop,a=closed_loop"], 2, "the label 'a' is given twice"),
+    ("sweep", [P, "--temperature=0.5"], 2, "--temperature applies to VQ-BeT policies; this one is diffusion"),
     ("sweep", [P, "--settings=nominal,wind"], 2, "unknown robustness setting 'wind'"),
     ("sweep", [P, "--settings=pose"], 2, "give --init_shift and/or --init_yaw_deg > 0"),
     ("sweep", [P, "--weak_step=5"], 2, "no checkpoint at step 5"),

@@ -12,7 +12,8 @@ def _sweep(folder, horizon, rate, complete=True, policy=None, run=None):
     os.makedirs(folder)
     cell = {"decoder": "open_loop", "noise": 0.0, "episodes": 10, "success_rate": rate, "success_ci95": [0.0, 1.0]}
     with open(os.path.join(folder, "results.json"), "w") as f:
-        json.dump({"config": {"policy": run or f"runs/k{horizon}", "policy_step": 2000, "command": str(folder),
+        json.dump({"config": {"policy": "diffusion", "policy_run": run or f"runs/k{horizon}", "policy_step": 2000,
+                              "command": str(folder),
                               "policy_config": {"policy": policy or {"horizon": horizon}}},
                    "git_commit": "abc", "complete": complete, "cells": [cell]}, f)
 
@@ -30,7 +31,8 @@ def test_merged_cells_carry_their_policy_and_keys(tmp_path):
         (1, 0.1, "runs/k1@2000"), (10, 0.4, "runs/k10@2000")]
     # the config keeps what the sweeps agree on and leaves out what differs
     assert merged["config"]["policy_step"] == 2000
-    assert "policy" not in merged["config"] and "policy_config" not in merged["config"]
+    assert "policy_run" not in merged["config"] and "policy_config" not in merged["config"]
+    assert merged["config"]["policy"] == "diffusion"
 
 
 def test_one_policys_sweeps_name_its_size(tmp_path):
@@ -42,7 +44,7 @@ def test_one_policys_sweeps_name_its_size(tmp_path):
                           f"--workdir={out}"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
     config = json.load(open(out / "results.json"))["config"]
-    assert (config["unet"], config["policy"], config["policy_config"]["policy"]) == ("released", "runs/dp", unet)
+    assert (config["unet"], config["policy_run"], config["policy_config"]["policy"]) == ("released", "runs/dp", unet)
 
 
 def test_an_unfinished_sweep_or_missing_key_is_refused(tmp_path):
