@@ -1,5 +1,7 @@
-"""VQ-BeT's residual quantiser: nearest codes, EMA codebooks that fit a toy set, and the
-reference's straight-through gradients."""
+"""VQ-BeT: the residual quantiser (nearest codes, EMA codebooks that fit a toy set, the
+reference's straight-through gradients), the VQ-VAE, the GPT and its losses, and the policy: its
+token layout and chunks, sampling at a temperature, the two training stages in the project's
+trainer (resumable across them), and the fused rollout with every decoder it takes."""
 
 from __future__ import annotations
 
@@ -102,8 +104,8 @@ def test_config_is_the_released_push_t_one_and_rejects_contradictions():
     c = vqbet.default_config()
     assert (c.obs_horizon, c.action_pred_tokens, c.chunk_size, c.vq_layers, c.vq_codes, c.vq_dim) == (5, 7, 5, 2, 16, 256)
     vqbet.validate(c)
-    for field, value, match in (("gpt_heads", 7, "divisible"), ("action_pred_tokens", 600, "gpt_block_size"),
-                                ("temperature", -1.0, "temperature")):
+    for field, value, match in (("gpt_heads", 7, "divisible"), ("horizon", 16, "horizon"), ("action_horizon", 6, "action_horizon"),
+                                ("gpt_block_size", 15, "gpt_block_size"), ("temperature", -1.0, "temperature")):
         bad = c.copy_and_resolve_references()
         setattr(bad, field, value)
         with pytest.raises(ValueError, match=match):
@@ -143,3 +145,121 @@ def test_focal_loss_and_code_sampling():
     assert len(np.unique(np.asarray(draws))) > 1
     cold = jax.vmap(lambda k: gpt.sample_codes(k, logits[0], 0.01))(jax.random.split(jax.random.PRNGKey(2), 200))
     assert np.all(np.asarray(cold) == int(target[0]))
+
+
+TINY = dict(gpt_layers=1, gpt_heads=2, gpt_width=32, gpt_output_dim=32, vq_dim=16, vq_hidden=(32, 32), vq_steps=4,
+            gpt_dropout=0.0)
+
+
+def tiny_policy(obs_dim=5, n=64, **over):
+    """-> (policy, dataset): a tiny VQ-BeT over a smooth random walk (obs [obs_dim], actions [2] in
+    Push-T's pixel range)."""
+    from aloha_jax import policies
+    from aloha_jax.data import dataset, normalize
+
+    cfg = policies.default_config("vqbet")
+    cfg.update({**TINY, **over})
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(0, 512, (n, obs_dim)).astype(np.float32)
+    action = (256 + np.cumsum(rng.normal(0, 10, (n, 2)), 0)).astype(np.float32)
+    policy = policies.make(cfg, normalize.fit(obs, action, cfg.norm_mode), 2)
+    return policy, dataset.from_arrays(obs, action, np.asarray([n // 2, n]), policy.obs_horizon, policy.horizon)
+
+
+def test_policy_tokens_chunks_and_temperature():
+    """The current query's chunk [N, 5, A]; N draws differ at a temperature and repeat with the
+    key; at temperature 0 every draw is the most likely code pair's; a later observation moves no
+    earlier query's features (the causal layout); camera observations are refused."""
+    import pytest
+
+    from aloha_jax import policies
+    from aloha_jax.policies.vqbet import model
+
+    policy, data = tiny_policy(temperature=1.0)
+    batch = data.gather(jnp.arange(4))
+    params = jax.jit(policy.init)(jax.random.PRNGKey(0), batch)
+    assert (policy.chunk_size, policy.horizon, policy.past_steps, policy.action_horizon) == (5, 15, 0, 5)
+    hist = jax.tree.map(lambda x: x[0], batch["obs"])
+    sample = jax.jit(policy.sample_chunk, static_argnums=3)
+    chunks = sample(params, hist, jax.random.PRNGKey(1), 64)
+    assert chunks.shape == (64, 5, 2) and np.isfinite(np.asarray(chunks)).all()
+    assert len(np.unique(np.asarray(chunks[:, 0, 0]))) > 4  # several code pairs drawn
+    np.testing.assert_array_equal(chunks, sample(params, hist, jax.random.PRNGKey(1), 64))
+    greedy = policies.make(policy.config.copy_and_resolve_references(), policy.normalizer, 2)
+    greedy.config.temperature = 0.0
+    g = jax.jit(greedy.sample_chunk, static_argnums=3)(params, hist, jax.random.PRNGKey(5), 8)
+    assert float(jnp.abs(g - g[:1]).max()) == 0.0
+    state = policy._state(batch["obs"][:1])
+    f = lambda s: policy.net.apply({"params": params["params"]}, s, policy.queries, method=model._Net.features)
+    a, b = f(state), f(state.at[:, -1].add(1.0))
+    assert a.shape == (1, 5 + 7 - 1, 32)
+    np.testing.assert_allclose(a[:, :4], b[:, :4], atol=1e-6)  # queries before the changed step
+    assert float(jnp.abs(a[:, 4:] - b[:, 4:]).max()) > 1e-4
+    for step in (0, 10):  # the VQ-VAE's loss, then the GPT's
+        loss, metrics = policy.loss(params, batch, jax.random.PRNGKey(2), step=jnp.int32(step))
+        assert np.isfinite(float(loss)) and set(metrics) >= {"loss", "recon_l1", "focal_primary", "offset_l1"}
+        assert (float(metrics["recon_l1"]) > 0) == (step == 0) and (float(metrics["offset_l1"]) > 0) == (step > 0)
+    with pytest.raises(ValueError, match="state observations only"):
+        policy._state({"pixels": jnp.zeros((1, 5, 8, 8, 3), jnp.uint8), "agent_pos": jnp.zeros((1, 5, 2))})
+
+
+def _leaves(tree, where):
+    return [x for p, x in jax.tree_util.tree_flatten_with_path(tree)[0] if where(jax.tree_util.keystr(p))]
+
+
+def test_two_stages_train_their_own_parameters_and_resume_across_the_switch(tmp_path):
+    """Steps < vq_steps move only the VQ-VAE and (by EMA) the codebooks; later steps only the
+    GPT, projector, query token and heads; a run stopped in the first stage and resumed equals
+    one that never stopped."""
+    from aloha_jax import train
+
+    policy, data = tiny_policy()
+    c = train.default_config()
+    c.update(dict(batch_size=8, num_steps=8, warmup_steps=1, steps_per_call=2, log_every=2, ckpt_every=2,
+                  ema_decay=0.0, grad_clip=10.0, async_checkpoints=False))
+    trainer = train.Trainer(c, policy, data)
+    state = trainer.init_state()
+    p0 = jax.device_get(state.params)  # the update donates the state's buffers
+    for _ in range(2):
+        state, m = trainer.update(state)
+    assert int(state.step) == 4 and float(m["recon_l1"]) > 0
+    p1 = jax.device_get(state.params)
+    for _ in range(2):
+        state, m = trainer.update(state)
+    assert float(m["offset_l1"]) > 0 and float(m["recon_l1"]) == 0
+    p2 = jax.device_get(state.params)
+    vq = lambda k: "vqvae" in k or "codebooks" in k
+    changed = lambda a, b, where: [float(np.abs(x - y).max()) > 0 for x, y in zip(_leaves(a, where), _leaves(b, where))]
+    assert all(changed(p0, p1, vq)) and not any(changed(p0, p1, lambda k: not vq(k)))
+    assert not any(changed(p1, p2, vq)) and all(changed(p1, p2, lambda k: not vq(k)))
+    straight = trainer.run(str(tmp_path / "a"), {"x": 1}, progress=False)
+    trainer.run(str(tmp_path / "b"), {"x": 1}, progress=False, stop_after=2)
+    resumed = trainer.run(str(tmp_path / "b"), {"x": 1}, progress=False)
+    assert int(resumed.step) == 8
+    jax.tree.map(np.testing.assert_array_equal, straight.params, resumed.params)
+
+
+def test_vqbet_runs_in_the_fused_rollout_with_every_decoder_it_takes(pusht):
+    """Push-T (state) with a tiny random VQ-BeT and its early-step copy as BID's weak policy:
+    open and closed loop, temporal ensembling, EMA and BID each run a sweep cell, finite, and the
+    diffusion-only decoders are refused by name."""
+    import pytest
+
+    from aloha_jax import decoding
+    from aloha_jax import eval as evaluation
+
+    env = pusht[0]
+    policy, data = tiny_policy(temperature=0.5)
+    batch = data.gather(jnp.arange(2))
+    params = jax.jit(policy.init)(jax.random.PRNGKey(0), batch)
+    weak = jax.jit(policy.init)(jax.random.PRNGKey(1), batch)
+    names = ["open_loop", "closed_loop", "temporal_ensemble", "ema", "bid"]
+    decoders = {n: decoding.make(n, policy, defaults={"num_samples": 6}) for n in names}
+    cells = evaluation.sweep(env, policy, params, decoders, [0.0, 1.0], 2, 1, 0, 2, 12, weak_policy=policy,
+                             weak_params=weak)
+    assert sorted({c["decoder"] for c in cells}) == sorted(names) and len(cells) == 2 * len(names)
+    for c in cells:
+        assert c["episodes"] == 2 and c["nan_episodes"] == 0, c
+    for name in ("warmstart", "lowvar"):
+        with pytest.raises(ValueError, match="diffusion policy"):
+            decoding.make(name, policy)

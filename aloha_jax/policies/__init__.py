@@ -5,6 +5,7 @@ names.
     act/        ACT: CVAE + transformer over joints (+ cameras), chunks of k actions
     diffusion/  Diffusion Policy: a conditional 1-D U-Net, DDPM / DDIM sampling
     adaptive/   adaptive action chunking: shared encoder, action head, chunk-size head
+    vqbet/      VQ-BeT: a residual VQ-VAE over action chunks, a causal GPT predicting codes + offsets
     nets/       networks they share (ResNet-18, transformer layers, U-Net, ViT, chunk-size head)
 """
 
@@ -12,11 +13,12 @@ from __future__ import annotations
 
 import ml_collections
 
-from aloha_jax.policies import act, adaptive, diffusion
+from aloha_jax.policies import act, adaptive, diffusion, vqbet
 from aloha_jax.policies.base import Policy
 
 _POLICIES = {"act": (act.ACTPolicy, act.default_config), "adaptive": (adaptive.AdaptivePolicy, adaptive.default_config),
-             "diffusion": (diffusion.DiffusionPolicy, diffusion.default_config)}
+             "diffusion": (diffusion.DiffusionPolicy, diffusion.default_config),
+             "vqbet": (vqbet.VQBeTPolicy, vqbet.default_config)}
 NAMES = tuple(sorted(_POLICIES))
 
 

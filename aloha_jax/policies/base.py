@@ -2,8 +2,14 @@
 observation pytree to network inputs.
 
     policy.init(rng, batch) -> params
-    policy.loss(params, batch, rng, train=True) -> (scalar, metrics)
+    policy.loss(params, batch, rng, train=True, step=None) -> (scalar, metrics)
     policy.sample_chunk(params, obs_history, rng, num_samples) -> [num_samples, chunk_size, A]
+
+and, for the trainer, two hooks whose defaults do nothing: `policy.optimizer(train_config)` ->
+(optax transformation, lr(step)) or None (the trainer's AdamW), and `policy.after_update(old,
+new, batch, step)` -> the parameters after an optimiser step (state a policy updates outside the
+gradient, e.g. VQ-BeT's EMA codebooks). `step` (the optimiser step, traced) lets a policy trained
+in stages pick its stage; the others ignore it.
 
 `batch` is what `aloha_jax.data.dataset` yields, in raw units: obs leaves [B, obs_horizon, ...],
 action [B, horizon, A], action_is_pad [B, horizon], chunk_label [B]. `obs_history` is one
@@ -67,6 +73,14 @@ class Policy:
         if self.sizes:
             loss, metrics = chunk_head.add_loss(loss, metrics, logits, batch["chunk_label"], self.config.ce_weight)
         return loss, {"loss": loss, **metrics}
+
+    def optimizer(self, train_config):
+        """The policy's own optimiser, (tx, lr(step)), or None for the trainer's."""
+        return None
+
+    def after_update(self, old, new, batch, step):
+        """Parameters after one optimiser step (old -> new from the gradient), given the step's batch."""
+        return new
 
     def check_chunk_size_head(self) -> None:
         """Raises ValueError where K_t is asked of a policy without a chunk-size head."""

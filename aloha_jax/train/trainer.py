@@ -1,5 +1,5 @@
-"""The training loop: one jitted update (optax AdamW, warmup + cosine, gradient clipping, an EMA of
-the parameters, optionally DrQ's random shift of the camera images), data parallel over all
+"""The training loop: one jitted update (optax AdamW, warmup + cosine, gradient clipping, or the
+policy's own optimiser; an EMA of the parameters, optionally DrQ's random shift of the camera images), data parallel over all
 devices (in a multi-process run every process's, `aloha_jax.utils.distributed`: each process runs
 the same loop on the same data, the batch sharded over the global mesh), orbax checkpoints (every
 process saves; process 0 writes the logs), resumable step for step.
@@ -124,7 +124,7 @@ class Trainer:
             raise ValueError(f"batch_size {config.batch_size} must be divisible by the {n} devices")
         self.replicated = NamedSharding(self.mesh, P())
         self.batch_sharding = NamedSharding(self.mesh, P("batch"))
-        self.tx, self.schedule = make_optimizer(config)
+        self.tx, self.schedule = policy.optimizer(config) or make_optimizer(config)
         # Separate streams for the data order, the initial parameters and the per-step keys.
         self.sampler = dataset_lib.make_sampler(dataset, config.batch_size, config.seed * 2 + 1)
         self.init_key, self.key = jax.random.split(jax.random.PRNGKey(config.seed))
@@ -149,9 +149,10 @@ class Trainer:
         if self.config.random_shift:
             batch = dict(batch, obs=augment.random_shift(batch["obs"], jax.random.fold_in(self.shift_key, state.step),
                                                            int(self.config.random_shift)))
-        (_, metrics), grads = jax.value_and_grad(self.policy.loss, has_aux=True)(state.params, batch, rng)
+        (_, metrics), grads = jax.value_and_grad(self.policy.loss, has_aux=True)(state.params, batch, rng,
+                                                                                step=state.step)
         updates, opt_state = self.tx.update(grads, state.opt_state, state.params)
-        params = optax.apply_updates(state.params, updates)
+        params = self.policy.after_update(state.params, optax.apply_updates(state.params, updates), batch, state.step)
         if self.config.ema_decay > 0:
             d = ema_decay(self.config, state.step)
             ema = jax.tree.map(lambda e, p: d * e + (1 - d) * p, state.ema_params, params)

@@ -123,7 +123,7 @@ class ACTPolicy(Policy):
                              False, method=_Net.posterior)
         return {"params": {**params["params"], **post["params"]}}
 
-    def loss(self, params, batch, rng, train: bool = True):
+    def loss(self, params, batch, rng, train: bool = True, step=None):
         self.check_batch(batch)
         images, state = self._inputs(batch["obs"])
         actions = self.normalizer.normalize("action", batch["action"])

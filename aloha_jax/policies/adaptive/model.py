@@ -82,7 +82,7 @@ class AdaptivePolicy(Policy):
         images, state = self._inputs(batch["obs"])
         return {"params": self.net.init(rng, images, state)["params"]}
 
-    def loss(self, params, batch, rng, train: bool = True):
+    def loss(self, params, batch, rng, train: bool = True, step=None):
         self.check_batch(batch)
         images, state = self._inputs(batch["obs"])
         actions = self.normalizer.normalize("action", batch["action"])

@@ -89,7 +89,7 @@ class DiffusionPolicy(Policy):
         x = jnp.zeros(batch["action"].shape, jnp.float32)
         return self.net.init(rng, x, jnp.zeros(x.shape[0], jnp.int32), images, state)
 
-    def loss(self, params, batch, rng, train: bool = True):
+    def loss(self, params, batch, rng, train: bool = True, step=None):
         self.check_batch(batch)
         images, state = split_obs(self.normalizer, batch["obs"])
         x0 = self.normalizer.normalize("action", batch["action"])

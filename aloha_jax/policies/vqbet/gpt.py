@@ -5,7 +5,9 @@ temperature.
 GPT: tokens [B, S, in] -> Dense to `width` + learned positions, `layers` pre-LN blocks (causal
 self-attention, `heads` heads; MLP 4 x width with exact GELU; dropout after attention weights,
 projections and the embedding), a final LayerNorm and a bias-free Dense to `out` -> [B, S, out].
-Weights N(0, 0.02), the residual projections N(0, 0.02 / sqrt(2 layers)), biases 0, as released.
+Weights N(0, 0.02), the residual projections N(0, 0.02 / sqrt(2 layers)), biases 0, as released;
+dropout masks drawn per element, as torch's (flax's attention default broadcasts one over the
+batch and heads). Matmuls in `dtype`, LayerNorm statistics in float32.
 """
 
 from __future__ import annotations
@@ -22,18 +24,19 @@ class Block(nn.Module):
     heads: int
     layers: int
     dropout: float
+    dtype: jnp.dtype = jnp.float32
 
     @nn.compact
     def __call__(self, x, train: bool):
         proj = nn.initializers.normal(0.02 / jnp.sqrt(2.0 * self.layers))
         s = x.shape[1]
         mask = nn.make_causal_mask(jnp.ones((x.shape[0], s)))
-        y = nn.MultiHeadDotProductAttention(self.heads, kernel_init=_INIT, out_kernel_init=proj,
-                                            dropout_rate=self.dropout, deterministic=not train)(
-            nn.LayerNorm()(x), mask=mask)
+        y = nn.MultiHeadDotProductAttention(self.heads, dtype=self.dtype, kernel_init=_INIT, out_kernel_init=proj,
+                                            dropout_rate=self.dropout, broadcast_dropout=False,
+                                            deterministic=not train)(nn.LayerNorm(dtype=self.dtype)(x), mask=mask)
         x = x + nn.Dropout(self.dropout, deterministic=not train)(y)
-        y = nn.Dense(4 * self.width, kernel_init=_INIT)(nn.LayerNorm()(x))
-        y = nn.Dense(self.width, kernel_init=proj)(nn.gelu(y, approximate=False))
+        y = nn.Dense(4 * self.width, dtype=self.dtype, kernel_init=_INIT)(nn.LayerNorm(dtype=self.dtype)(x))
+        y = nn.Dense(self.width, dtype=self.dtype, kernel_init=proj)(nn.gelu(y, approximate=False))
         return x + nn.Dropout(self.dropout, deterministic=not train)(y)
 
 
@@ -45,6 +48,7 @@ class GPT(nn.Module):
     out: int = 512
     block_size: int = 500
     dropout: float = 0.1
+    dtype: jnp.dtype = jnp.float32
 
     @nn.compact
     def __call__(self, tokens, train: bool = False):
@@ -52,11 +56,12 @@ class GPT(nn.Module):
         if s > self.block_size:
             raise ValueError(f"GPT: {s} tokens exceed block_size {self.block_size}")
         pos = self.param("wpe", _INIT, (self.block_size, self.width))[:s]
-        x = nn.Dense(self.width, kernel_init=_INIT)(tokens) + pos
+        x = nn.Dense(self.width, dtype=self.dtype, kernel_init=_INIT)(tokens) + pos
         x = nn.Dropout(self.dropout, deterministic=not train)(x)
         for _ in range(self.layers):
-            x = Block(self.width, self.heads, self.layers, self.dropout)(x, train)
-        return nn.Dense(self.out, use_bias=False, kernel_init=_INIT)(nn.LayerNorm()(x))
+            x = Block(self.width, self.heads, self.layers, self.dropout, self.dtype)(x, train)
+        x = nn.LayerNorm(dtype=self.dtype)(x)
+        return nn.Dense(self.out, use_bias=False, dtype=self.dtype, kernel_init=_INIT)(x).astype(jnp.float32)
 
 
 def focal_loss(logits: jax.Array, target: jax.Array, gamma: float = 2.0) -> jax.Array:

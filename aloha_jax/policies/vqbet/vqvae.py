@@ -16,19 +16,20 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from aloha_jax.policies.nets.linear import TorchLinear
 from aloha_jax.policies.vqbet import rvq
 
 COMMIT_WEIGHT = 5.0  # the released code's weight of the commitment loss against the L1 reconstruction
 
 
 class MLP(nn.Module):
-    """Dense layers with ReLU between them (none after the last)."""
+    """Linear layers (torch's initialisation, as released) with ReLU between them (none after the last)."""
     widths: Sequence[int]
 
     @nn.compact
     def __call__(self, x):
         for i, w in enumerate(self.widths):
-            x = nn.Dense(w)(x)
+            x = TorchLinear(w)(x)
             if i < len(self.widths) - 1:
                 x = nn.relu(x)
         return x
