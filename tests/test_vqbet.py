@@ -263,3 +263,32 @@ def test_vqbet_runs_in_the_fused_rollout_with_every_decoder_it_takes(pusht):
     for name in ("warmstart", "lowvar"):
         with pytest.raises(ValueError, match="diffusion policy"):
             decoding.make(name, policy)
+
+
+def test_experiment_configs_build_and_their_contradictions_are_refused():
+    """Every option of experiments/configs/pusht_vqbet.py gives a valid policy, train config and
+    two-stage optimiser; a run no longer than its VQ-VAE stage, or a final lr fraction (the
+    reference's cosine has none), is refused with a line naming the keys."""
+    import pytest
+
+    from aloha_jax import policies, train
+    from aloha_jax.data import normalize
+    from experiments.configs import pusht_vqbet
+
+    norm = normalize.fit(np.zeros((4, 20), np.float32), np.arange(8, dtype=np.float32).reshape(4, 2), "minmax")
+    for option in ("", "small", "runlocal"):
+        c = pusht_vqbet.get_config(option)
+        train.trainer.check_config(c.train)
+        policy = policies.make(c.policy, norm, 2)
+        tx, lr = policy.optimizer(c.train)
+        assert c.policy.name == "vqbet" and c.eval.weights == "params" and c.train.ema_decay == 0
+        assert float(lr(0)) == pytest.approx(c.policy.vq_lr) and float(lr(c.policy.vq_steps)) == 0.0  # the GPT stage warms up
+        assert c.train.num_steps > max(c.train.keep_steps) > c.policy.vq_steps  # the weak checkpoint is a GPT one
+    c = pusht_vqbet.get_config("runlocal")
+    policy = policies.make(c.policy, norm, 2)
+    for key, value, match in (("num_steps", c.policy.vq_steps, "must exceed policy.vq_steps"),
+                              ("final_lr_fraction", 0.1, "final_lr_fraction")):
+        bad = c.train.copy_and_resolve_references()
+        setattr(bad, key, value)
+        with pytest.raises(ValueError, match=match):
+            policy.optimizer(bad)

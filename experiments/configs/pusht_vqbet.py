@@ -49,8 +49,8 @@ def get_config(arg: str = ""):
         p.gpt_layers, p.gpt_heads, p.gpt_width, p.gpt_output_dim = 2, 2, 64, 64
         p.vq_dim, p.vq_hidden, p.vq_steps = 32, (64, 64), 100
         t.batch_size, t.num_steps, t.warmup_steps = 32, 200, 20
-        t.ckpt_every, t.log_every, t.steps_per_call = 100, 20, 10
-        t.keep_steps = (100,)
+        t.ckpt_every, t.log_every, t.steps_per_call = 50, 20, 10
+        t.keep_steps = (150,)
         c.eval.episodes = c.eval.batch_size = 8
         c.eval.max_steps = 100
     return c
