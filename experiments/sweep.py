@@ -151,7 +151,7 @@ def main(argv):
     make = lambda name: decoding.make(name, policy, defaults=defaults)
     specs = decoder_specs(FLAGS.decoders)
     decoders = {label: make(spec) for label, spec in specs.items()}
-    video_level = check_videos(noise)
+    video_level = check_videos(noise, specs)
     settings = evaluation.robustness_settings(FLAGS.settings, FLAGS.init_shift, FLAGS.init_yaw_deg, FLAGS.obs_noise)
     seed = config.eval.seed if FLAGS.seed < 0 else FLAGS.seed
     overlap = evaluation.train_seed_overlap(runs.read_meta(FLAGS.policy).get("train_episode_seeds"),
@@ -233,12 +233,12 @@ def decoder_specs(entries) -> dict:
     return specs
 
 
-def check_videos(noise) -> float | None:
+def check_videos(noise, specs: dict) -> float | None:
     """The videos' noise level (None without --video_decoders); a ValueError names a video decoder
-    or level the sweep does not run."""
+    (not a cell label of `specs`) or level the sweep does not run."""
     if not FLAGS.video_decoders:
         return None
-    missing = [d for d in FLAGS.video_decoders if d not in decoder_specs(FLAGS.decoders)]
+    missing = [d for d in FLAGS.video_decoders if d not in specs]
     if missing:
         raise ValueError(f"--video_decoders {missing} are not in --decoders {FLAGS.decoders}")
     level = max(noise) if FLAGS.video_noise < 0 else FLAGS.video_noise

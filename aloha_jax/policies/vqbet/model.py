@@ -116,8 +116,9 @@ class VQBeTPolicy(Policy):
         return split_obs(self.normalizer, obs)[1]
 
     def _chunks(self, batch):
-        """The window's target chunks, normalised: [B, T, chunk, A]."""
-        return self.normalizer.normalize("action", batch["action"])[:, self.targets]
+        """The window's target chunks, normalised, query-major within each window: [B * T, chunk, A]."""
+        chunks = self.normalizer.normalize("action", batch["action"])[:, self.targets]
+        return chunks.reshape((-1,) + chunks.shape[2:])
 
     def init(self, rng, batch):
         self.check_batch(batch)
@@ -143,27 +144,24 @@ class VQBeTPolicy(Policy):
 
     def _vq_loss(self, params, batch):
         chunks = self._chunks(batch)
-        chunks = chunks.reshape((-1,) + chunks.shape[2:])
         books = jax.lax.stop_gradient(params["codebooks"])  # moved by EMA alone, as the reference's buffers
         total, (_, _, m) = vqvae.loss(self.vqvae, {"params": params["params"]["vqvae"]}, books, chunks)
         return self._metrics(total, recon_l1=m["recon_l1"], commitment=m["commitment"])
 
     def _gpt_loss(self, params, batch, rng, train):
         c = self.config
-        chunks = self._chunks(batch)  # [B, T, W, A]
-        b, t = chunks.shape[:2]
+        chunks = self._chunks(batch)  # [B * T, W, A]
         frozen = jax.lax.stop_gradient(params)
-        z = self.net.apply({"params": frozen["params"]}, chunks.reshape((b * t,) + chunks.shape[2:]),
-                           method=_Net.encode)
+        z = self.net.apply({"params": frozen["params"]}, chunks, method=_Net.encode)
         target, _, _ = rvq.quantize(frozen["codebooks"], z)  # [B * T, L]
         k_drop, k_code = jax.random.split(rng)
         x = self.net.apply({"params": params["params"]}, self._state(batch["obs"]), self.queries, train,
                            method=_Net.features, rngs={"dropout": k_drop})
         logits, offsets = self.net.apply({"params": params["params"]}, x, method=_Net.heads)
-        logits = logits.reshape(b * t, c.vq_layers, c.vq_codes)
-        pred = self._predict(frozen, logits, offsets.reshape((b * t,) + offsets.shape[2:]), k_code)
+        logits, offsets = logits.reshape((-1,) + logits.shape[2:]), offsets.reshape((-1,) + offsets.shape[2:])
+        pred = self._predict(params, logits, offsets, k_code)
         focal = [gpt.focal_loss(logits[:, l], target[:, l], c.focal_gamma) for l in range(c.vq_layers)]
-        offset_l1 = jnp.mean(jnp.abs(pred - chunks.reshape(pred.shape)))
+        offset_l1 = jnp.mean(jnp.abs(pred - chunks))
         weights = [c.primary_weight] + [c.secondary_weight] * (c.vq_layers - 1)
         total = sum(w * f for w, f in zip(weights, focal)) + c.offset_weight * offset_l1
         return self._metrics(total, focal_primary=focal[0], focal_secondary=sum(focal[1:], jnp.zeros(())),
@@ -183,8 +181,7 @@ class VQBeTPolicy(Policy):
         """Stage 1: the codebooks move by EMA towards the batch's residuals under the parameters
         the step's loss saw (the reference's order); stage 2 leaves them frozen."""
         def ema():
-            chunks = self._chunks(batch)
-            z = self.net.apply({"params": old["params"]}, chunks.reshape((-1,) + chunks.shape[2:]), method=_Net.encode)
+            z = self.net.apply({"params": old["params"]}, self._chunks(batch), method=_Net.encode)
             codes, _, residuals = rvq.quantize(old["codebooks"], z)
             return rvq.ema_update(old["codebooks"], residuals, codes)
 
@@ -206,9 +203,9 @@ class VQBeTPolicy(Policy):
         warmup = max(int(t.warmup_steps), 1)
         gpt_lr = optax.join_schedules([optax.linear_schedule(0.0, t.lr, warmup),
                                        optax.cosine_decay_schedule(t.lr, max(int(t.num_steps) - warmup, 1))], [warmup])
-        adam = lambda lr: optax.adam(lr, b1=t.b1, b2=t.b2)
-        vq = optax.chain(optax.add_decayed_weights(c.vq_weight_decay), adam(c.vq_lr))
-        second = optax.chain(optax.add_decayed_weights(t.weight_decay, mask=_decays), adam(gpt_lr))
+        vq = vqvae.optimizer(c.vq_lr, c.vq_weight_decay, t.b1, t.b2)
+        second = optax.chain(optax.add_decayed_weights(t.weight_decay, mask=_decays),
+                             optax.adam(gpt_lr, b1=t.b1, b2=t.b2))
         tx = optax.chain(optax.clip_by_global_norm(t.grad_clip), optax.multi_transform({
             "vq": optax.transforms.conditionally_mask(vq, lambda n: n < c.vq_steps),
             "gpt": optax.transforms.conditionally_mask(second, lambda n: n >= c.vq_steps),

@@ -68,9 +68,11 @@ def loss(model: VQVAE, params, codebooks: dict, chunks: jax.Array):
     return l1 + COMMIT_WEIGHT * commit, (codes, residuals, {"recon_l1": l1, "commitment": commit})
 
 
-def optimizer(lr: float = 1e-3, weight_decay: float = 1e-4) -> optax.GradientTransformation:
-    """The released VQ-VAE group's torch Adam: weight decay added to the gradient (coupled L2)."""
-    return optax.chain(optax.add_decayed_weights(weight_decay), optax.adam(lr))
+def optimizer(lr=1e-3, weight_decay: float = 1e-4, b1: float = 0.95,
+              b2: float = 0.999) -> optax.GradientTransformation:
+    """The released VQ-VAE group's torch Adam (LeRobot's betas, its lr and decay): weight decay
+    added to the gradient (coupled L2)."""
+    return optax.chain(optax.add_decayed_weights(weight_decay), optax.adam(lr, b1=b1, b2=b2))
 
 
 def init(model: VQVAE, rng: jax.Array, layers: int = 2, codes: int = 16):
