@@ -30,6 +30,8 @@ flags.DEFINE_list("batches", ["0"], "batch sizes per model (0: the model's defau
 flags.DEFINE_integer("calls", 5, "timed jit calls (each steps_per_call updates)")
 flags.DEFINE_integer("steps_per_call", 10, "updates per jit call")
 flags.DEFINE_float("peak_tflops", 790.0, "the card's dense bf16 matmul peak, TFLOP/s (790: what a large bf16 matmul reaches on an H100 / H200)")
+flags.DEFINE_float("peak_gbps", 3350.0, "the card's memory bandwidth, GB/s (H100 SXM 3350, H200 4800): the "
+                   "parameter-traffic floor's rate")
 flags.DEFINE_string("conv_impl", "auto", "the U-Net's convolution (policies.diffusion config conv_impl; auto: ncw "
                     "on a GPU, im2col on the CPU)")
 flags.DEFINE_string("trace_dir", "", "write a jax.profiler trace of one jitted call of each row under this folder "
@@ -100,6 +102,17 @@ def policy_name(model: str, config) -> str:
     return f"{model}_unet_{size['unet']}" if "unet" in size else model + ("_small" if FLAGS.small else "")
 
 
+def traffic_floor_bytes(state) -> int:
+    """The least memory traffic of one update's parameter-sized work, in bytes: the whole train
+    state (parameters, EMA, optimiser moments) read and written once, and the gradients written by
+    the backward pass and read by the optimiser. Activations are left out, so the update cannot
+    take less than this over the card's bandwidth, whatever its FLOPs."""
+    import jax
+
+    nbytes = lambda tree: sum(x.nbytes for x in jax.tree.leaves(tree))
+    return 2 * nbytes(state) + 2 * nbytes(state.params)
+
+
 def time_model(model: str, dtype: str, batch_size: int = 0):
     import jax
 
@@ -109,6 +122,7 @@ def time_model(model: str, dtype: str, batch_size: int = 0):
     trainer, batch = build(model, dtype, batch_size)
     state = trainer.init_state()
     params = sum(x.size for x in jax.tree.leaves(state.params))
+    floor_bytes = traffic_floor_bytes(state)
     # one update (see benchmarks.flops), its epoch order drawn inside as a lone step does; the
     # model's FLOPs, counted on XLA's convolution for the U-Net (im2col's matmul also multiplies
     # the padding's zeros)
@@ -129,7 +143,9 @@ def time_model(model: str, dtype: str, batch_size: int = 0):
     conv = resolve_conv_impl(trainer.policy.config.conv_impl) if "conv_impl" in trainer.policy.config else None
     return {"model": model, "policy": policy_name(model, trainer.policy.config), "dtype": dtype, "batch": batch, "conv": conv,
             "params_M": params / 1e6, "steps_s": steps / dt,
-            "samples_s": steps * batch / dt, "tflops": tflops, "gflop_step": flops_step / 1e9, "loss": float(m["loss"])}
+            "samples_s": steps * batch / dt, "tflops": tflops, "gflop_step": flops_step / 1e9, "loss": float(m["loss"]),
+            "floor_ms": 1e3 * floor_bytes / (FLAGS.peak_gbps * 1e9),
+            "mfu_at_floor": flops_step * FLAGS.peak_gbps * 1e9 / floor_bytes / (FLAGS.peak_tflops * 1e12)}
 
 
 def write_rows(rows: list[dict]) -> None:
@@ -140,7 +156,9 @@ def write_rows(rows: list[dict]) -> None:
     mfu = lambda r: r["tflops"] / FLAGS.peak_tflops if r["tflops"] == r["tflops"] else None
     merge_rows(FLAGS.out, [{"card": name, "commit": commit, "policy": r["policy"],
                             "batch": r["batch"], "precision": PRECISION[r["dtype"]], "steps_per_s": r["steps_s"],
-                            "mfu": mfu(r), "conv": r["conv"], "gflop_step": r["gflop_step"], "params_M": r["params_M"]} for r in rows], KEY)
+                            "mfu": mfu(r), "conv": r["conv"], "gflop_step": r["gflop_step"], "params_M": r["params_M"],
+                            "floor_ms": r["floor_ms"],
+                            "mfu_at_floor": r["mfu_at_floor"]} for r in rows], KEY)
 
 
 def main(argv):
@@ -171,14 +189,15 @@ def main(argv):
                 print(f"  ... {model} {dtype} batch {r['batch']}: {r['steps_s']:.1f} steps/s, {r['tflops']:.1f} TFLOP/s",
                       flush=True)
     print()
-    print("| model | compute | batch | params (M) | GFLOP/step | steps/s | samples/s | TFLOP/s | % of peak | x float32 |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("| model | compute | batch | params (M) | GFLOP/step | steps/s | samples/s | TFLOP/s | % of peak | x float32 "
+          "| floor ms | % of peak at the floor |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         ref = next((x for x in rows if x["model"] == r["model"] and x["batch"] == r["batch"]
                     and x["dtype"] == "float32"), r)
         print(f"| {r['model']} | {r['dtype']} | {r['batch']} | {r['params_M']:.1f} | {r['gflop_step']:.2f} | {r['steps_s']:.1f} | "
               f"{r['samples_s']:,.0f} | {r['tflops']:.2f} | {100 * r['tflops'] / FLAGS.peak_tflops:.2f} | "
-              f"{r['steps_s'] / ref['steps_s']:.2f} |")
+              f"{r['steps_s'] / ref['steps_s']:.2f} | {r['floor_ms']:.2f} | {100 * min(r['mfu_at_floor'], 1):.1f} |")
 
 
 if __name__ == "__main__":

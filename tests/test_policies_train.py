@@ -344,3 +344,15 @@ def test_flop_count_falls_back_to_the_jaxpr_when_the_hlo_has_none(monkeypatch):
     assert hlo_flops(jnp.matmul, a, b) == 2 * 8 * 16 * 4
     monkeypatch.setattr(stages.Lowered, "cost_analysis", lambda self: {})
     assert hlo_flops(jnp.matmul, a, b) == 2 * 8 * 16 * 4
+
+
+def test_traffic_floor_counts_the_state_twice_and_the_gradients_twice():
+    """benchmarks.train_throughput's floor for AdamW with EMA: parameters, EMA and the two moments
+    read and written, gradients written and read: 10 parameter-sized fp32 trees, plus the
+    scalars (step, Adam's count, the schedule's)."""
+    from benchmarks.train_throughput import traffic_floor_bytes
+
+    trainer, _ = _tiny_trainer()
+    state = trainer.init_state()
+    param_bytes = sum(x.nbytes for x in jax.tree.leaves(state.params))
+    assert 10 * param_bytes <= traffic_floor_bytes(state) <= 10 * param_bytes + 256
