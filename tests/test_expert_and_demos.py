@@ -52,6 +52,13 @@ def test_wilson_interval_known_values():
         stats.wilson_interval(3, 2)
 
 
+def test_difference_interval_matches_newcombe():
+    """Newcombe (1998), Table II, method 10: examples (a), (b) and (d)."""
+    assert stats.difference_interval(56, 70, 48, 80) == pytest.approx((0.2, 0.0524, 0.3339), abs=1e-4)
+    assert stats.difference_interval(9, 10, 3, 10) == pytest.approx((0.6, 0.1705, 0.8090), abs=1e-4)
+    assert stats.difference_interval(5, 56, 0, 29) == pytest.approx((0.0893, -0.0381, 0.1926), abs=1e-4)
+
+
 def test_mean_interval_stays_inside_the_values_range():
     """A bounded metric's interval (coverage in [0, 1]) never leaves its bounds, where the normal
     approximation alone would: mean 0.25 of four values, half-width 0.49, so 0.25 - 0.49 < 0."""

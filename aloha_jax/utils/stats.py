@@ -35,3 +35,13 @@ def mean_interval(values: np.ndarray, z: float = 1.96) -> tuple[float, float, fl
         return m, float("nan"), float("nan")
     half = float(z * np.std(values, ddof=1) / np.sqrt(len(values)))
     return m, max(m - half, float(np.min(values))), min(m + half, float(np.max(values)))
+
+
+def difference_interval(s1: int, n1: int, s2: int, n2: int, z: float = 1.959963984540054) -> tuple[float, float, float]:
+    """(d, lo, hi): the difference of two independent rates s1/n1 - s2/n2 with Newcombe's hybrid
+    score interval (his method 10, built from the two Wilson intervals), 95% by default. Two
+    cells differ where the interval excludes 0."""
+    p1, p2 = s1 / n1, s2 / n2
+    (l1, u1), (l2, u2) = wilson_interval(s1, n1, z), wilson_interval(s2, n2, z)
+    d = p1 - p2
+    return d, d - math.hypot(p1 - l1, u2 - p2), d + math.hypot(u1 - p1, p2 - l2)
