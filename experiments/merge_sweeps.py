@@ -5,6 +5,11 @@ step) and the policy-config values named by --keys.
     python -m experiments.merge_sweeps --sweeps=OUT/k1,OUT/k10,OUT/k100 --keys=chunk=policy.horizon \
         --workdir=OUT/merged
 
+With --compare=FIELD=BASELINE (e.g. dtype=float32), every cell whose FIELD is not BASELINE also
+gets `versus`: its difference from the baseline cell of the same decoder, noise level and setting
+(success with Newcombe's interval, mean max reward with the normal one) and whether it lies inside
+the baseline's 95% interval.
+
 Writes OUT/merged/results.json ({"config", "git_commit", "cells"}) atomically, and prints the
 table; reads nothing but the sweeps' results.json.
 """
@@ -22,7 +27,11 @@ FLAGS = flags.FLAGS
 flags.DEFINE_list("sweeps", None, "sweep folders written by experiments.sweep", required=True)
 flags.DEFINE_list("keys", [], "NAME=dotted.key of each sweep's policy config to copy into its cells "
                   "(e.g. chunk=policy.horizon)")
+flags.DEFINE_string("compare", "", "FIELD=BASELINE: each cell whose FIELD differs from BASELINE against the "
+                    "baseline cell of the same decoder, noise level and setting (e.g. dtype=float32)")
 flags.DEFINE_string("workdir", None, "output folder for results.json", required=True)
+
+MATCH = ("decoder", "noise", "setting")
 
 
 def lookup(config: dict, dotted: str, where: str):
@@ -44,6 +53,50 @@ def merge(sweeps: list[dict], names: list[str], keys: dict[str, str]) -> list[di
         checkpoint = f"{cfg.get('policy_run', cfg['policy'])}@{cfg['policy_step']}"  # older sweeps: "policy"
         cells += [{**c, **extra, "checkpoint": checkpoint} for c in sweep["cells"]]
     return cells
+
+
+def versus(cell: dict, base: dict) -> dict:
+    """cell - base: success with Newcombe's interval, mean max reward (where both have one) with
+    the two normal intervals' half-widths combined (independent episodes), each [d, lo, hi],
+    and whether the cell's value lies inside the base's 95% interval."""
+    from aloha_jax.utils import stats
+
+    count = lambda c: round(c["success_rate"] * c["episodes"])
+    out = {"success": list(stats.difference_interval(count(cell), cell["episodes"], count(base), base["episodes"])),
+           "success_inside": base["success_ci95"][0] <= cell["success_rate"] <= base["success_ci95"][1]}
+    if cell.get("mean_max_reward_ci95") and base.get("mean_max_reward_ci95"):
+        d = cell["mean_max_reward"] - base["mean_max_reward"]
+        half = lambda c: (c["mean_max_reward_ci95"][1] - c["mean_max_reward_ci95"][0]) / 2
+        h = (half(cell) ** 2 + half(base) ** 2) ** 0.5
+        lo, hi = base["mean_max_reward_ci95"]
+        out.update(mean_max_reward=[d, d - h, d + h], mean_max_reward_inside=lo <= cell["mean_max_reward"] <= hi)
+    return out
+
+
+def compare(cells: list[dict], field: str, baseline: str) -> list[dict]:
+    """The cells, each whose `field` is not `baseline` (compared as text) with `versus` its
+    baseline cell: the one of the same decoder, noise and setting (MATCH, less `field`)."""
+    match = [k for k in MATCH if k != field]
+    key = lambda c: tuple(c.get(k, "nominal" if k == "setting" else None) for k in match)
+    if not any(field in c for c in cells):
+        raise ValueError(f"--compare: no cell has the field {field!r}")
+    bases = {}
+    for c in cells:
+        if str(c.get(field)) == baseline:
+            if key(c) in bases:
+                raise ValueError(f"--compare: two baseline cells ({field}={baseline}) at {dict(zip(match, key(c)))}")
+            bases[key(c)] = c
+    if not bases:
+        raise ValueError(f"--compare: no cell has {field}={baseline}; its values: "
+                         f"{sorted({str(c.get(field)) for c in cells})}")
+    out = []
+    for c in cells:
+        if str(c.get(field)) != baseline:
+            if key(c) not in bases:
+                raise ValueError(f"--compare: no baseline cell ({field}={baseline}) at {dict(zip(match, key(c)))}")
+            c = {**c, "versus": {"field": field, "baseline": baseline, **versus(c, bases[key(c)])}}
+        out.append(c)
+    return out
 
 
 def shared(sweeps: list[dict]) -> dict:
@@ -79,15 +132,24 @@ def main(argv):
             raise ValueError(f"--sweeps: {path} is a sweep that did not finish (complete: false)")
         sweeps.append(sweep)
     cells = merge(sweeps, FLAGS.sweeps, keys)
-    config = {**shared(sweeps), "sweeps": FLAGS.sweeps, "keys": keys, "command": " ".join(sys.argv),
+    if FLAGS.compare:
+        field, sep, baseline = FLAGS.compare.partition("=")
+        if not sep or not field or not baseline:
+            raise ValueError(f"--compare: {FLAGS.compare!r} is not FIELD=BASELINE (e.g. dtype=float32)")
+        cells = compare(cells, field, baseline)
+    config = {**shared(sweeps), "sweeps": FLAGS.sweeps, "keys": keys, "compare": FLAGS.compare,
+              "command": " ".join(sys.argv),
               "sweep_commits": [s["git_commit"] for s in sweeps]}
     io.write_json(os.path.join(FLAGS.workdir, "results.json"), {"config": config, "git_commit": io.git_commit(),
                                                                 "cells": cells})
     for c in cells:
         lo, hi = c["success_ci95"]
         tags = " ".join(f"{k}={c[k]}" for k in keys)
+        vs = c.get("versus")
+        diff = (f"; {vs['field']} {c[vs['field']]} - {vs['baseline']}: {vs['success'][0]:+.3f} "
+                f"[{vs['success'][1]:+.3f}, {vs['success'][2]:+.3f}]" if vs else "")
         print(f"{tags} {c['decoder']} noise {c['noise']:g}: {c['success_rate']:.3f} [{lo:.3f}, {hi:.3f}] "
-              f"({c['episodes']} episodes, {c['checkpoint']})")
+              f"({c['episodes']} episodes, {c['checkpoint']}){diff}")
     return 0
 
 

@@ -56,3 +56,32 @@ def test_an_unfinished_sweep_or_missing_key_is_refused(tmp_path):
                               f"--workdir={tmp_path}/out"], cwd=ROOT, capture_output=True, text=True, timeout=120)
         assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr, res.stderr[-2000:]
         assert not (tmp_path / "out").exists()
+
+
+def test_compare_gives_each_cell_its_difference_from_the_matching_baseline():
+    """--compare=dtype=float32: the bf16 cells against the fp32 cell of the same decoder and
+    noise (Newcombe's interval for success; Newcombe's Table II example (a) as the rates), the
+    baseline cells unchanged; a missing baseline or field is a clear error."""
+    import pytest
+
+    from experiments.merge_sweeps import compare
+
+    def cell(dtype, decoder, noise, wins, n, reward):
+        return {"dtype": dtype, "decoder": decoder, "noise": noise, "setting": "nominal", "episodes": n,
+                "success_rate": wins / n, "success_ci95": [wins / n - 0.1, wins / n + 0.1],
+                "mean_max_reward": reward, "mean_max_reward_ci95": [reward - 0.03, reward + 0.03]}
+
+    cells = [cell("float32", "open_loop", 0.0, 48, 80, 0.5), cell("float32", "open_loop", 1.0, 10, 80, 0.3),
+             cell("bfloat16", "open_loop", 1.0, 10, 80, 0.34), cell("bfloat16", "open_loop", 0.0, 56, 70, 0.52)]
+    out = compare(cells, "dtype", "float32")
+    assert [c.get("versus") for c in out[:2]] == [None, None]
+    vs = out[3]["versus"]
+    assert vs["success"] == pytest.approx([0.2, 0.0524, 0.3339], abs=1e-4) and not vs["success_inside"]
+    assert vs["mean_max_reward"] == pytest.approx([0.02, 0.02 - 0.03 * 2 ** 0.5, 0.02 + 0.03 * 2 ** 0.5])
+    assert vs["mean_max_reward_inside"] and out[2]["versus"]["success"][0] == 0.0
+    with pytest.raises(ValueError, match="no baseline cell .* 'noise': 1.0"):
+        compare(cells[:1] + cells[2:], "dtype", "float32")
+    with pytest.raises(ValueError, match="no cell has dtype=fp32; its values: \\['bfloat16', 'float32'\\]"):
+        compare(cells, "dtype", "fp32")
+    with pytest.raises(ValueError, match="no cell has the field 'precision'"):
+        compare(cells, "precision", "fp32")
