@@ -153,12 +153,13 @@ def write_rows(rows: list[dict]) -> None:
     from aloha_jax.utils import io
 
     name, commit = card(), io.git_commit()
-    mfu = lambda r: r["tflops"] / FLAGS.peak_tflops if r["tflops"] == r["tflops"] else None
+    finite = lambda x: x if x == x else None  # a backend without a FLOP count: null, not NaN, in the JSON
+    mfu = lambda r: finite(r["tflops"] / FLAGS.peak_tflops)
     merge_rows(FLAGS.out, [{"card": name, "commit": commit, "policy": r["policy"],
                             "batch": r["batch"], "precision": PRECISION[r["dtype"]], "steps_per_s": r["steps_s"],
                             "mfu": mfu(r), "conv": r["conv"], "gflop_step": r["gflop_step"], "params_M": r["params_M"],
-                            "floor_ms": r["floor_ms"],
-                            "mfu_at_floor": r["mfu_at_floor"]} for r in rows], KEY)
+                            "floor_ms": r["floor_ms"], "peak_gbps": FLAGS.peak_gbps,
+                            "mfu_at_floor": finite(r["mfu_at_floor"])} for r in rows], KEY)
 
 
 def main(argv):

@@ -6,8 +6,8 @@ step) and the policy-config values named by --keys.
         --workdir=OUT/merged
 
 With --compare=FIELD=BASELINE (e.g. dtype=float32), every cell whose FIELD is not BASELINE also
-gets `versus`: its difference from the baseline cell of the same decoder, noise level and setting
-(success with Newcombe's interval, mean max reward with the normal one) and whether it lies inside
+gets `versus`: its difference from the baseline cell of the same decoder, noise level, setting,
+sampler, action horizon, task and --keys values (success with Newcombe's interval, mean max reward with the normal one) and whether it lies inside
 the baseline's 95% interval.
 
 Writes OUT/merged/results.json ({"config", "git_commit", "cells"}) atomically, and prints the
@@ -16,6 +16,7 @@ table; reads nothing but the sweeps' results.json.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 
@@ -28,10 +29,13 @@ flags.DEFINE_list("sweeps", None, "sweep folders written by experiments.sweep", 
 flags.DEFINE_list("keys", [], "NAME=dotted.key of each sweep's policy config to copy into its cells "
                   "(e.g. chunk=policy.horizon)")
 flags.DEFINE_string("compare", "", "FIELD=BASELINE: each cell whose FIELD differs from BASELINE against the "
-                    "baseline cell of the same decoder, noise level and setting (e.g. dtype=float32)")
+                    "baseline cell of the same decoder, noise level, setting, sampler, action horizon, task and "
+                    "--keys values (e.g. dtype=float32)")
 flags.DEFINE_string("workdir", None, "output folder for results.json", required=True)
 
-MATCH = ("decoder", "noise", "setting")
+# What makes two cells the same condition for --compare (with the --keys names); "setting" is
+# "nominal" in sweeps that predate it.
+MATCH = ("decoder", "noise", "setting", "denoise", "action_horizon", "task")
 
 
 def lookup(config: dict, dotted: str, where: str):
@@ -64,7 +68,8 @@ def versus(cell: dict, base: dict) -> dict:
     count = lambda c: round(c["success_rate"] * c["episodes"])
     out = {"success": list(stats.difference_interval(count(cell), cell["episodes"], count(base), base["episodes"])),
            "success_inside": base["success_ci95"][0] <= cell["success_rate"] <= base["success_ci95"][1]}
-    if cell.get("mean_max_reward_ci95") and base.get("mean_max_reward_ci95"):
+    finite = lambda c: c.get("mean_max_reward_ci95") and all(math.isfinite(x) for x in c["mean_max_reward_ci95"])
+    if finite(cell) and finite(base):
         d = cell["mean_max_reward"] - base["mean_max_reward"]
         half = lambda c: (c["mean_max_reward_ci95"][1] - c["mean_max_reward_ci95"][0]) / 2
         h = (half(cell) ** 2 + half(base) ** 2) ** 0.5
@@ -73,13 +78,14 @@ def versus(cell: dict, base: dict) -> dict:
     return out
 
 
-def compare(cells: list[dict], field: str, baseline: str) -> list[dict]:
+def compare(cells: list[dict], field: str, baseline: str, keys=()) -> list[dict]:
     """The cells, each whose `field` is not `baseline` (compared as text) with `versus` its
-    baseline cell: the one of the same decoder, noise and setting (MATCH, less `field`)."""
-    match = [k for k in MATCH if k != field]
+    baseline cell: the one that agrees on MATCH and `keys` (less `field`)."""
+    match = [k for k in (*MATCH, *keys) if k != field]
     key = lambda c: tuple(c.get(k, "nominal" if k == "setting" else None) for k in match)
-    if not any(field in c for c in cells):
-        raise ValueError(f"--compare: no cell has the field {field!r}")
+    lacking = sum(field not in c for c in cells)
+    if lacking:
+        raise ValueError(f"--compare: {lacking} of {len(cells)} cells have no field {field!r}")
     bases = {}
     for c in cells:
         if str(c.get(field)) == baseline:
@@ -136,7 +142,7 @@ def main(argv):
         field, sep, baseline = FLAGS.compare.partition("=")
         if not sep or not field or not baseline:
             raise ValueError(f"--compare: {FLAGS.compare!r} is not FIELD=BASELINE (e.g. dtype=float32)")
-        cells = compare(cells, field, baseline)
+        cells = compare(cells, field, baseline, tuple(keys))
     config = {**shared(sweeps), "sweeps": FLAGS.sweeps, "keys": keys, "compare": FLAGS.compare,
               "command": " ".join(sys.argv),
               "sweep_commits": [s["git_commit"] for s in sweeps]}

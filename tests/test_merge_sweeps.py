@@ -59,29 +59,40 @@ def test_an_unfinished_sweep_or_missing_key_is_refused(tmp_path):
 
 
 def test_compare_gives_each_cell_its_difference_from_the_matching_baseline():
-    """--compare=dtype=float32: the bf16 cells against the fp32 cell of the same decoder and
-    noise (Newcombe's interval for success; Newcombe's Table II example (a) as the rates), the
-    baseline cells unchanged; a missing baseline or field is a clear error."""
+    """--compare=dtype=float32: each bf16 cell against the fp32 cell of the same decoder, noise,
+    setting and sampler (Newcombe's interval for success, Newcombe's Table II example (a) as the
+    rates), the baseline cells unchanged, "inside" meaning inside the baseline's interval; a
+    missing, doubled or absent baseline or field is a clear error."""
+    import math
+
     import pytest
 
     from experiments.merge_sweeps import compare
 
-    def cell(dtype, decoder, noise, wins, n, reward):
-        return {"dtype": dtype, "decoder": decoder, "noise": noise, "setting": "nominal", "episodes": n,
-                "success_rate": wins / n, "success_ci95": [wins / n - 0.1, wins / n + 0.1],
-                "mean_max_reward": reward, "mean_max_reward_ci95": [reward - 0.03, reward + 0.03]}
+    def cell(dtype, noise, wins, n, reward, ci, setting="nominal", denoise="ddim10", reward_ci=0.03):
+        return {"dtype": dtype, "decoder": "open_loop", "noise": noise, "setting": setting, "denoise": denoise,
+                "episodes": n, "success_rate": wins / n, "success_ci95": ci, "mean_max_reward": reward,
+                "mean_max_reward_ci95": [reward - reward_ci, reward + reward_ci]}
 
-    cells = [cell("float32", "open_loop", 0.0, 48, 80, 0.5), cell("float32", "open_loop", 1.0, 10, 80, 0.3),
-             cell("bfloat16", "open_loop", 1.0, 10, 80, 0.34), cell("bfloat16", "open_loop", 0.0, 56, 70, 0.52)]
+    # the bf16 rate 0.8 lies inside its own wide interval but outside the baseline's narrow one
+    cells = [cell("float32", 0.0, 48, 80, 0.5, [0.59, 0.61]), cell("float32", 0.0, 10, 80, 0.3, [0.0, 1.0], "shift"),
+             cell("bfloat16", 0.0, 10, 80, 0.34, [0.05, 0.2], "shift"),
+             cell("bfloat16", 0.0, 56, 70, 0.52, [0.0, 1.0]),
+             cell("float32", 0.0, 40, 80, 0.2, [0.4, 0.6], denoise="ddim3"),
+             cell("bfloat16", 0.0, 40, 80, 0.2, [0.4, 0.6], denoise="ddim3", reward_ci=math.nan)]
     out = compare(cells, "dtype", "float32")
-    assert [c.get("versus") for c in out[:2]] == [None, None]
+    assert [c.get("versus") for c in out[:2]] == [None, None] and out[4].get("versus") is None
     vs = out[3]["versus"]
     assert vs["success"] == pytest.approx([0.2, 0.0524, 0.3339], abs=1e-4) and not vs["success_inside"]
     assert vs["mean_max_reward"] == pytest.approx([0.02, 0.02 - 0.03 * 2 ** 0.5, 0.02 + 0.03 * 2 ** 0.5])
-    assert vs["mean_max_reward_inside"] and out[2]["versus"]["success"][0] == 0.0
-    with pytest.raises(ValueError, match="no baseline cell .* 'noise': 1.0"):
+    assert vs["mean_max_reward_inside"]
+    assert out[2]["versus"]["success"][0] == 0.0 and out[2]["versus"]["success_inside"]  # the "shift" baseline
+    assert out[5]["versus"]["success"][0] == 0.0 and "mean_max_reward" not in out[5]["versus"]  # NaN interval
+    with pytest.raises(ValueError, match="no baseline cell .* 'setting': 'shift'"):
         compare(cells[:1] + cells[2:], "dtype", "float32")
+    with pytest.raises(ValueError, match="two baseline cells"):
+        compare(cells + [cells[0]], "dtype", "float32")
     with pytest.raises(ValueError, match="no cell has dtype=fp32; its values: \\['bfloat16', 'float32'\\]"):
         compare(cells, "dtype", "fp32")
-    with pytest.raises(ValueError, match="no cell has the field 'precision'"):
-        compare(cells, "precision", "fp32")
+    with pytest.raises(ValueError, match="1 of 7 cells have no field 'dtype'"):
+        compare(cells + [{k: v for k, v in cells[0].items() if k != "dtype"}], "dtype", "float32")
