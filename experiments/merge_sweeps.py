@@ -7,8 +7,8 @@ step) and the policy-config values named by --keys.
 
 With --compare=FIELD=BASELINE (e.g. dtype=float32), every cell whose FIELD is not BASELINE also
 gets `versus`: its difference from the baseline cell of the same decoder, noise level, setting,
-sampler, action horizon, task and --keys values (success with Newcombe's interval, mean max reward with the normal one) and whether it lies inside
-the baseline's 95% interval.
+sampler, action horizon, task and --keys values (success with Newcombe's interval, mean max
+reward with the normal one) and whether it lies inside the baseline's 95% interval.
 
 Writes OUT/merged/results.json ({"config", "git_commit", "cells"}) atomically, and prints the
 table; reads nothing but the sweeps' results.json.

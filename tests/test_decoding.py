@@ -73,15 +73,18 @@ def test_ema_blends_the_overlap_recursively():
     assert float(a[0]) == pytest.approx(0.25 * 1 + 0.75 * 2)
 
 
+def _euclidean_distance(src, tar, reduction="mean"):
+    """The helper both reference codebases' selections call (bid_diffusion's and bid_lerobot's
+    multi.py): norms over the action dimension, then the mean over steps unless reduction="none"."""
+    dist = np.linalg.norm(src - tar, axis=-1)
+    return dist.mean(axis=-1) if reduction == "mean" else dist
+
+
 def _released_selection(strong, weak, prior, num_sample, beta, num_mode):
     """A NumPy transcription of the reference's selection (YuejiangLIU/bid_diffusion,
     diffusion_policy/sampler/multi.py, bidirectional_sampler, after its predict_action calls),
     batch dimension B kept, torch ops written as their NumPy equivalents: strong, weak
     [B, N, PH, AD] action_pred; prior [B, CH, AD] or None -> the chosen index [B]."""
-    def euclidean_distance(src, tar, reduction="mean"):
-        dist = np.linalg.norm(src - tar, axis=-1)
-        return dist.mean(axis=-1) if reduction == "mean" else dist
-
     def topk_smallest(x, k):  # torch.topk(x, k, largest=False, dim=-1).values, sorted ascending
         return np.sort(x, axis=-1)[..., :k]
 
@@ -92,21 +95,21 @@ def _released_selection(strong, weak, prior, num_sample, beta, num_mode):
         num_sample = num_sample // num_mode
         weights = np.array([beta ** i for i in range(CH)])
         weights = weights / weights.sum()
-        dist_strong_sum = (euclidean_distance(strong[:, :, :CH], prior[:, None], "none") * weights).sum(axis=2)
+        dist_strong_sum = (_euclidean_distance(strong[:, :, :CH], prior[:, None], "none") * weights).sum(axis=2)
         index = np.argsort(dist_strong_sum, axis=1, kind="stable")[:, :num_sample]
         dist_avg_prior = dist_strong_sum[rows, index]
         strong = strong[rows, index]
         if weak is not None:
-            dist_weak_sum = (euclidean_distance(weak[:, :, :CH], prior[:, None], "none") * weights).sum(axis=2)
+            dist_weak_sum = (_euclidean_distance(weak[:, :, :CH], prior[:, None], "none") * weights).sum(axis=2)
             weak = weak[rows, np.argsort(dist_weak_sum, axis=1, kind="stable")[:, :num_sample]]
     else:
         dist_avg_prior = 0.0
         index = np.broadcast_to(np.arange(num_sample), (B, num_sample))
-    dist_pos = euclidean_distance(strong[:, None], strong[:, :, None])  # [B, i, j]
+    dist_pos = _euclidean_distance(strong[:, None], strong[:, :, None])  # [B, i, j]
     dist_avg_pos = topk_smallest(dist_pos, num_sample // 2 + 1)[:, :, 1:].mean(axis=-1)
     dist_avg_neg = 0.0
     if weak is not None:
-        dist_neg = euclidean_distance(strong[:, None], weak[:, :, None])  # [B, weak i, strong j]
+        dist_neg = _euclidean_distance(strong[:, None], weak[:, :, None])  # [B, weak i, strong j]
         dist_avg_neg = topk_smallest(dist_neg, num_sample // 2).mean(axis=-1)
     dist_avg = dist_avg_prior + dist_avg_pos - dist_avg_neg
     return index[np.arange(B), dist_avg.argmin(axis=-1)]
@@ -169,10 +172,6 @@ def _lerobot_selection(strong, weak, prior, num_sample=20, beta=0.90, factor=2):
     """A NumPy transcription of VQ-BeT's reference selection (Jubayer-Hamid/bid_lerobot @347306d,
     lerobot/common/samplers/multi.py, bidirectional_sampler, after its select_action calls):
     strong, weak [B, N, PH, AD] action_pred; prior [B, CH, AD] or None -> the chosen index [B]."""
-    def euclidean_distance(src, tar, reduction="mean"):
-        dist = np.linalg.norm(src - tar, axis=-1)
-        return dist.mean(axis=-1) if reduction == "mean" else dist
-
     B = strong.shape[0]
     rows = np.arange(B)[:, None]
     if prior is not None:
@@ -180,17 +179,17 @@ def _lerobot_selection(strong, weak, prior, num_sample=20, beta=0.90, factor=2):
         num_sample = num_sample // factor
         weights = np.array([beta ** i for i in range(CH)])
         weights = weights / weights.sum()
-        dist_strong_sum = (euclidean_distance(strong[:, :, :CH], prior[:, None], "none") * weights).sum(axis=2)
+        dist_strong_sum = (_euclidean_distance(strong[:, :, :CH], prior[:, None], "none") * weights).sum(axis=2)
         index = np.argsort(dist_strong_sum, axis=1, kind="stable")[:, :num_sample]
         strong = strong[rows, index]
-        dist_weak_sum = (euclidean_distance(weak[:, :, :CH], prior[:, None], "none") * weights).sum(axis=2)
+        dist_weak_sum = (_euclidean_distance(weak[:, :, :CH], prior[:, None], "none") * weights).sum(axis=2)
         weak = weak[rows, np.argsort(dist_weak_sum, axis=1, kind="stable")[:, :num_sample]]
     else:
         index = np.broadcast_to(np.arange(num_sample), (B, num_sample))
-    dist_pos = euclidean_distance(strong[:, None], strong[:, :, None])
+    dist_pos = _euclidean_distance(strong[:, None], strong[:, :, None])
     topk = num_sample // factor
     dist_avg_pos = np.sort(dist_pos, axis=-1)[..., :topk][:, :, 1:].mean(axis=-1)
-    dist_neg = euclidean_distance(strong[:, None], weak[:, :, None])
+    dist_neg = _euclidean_distance(strong[:, None], weak[:, :, None])
     dist_avg_neg = np.sort(dist_neg, axis=-1)[..., :topk][:, :, 0:].mean(axis=-1)
     return index[np.arange(B), (dist_avg_pos - dist_avg_neg).argmin(axis=-1)]
 

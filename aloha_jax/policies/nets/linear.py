@@ -11,7 +11,6 @@ import jax.numpy as jnp
 class TorchLinear(nn.Module):
     """x [..., fan_in] -> [..., features]; computed in `dtype`, parameters float32."""
     features: int
-    use_bias: bool = True
     dtype: jnp.dtype = jnp.float32
 
     @nn.compact
@@ -19,6 +18,4 @@ class TorchLinear(nn.Module):
         bound = 1.0 / jnp.sqrt(x.shape[-1])
         init = lambda key, shape: jax.random.uniform(key, shape, minval=-bound, maxval=bound)
         y = x.astype(self.dtype) @ self.param("kernel", init, (x.shape[-1], self.features)).astype(self.dtype)
-        if self.use_bias:
-            y = y + self.param("bias", init, (self.features,)).astype(self.dtype)
-        return y
+        return y + self.param("bias", init, (self.features,)).astype(self.dtype)
