@@ -17,7 +17,8 @@ are best had: rendered from stored states in the step, or gathered from images s
 demos. Each row's ratio is its env-steps/s over the reference
 row's of the same cameras and size. Rows are merged by key into
 benchmarks/results/render_throughput.json (`card`, `impl`, `cameras`, `size`, `E`,
-`env_steps_per_s`, `frames_per_s`, `commit`). The OpenGL rows render off-screen through
+`env_steps_per_s`, `frames_per_s`, `commit`; fused rows also `compile_s`, the seconds from
+tracing to the first result), each row as soon as it is timed. The OpenGL rows render off-screen through
 MUJOCO_GL (osmesa unless set; egl on a GPU machine).
 """
 
@@ -30,7 +31,7 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")  # before mujoco is imported
 
 from absl import app, flags
 
-from benchmarks.rows import card, merge_rows
+from benchmarks.rows import card, merge_rows, traced
 from experiments import cli
 
 FLAGS = flags.FLAGS
@@ -47,13 +48,16 @@ flags.DEFINE_list("train_batches", [], "also time a training batch's images (3 c
 flags.DEFINE_string("policy", "", "also time the fused evaluation of this trained image-policy run folder (decoder, "
                     "env, renderer and policy in one jit) at each E of --episodes")
 flags.DEFINE_list("policy_decoders", ["temporal_ensemble", "open_loop"], "decoders timed with --policy")
+flags.DEFINE_string("trace_dir", "", "also trace one timed rollout of every fused row into TRACE_DIR/<impl>_<cameras>cam_<size>_E<E> "
+                    "and print where its device time went")
 flags.DEFINE_string("out", os.path.join("benchmarks", "results", "render_throughput.json"), "rows file")
 
 CAMERA_SETS = {1: ("top",), 3: ("top", "left_wrist", "right_wrist")}
 
 
-def time_fused(impl: str, cams: tuple, size: tuple, e: int) -> float:
-    """env-steps/s of E episodes, FLAGS.steps control steps in one jit (compiled before timing)."""
+def time_fused(impl: str, cams: tuple, size: tuple, e: int) -> tuple[float, float]:
+    """(env-steps/s, seconds to compile) of E episodes, FLAGS.steps control steps in one jit
+    (compiled before timing)."""
     import jax
 
     import envs
@@ -72,11 +76,17 @@ def time_fused(impl: str, cams: tuple, size: tuple, e: int) -> float:
         return jax.tree.map(lambda x: x.sum(), state.obs["pixels"])
 
     keys = jax.random.split(jax.random.PRNGKey(0), e)
+    t0 = time.perf_counter()
     fn = jax.jit(rollout).lower(keys).compile()
     jax.block_until_ready(fn(keys))
+    compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     jax.block_until_ready(fn(keys))
-    return e * FLAGS.steps / (time.perf_counter() - t0)
+    sps = e * FLAGS.steps / (time.perf_counter() - t0)
+    if FLAGS.trace_dir:
+        tag = f"{impl}_{len(cams)}cam_{size[0]}x{size[1]}_E{e}"
+        traced(lambda: fn(keys), os.path.join(FLAGS.trace_dir, tag), f"rollout ({tag}, {FLAGS.steps} steps)")
+    return sps, compile_s
 
 
 def time_reference(cams: tuple, size: tuple) -> float:
@@ -180,17 +190,31 @@ def main(argv):
     if bad:
         raise app.UsageError(f"--impls: unknown {bad}; valid: warp, classic, reference")
     name, commit = card(), io.git_commit()
+
+    def save(r: dict) -> None:
+        """Merges one finished row into --out, so that a run cut short keeps what it timed."""
+        r.update(card=name, commit=commit, frames_per_s=r["env_steps_per_s"] * r["cameras"])
+        merge_rows(FLAGS.out, [r], ("card", "impl", "cameras", "size", "E"))
+
     print(f"# render throughput, {FLAGS.env}, on {name}, jax {jax.__version__}, {FLAGS.steps} steps per rollout",
           flush=True)
     rows = []
     for n in counts:
         for size in sizes:
-            cams, tag, group = CAMERA_SETS[n], f"{size[0]}x{size[1]}", []
+            cams, tag = CAMERA_SETS[n], f"{size[0]}x{size[1]}"
             ref = float("nan")
+
+            def record(impl: str, e: int, sps: float, **extra) -> None:
+                r = dict(impl=impl, cameras=n, size=tag, E=e, env_steps_per_s=sps, ratio=_ratio(sps, ref), **extra)
+                save(r)
+                rows.append(r)
+                print(f"  ... {impl} {n} cam {tag} E={e}: {sps:,.0f} env-steps/s ({_fmt(r['ratio'])}x reference)",
+                      flush=True)
+
             if "reference" in FLAGS.impls:
                 try:
                     ref = time_reference(cams, size)
-                    group.append(dict(impl="reference", cameras=n, size=tag, E=1, env_steps_per_s=ref))
+                    record("reference", 1, ref)
                 except Exception as err:  # no OpenGL on this machine: the other rows still run
                     print(f"  ... reference {n} cam {tag}: failed: {str(err).splitlines()[0][:200]}", flush=True)
             for impl in [i for i in FLAGS.impls if i != "reference"]:
@@ -198,16 +222,10 @@ def main(argv):
                     if e * n * size[0] * size[1] > FLAGS.max_pixels:
                         continue
                     try:
-                        sps = time_fused(impl, cams, size, e)
+                        sps, compile_s = time_fused(impl, cams, size, e)
+                        record(impl, e, sps, compile_s=compile_s)
                     except Exception as err:  # e.g. out of memory at the largest E: the other rows still run
                         print(f"  ... {impl} {n} cam {tag} E={e}: failed: {str(err).splitlines()[0][:200]}", flush=True)
-                        continue
-                    group.append(dict(impl=impl, cameras=n, size=tag, E=e, env_steps_per_s=sps))
-            for r in group:
-                r["ratio"] = _ratio(r["env_steps_per_s"], ref)
-                print(f"  ... {r['impl']} {n} cam {tag} E={r['E']}: {r['env_steps_per_s']:,.0f} env-steps/s "
-                      f"({_fmt(r['ratio'])}x reference)", flush=True)
-            rows += group
     if FLAGS.policy:
         refs = {(r["cameras"], r["size"]): r["env_steps_per_s"] for r in rows if r["impl"] == "reference"}
         for dec in FLAGS.policy_decoders:
@@ -216,10 +234,8 @@ def main(argv):
                 r["ratio"] = _ratio(r["env_steps_per_s"], refs.get((r["cameras"], r["size"]), float("nan")))
                 print(f"  ... {r['impl']} ({r['policy']}) {r['cameras']} cam {r['size']} E={e}: "
                       f"{r['env_steps_per_s']:,.0f} env-steps/s", flush=True)
+                save(r)
                 rows.append(r)
-    for r in rows:
-        r.update(card=name, commit=commit, frames_per_s=r["env_steps_per_s"] * r["cameras"])
-    merge_rows(FLAGS.out, rows, ("card", "impl", "cameras", "size", "E"))
     if FLAGS.train_batches:
         print()
         print("| training batch: 3 cameras at | B | render from states, ms | gather stored images, ms |")
