@@ -19,12 +19,13 @@ def card() -> str:
 
 
 def merge_rows(path: str, rows: list[dict], key: tuple) -> None:
-    """path's {"rows": [...]} with `rows` replacing those of the same `key` values, atomically."""
+    """path's {"rows": [...]} with `rows` replacing those of the same `key` values, atomically.
+    A row written before a key field existed has it as None."""
     from aloha_jax.utils import io
 
     old = io.read_json(path)["rows"] if os.path.exists(path) else []
-    new_keys = {tuple(r[k] for k in key) for r in rows}
-    kept = [r for r in old if tuple(r[k] for k in key) not in new_keys]
+    new_keys = {tuple(r.get(k) for k in key) for r in rows}
+    kept = [r for r in old if tuple(r.get(k) for k in key) not in new_keys]
     io.write_json(path, {"rows": kept + rows})
 
 

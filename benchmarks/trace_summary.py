@@ -25,12 +25,17 @@ if __name__ == "__main__":
     flags.DEFINE_string("trace_dir", None, "the folder given to jax.profiler.trace", required=True)
     flags.DEFINE_integer("top", 15, "kernels listed by name", lower_bound=0)
 
-# First match wins: cuDNN / CUTLASS convolution kernels carry conv, fprop, dgrad or wgrad in their
-# names; GEMMs come from cuBLAS (gemm, gemv, cublas), CUTLASS or Triton's matmul emitter; XLA
-# names its own fusions after their root (reduce, copy, transpose, loop_*, input_*).
+# First match wins: MuJoCo Warp's ray tracer is one kernel named after its render megakernel;
+# cuDNN / CUTLASS convolution kernels carry conv, fprop, dgrad or wgrad in their names; the
+# batched Cholesky and triangular solves of MJX's constraint solver come from cuSOLVER / cuBLAS
+# (potrf, trsm, syrk); GEMMs come from cuBLAS (gemm, gemv, cublas, and nvjet, its Hopper GEMM
+# kernels), CUTLASS or Triton's matmul emitter; XLA names its own fusions after their root
+# (reduce, copy, transpose, loop_*, input_*).
 KINDS = (
+    ("render", r"render_megakernel"),
     ("convolution", r"conv|fprop|dgrad|wgrad"),
-    ("matmul", r"gemm|gemv|cublas|cutlass|matmul|dot|xmma"),
+    ("linear solve", r"potrf|trsm|syrk|getrf"),
+    ("matmul", r"gemm|gemv|cublas|cutlass|matmul|dot|xmma|nvjet"),
     ("reduction", r"reduce|reduction"),
     ("copy / transpose", r"copy|transpose|memcpy|memset|concatenate|dynamic.update.slice|slice"),
     ("other fusion", r"."),

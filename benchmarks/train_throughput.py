@@ -39,7 +39,7 @@ flags.DEFINE_string("trace_dir", "", "write a jax.profiler trace of one jitted c
 flags.DEFINE_bool("small", False, "tiny shapes (a CPU smoke run)")
 flags.DEFINE_string("out", os.path.join("benchmarks", "results", "train_throughput.json"), "rows file (merged)")
 
-KEY = ("card", "policy", "batch", "precision")
+KEY = ("card", "policy", "batch", "precision", "conv")
 PRECISION = {"float32": "fp32", "bfloat16": "bf16"}
 
 # model -> (policy, policy overrides, obs spec {key: (shape, dtype)} or (shape, dtype), action size, batch)

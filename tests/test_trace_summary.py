@@ -19,6 +19,9 @@ def _trace():
         kernel("loop_add_fusion", 70, 10),
         kernel("input_reduce_fusion", 90, 10),
         kernel("transpose_copy_fusion", 100, 5),
+        kernel("nvjet_sm90_tst_256x128_64x4_2x4_h_bz_coopA_TNT", 105, 4),  # cuBLAS's Hopper GEMM
+        kernel("void potrf_cta_lower_batch<float, float, 16>(int, int, int, float**)", 109, 3),
+        kernel("_build_megakernel__locals___render_megakernel_77431168_cuda_kernel_forward", 112, 8),
         {"ph": "X", "pid": 1, "tid": 3, "name": "PjitFunction(f)", "ts": 0, "dur": 500},  # host: not counted
     ]
 
@@ -31,11 +34,12 @@ def test_summary_of_a_gpu_trace(tmp_path):
     s = trace_summary.summarize(trace_summary.load(str(tmp_path)))
     gpu = s["/device:GPU:0"]
     assert list(s) == ["/device:GPU:0"]
-    assert gpu["span_us"] == 105 and gpu["busy_us"] == 50 + 10 + 10 + 5
-    assert gpu["idle"] == pytest.approx(1 - 75 / 105)
-    assert gpu["kinds"] == {"convolution": 40, "matmul": 20, "other fusion": 10, "reduction": 10, "copy / transpose": 5}
+    assert gpu["span_us"] == 120 and gpu["busy_us"] == 50 + 10 + 10 + 5 + 4 + 3 + 8
+    assert gpu["idle"] == pytest.approx(1 - 90 / 120)
+    assert gpu["kinds"] == {"convolution": 40, "matmul": 24, "other fusion": 10, "reduction": 10, "copy / transpose": 5,
+                            "render": 8, "linear solve": 3}
     assert gpu["kernels"][0] == ("sm90_xmma_fprop_implicit_gemm_bf16", 40, 1)
-    assert "| convolution | 0.04 | 47.1% |" in trace_summary.report(s)
+    assert "| convolution | 0.04 | 40.0% |" in trace_summary.report(s)
 
 
 def test_a_trace_without_device_kernels_is_refused(tmp_path):
