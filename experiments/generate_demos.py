@@ -22,8 +22,10 @@ flags.DEFINE_integer("seed", 0, "run seed; episode seeds derive from it", lower_
 flags.DEFINE_integer("batch_size", 64, "episodes simulated at once", lower_bound=1)
 flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_length)", lower_bound=0)
 flags.DEFINE_string("env_config", "", "env config overrides 'key=value;key=value' (e.g. 'n_substeps=5;timestep=0.004')")
-flags.DEFINE_string("demonstrator", "scripted", "ALOHA experts' variability (aloha_jax.experts.demonstrator.LEVELS): "
-                    "scripted (ACT-like scripts), varied, human (uneven speed, hesitations, re-grasps)")
+flags.DEFINE_string("demonstrator", "scripted", "the expert's variability (aloha_jax.experts.demonstrator LEVELS, "
+                    "PUSHT_LEVELS): scripted (the scripts, the greedy Push-T planner), varied, human (ALOHA: uneven "
+                    "speed, hesitations, re-grasps; Push-T: pace and hesitations, two-sided approaches, detours and "
+                    "corrections, overshoot and back-off, tremor)")
 flags.DEFINE_bool("progress", True, "show progress (a bar on a terminal, lines otherwise)")
 flags.DEFINE_string("obs_type", "state", "observation stored with each step (Push-T: state, keypoints, pixels, "
                     "pixels_agent_pos; ALOHA: state, qpos_object)")
@@ -35,7 +37,7 @@ def main(argv):
 
     import envs
     from aloha_jax import experts
-    from aloha_jax.data import demos
+    from aloha_jax.data import demo_stats, demos
     from aloha_jax.utils.progress import Progress
 
     env = envs.load(FLAGS.env, obs_type=FLAGS.obs_type, **cli.env_overrides(FLAGS.env, FLAGS.env_config))
@@ -60,6 +62,8 @@ def main(argv):
         "nan_failures": counts["nan_failures"], "wall_s": round(time.time() - t0, 2),
         "command": " ".join(sys.argv),
     }
+    if FLAGS.env == "pusht" and counts["successes"]:
+        meta["statistics"] = demo_stats.pusht(arrays)
     demos.write(FLAGS.workdir, arrays, meta, summary)
     lo, hi = summary["success_ci95"]
     print(f"{FLAGS.env}: expert success {summary['successes']}/{summary['episodes']} = "
@@ -68,6 +72,12 @@ def main(argv):
     if counts["successes"]:
         per = np.bincount(arrays["episode_strategy"], minlength=len(expert.STRATEGIES))
         print("strategies of kept episodes: " + ", ".join(f"{n} {c}" for n, c in zip(expert.STRATEGIES, per)))
+    if "statistics" in meta:
+        st = meta["statistics"]
+        print(f"episode length {st['length_mean']:.1f} +- {st['length_std']:.1f} steps (a person's set: "
+              f"{st['human_set']['length_mean']:.1f}), pauses {st['pause_fraction']:.3f} of steps, path "
+              f"{st['path_length_mean']:.0f} px, {st['pushes_per_episode']:.1f} pushes per episode, contact entropy "
+              f"{st['contact_entropy_bits']:.2f} bits, orbit-direction entropy {st['orbit_direction_entropy_bits']:.2f} bits")
     return 0
 
 

@@ -1,7 +1,10 @@
-"""Demonstrator variability (aloha_jax.experts.demonstrator): the random clock's contract, and a
-transfer-cube expert that hesitates and re-grasps still solving its episodes."""
+"""Demonstrator variability (aloha_jax.experts.demonstrator): the random clock's contract, a
+transfer-cube expert that hesitates and re-grasps still solving its episodes, and the Push-T
+levels: scripted unchanged, each level's statistics moving as its settings say."""
 
 import dataclasses
+import functools
+import os
 
 import jax
 import jax.numpy as jnp
@@ -63,3 +66,82 @@ def test_a_hesitating_regrasping_expert_still_solves_transfer_cube(cube):
         closes = np.flatnonzero((grip[1:] < 0.5) & (grip[:-1] >= 0.5))
         assert len(closes) >= 2, "no re-grasp: the right gripper closed once"
         assert np.any(np.diff(data["phase"][data["episode_index"] == e]) < 0)  # back to the grasp phase
+
+
+# ---- Push-T ------------------------------------------------------------------------------------
+
+PUSHT_FIXTURE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "pusht_scripted_seed11.npz")
+
+
+@functools.lru_cache(maxsize=None)
+def _pusht_demos(level: str, episodes: int = 32):
+    """(arrays, counts) of `episodes` Push-T demos at `level` (seed 11), collected once per level."""
+    import envs
+    from aloha_jax import experts
+    from aloha_jax.data import demos
+
+    env = envs.load("pusht")
+    return demos.collect(env, experts.make("pusht", env, level), seed=11, num_episodes=episodes,
+                         batch_size=episodes, max_steps=300)
+
+
+def test_pusht_scripted_level_is_the_greedy_expert_step_for_step():
+    """Seed 11's first 4 episodes against the actions the expert took before it had levels
+    (recorded at commit 93dc4ed with PushTExpert(env), 4 episodes in one batch, jax 0.10.2 on the
+    CPU); episode seeds do not depend on how many episodes a run draws."""
+    arrays, _ = _pusht_demos("scripted")
+    first = arrays["episode_index"] < 4
+    with np.load(PUSHT_FIXTURE, allow_pickle=False) as f:
+        np.testing.assert_array_equal(arrays["episode_length"][:4], f["episode_length"])
+        np.testing.assert_array_equal(arrays["episode_strategy"][:4], f["episode_strategy"])
+        np.testing.assert_allclose(arrays["action"][first], f["action"], atol=1e-3)
+    assert dm.PUSHT_LEVELS["scripted"].scripted and not dm.PUSHT_LEVELS["human"].scripted
+
+
+def test_pusht_levels_move_their_statistics_and_keep_only_successes():
+    """scripted -> varied -> human: more pauses (pace, hesitations), more going round both sides
+    in one episode (switch), longer episodes; the greedy expert pauses almost never; every kept
+    demo ends in success, and the levels still solve most episodes."""
+    from aloha_jax.data import demo_stats
+
+    stats = {}
+    for level in ("scripted", "varied", "human"):
+        arrays, counts = _pusht_demos(level)
+        assert counts["successes"] >= 0.5 * counts["episodes"], (level, counts)
+        ends = arrays["episode_ends"] - 1
+        assert np.all(arrays["success"][ends] > 0) and np.all(arrays["reward"][ends] >= 0.999)
+        stats[level] = demo_stats.pusht(arrays)
+    s, v, h = (stats[k] for k in ("scripted", "varied", "human"))
+    assert s["pause_fraction"] < 0.01 < v["pause_fraction"] < h["pause_fraction"]
+    assert s["orbit_direction_entropy_bits"] < v["orbit_direction_entropy_bits"] < h["orbit_direction_entropy_bits"]
+    assert s["length_mean"] < v["length_mean"] < h["length_mean"]
+
+
+def test_pusht_hesitation_alone_pauses_the_hand_as_often_as_it_says():
+    """A demonstrator whose only departure is hesitating 30% of its 10-step segments stands
+    still about 30% of the time, and otherwise pushes as the expert does (no back-offs)."""
+    import dataclasses
+
+    import envs
+    from aloha_jax import experts
+    from aloha_jax.data import demo_stats, demos
+
+    env = envs.load("pusht")
+    d = dm.PushTDemonstrator(pace=dm.Demonstrator(hesitation=0.3, segment_steps=10))
+    arrays, counts = demos.collect(env, experts.PushTExpert(env, d), seed=5, num_episodes=24, batch_size=24,
+                                   max_steps=300)
+    st = demo_stats.pusht(arrays)
+    assert 0.2 < st["pause_fraction"] < 0.4, st["pause_fraction"]
+    assert dataclasses.replace(d, pace=dm.Demonstrator()).scripted
+
+
+def test_bad_pusht_demonstrator_settings_raise():
+    import envs
+    from aloha_jax import experts
+
+    with pytest.raises(ValueError, match=r"unknown Push-T demonstrator 'sloppy'; valid: \['human', 'scripted'"):
+        experts.make("pusht", envs.load("pusht"), "sloppy")
+    with pytest.raises(ValueError, match="detour must be in \\[0, 1\\], got 1.5"):
+        dm.PushTDemonstrator(detour=1.5)
+    with pytest.raises(ValueError, match="hold_steps must be >= 1"):
+        dm.PushTDemonstrator(hold_steps=0)

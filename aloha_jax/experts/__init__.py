@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from aloha_jax.experts.aloha import (FlipHandoverExpert, InsertionExpert, ScriptedAlohaExpert, TransferCubeExpert,
                                     TransportPlaceExpert)
-from aloha_jax.experts.demonstrator import LEVELS, Demonstrator
+from aloha_jax.experts.demonstrator import LEVELS, PUSHT_LEVELS, Demonstrator, PushTDemonstrator
 from aloha_jax.experts.pusht import PushTExpert
 
 _EXPERTS = {"pusht": PushTExpert, "aloha_transfer_cube": TransferCubeExpert,
@@ -18,17 +18,12 @@ _EXPERTS = {"pusht": PushTExpert, "aloha_transfer_cube": TransferCubeExpert,
 
 
 def make(env_name: str, env, demonstrator: str = "scripted"):
-    """The expert for `env_name` (an `envs` name), bound to `env`; `demonstrator` (a LEVELS name)
-    sets the ALOHA experts' variability."""
+    """The expert for `env_name` (an `envs` name), bound to `env`; `demonstrator` (a LEVELS or,
+    for Push-T, a PUSHT_LEVELS name) sets its variability."""
     if env_name not in _EXPERTS:
         raise ValueError(f"no expert for environment {env_name!r}; experts exist for: {sorted(_EXPERTS)}")
-    cls = _EXPERTS[env_name]
-    if issubclass(cls, ScriptedAlohaExpert):
-        return cls(env, demonstrator=demonstrator)
-    if demonstrator != "scripted":
-        raise ValueError(f"demonstrator {demonstrator!r}: levels apply to the ALOHA experts; {env_name} has one expert")
-    return cls(env)
+    return _EXPERTS[env_name](env, demonstrator=demonstrator)
 
 
-__all__ = ["LEVELS", "Demonstrator", "FlipHandoverExpert", "InsertionExpert", "PushTExpert", "ScriptedAlohaExpert",
+__all__ = ["LEVELS", "PUSHT_LEVELS", "Demonstrator", "PushTDemonstrator", "FlipHandoverExpert", "InsertionExpert", "PushTExpert", "ScriptedAlohaExpert",
            "TransferCubeExpert", "TransportPlaceExpert", "make"]

@@ -14,7 +14,12 @@ T, else (b) round the block on a circle about its centre of gravity — clockwis
 counter-clockwise, the episode's *strategy*, drawn at random and recorded, so demonstrations
 are multimodal (the same state can be solved by going round either side).
 
-    expert = PushTExpert(env)
+A `demonstrator` level (experts.demonstrator.PUSHT_LEVELS: scripted, varied, human) makes the
+expert push as a person does: at an uneven pace with hesitations, sometimes round the other
+side, sometimes on a contact that is not the best one (then corrected), too far near the goal,
+backing off after a push, with a tremor; "scripted" is the greedy expert, step for step.
+
+    expert = PushTExpert(env, demonstrator="human")
     es = expert.init(rng)                      # per episode (vmap for a batch)
     action, es = expert.act(es, env_state)
 """
@@ -26,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from aloha_jax.experts import demonstrator as dm
 from envs.pusht import geometry
 
 RADIUS = 15.0  # agent disc
@@ -72,6 +78,17 @@ class ExpertState:
     flips: jax.Array  # int32: direction flips since a contact was last reached
     banned: jax.Array  # bool [num_candidates]: contacts found unreachable (both ways blocked)
     rng: jax.Array
+    # the demonstrator's (constant under "scripted")
+    preferred: jax.Array  # float32 +1 / -1: the way round the block the episode prefers now
+    step: jax.Array  # int32 control step
+    forced: jax.Array  # int32: contact held against the planner (a detour or an overshoot), -1: none
+    forced_length: jax.Array  # float32 px: the held push's length
+    forced_left: jax.Array  # int32: steps of contact the hold still lasts
+    forced_age: jax.Array  # int32: steps since the hold began
+    engaged: jax.Array  # bool: in contact at the previous step
+    last_normal: jax.Array  # float32 [2]: inward normal of the last contact pushed (world)
+    backoff_left: jax.Array  # int32: back-off steps still to go
+    tremor: jax.Array  # float32 [2]: the hand's tremor offset (px)
 
 
 def keypoint_cost(pose: jax.Array) -> jax.Array:
@@ -124,17 +141,21 @@ class PushTExpert:
     lookahead = 50.0  # px: how far ahead on the path the PD target is put (sets travel speed)
     orbit_margin = 10.0
 
-    def __init__(self, env):
+    def __init__(self, env, demonstrator: str | dm.PushTDemonstrator = "scripted"):
         self.env = env.unwrapped
+        self.demo = dm.get_pusht(demonstrator)
 
     def init(self, rng: jax.Array, strategy: jax.Array | None = None) -> ExpertState:
         rng, k = jax.random.split(rng)
         if strategy is None:
             strategy = jax.random.randint(k, (), 0, len(STRATEGIES))
         strategy = jnp.asarray(strategy, jnp.int32)
-        return ExpertState(strategy=strategy, target=jnp.asarray(-1, jnp.int32),
-                           direction=self._preferred(strategy), flips=jnp.asarray(0, jnp.int32),
-                           banned=jnp.zeros(len(CAND_POINTS), bool), rng=rng)
+        i32, f32 = (lambda v: jnp.asarray(v, jnp.int32)), (lambda v: jnp.asarray(v, jnp.float32))
+        return ExpertState(strategy=strategy, target=i32(-1), direction=self._preferred(strategy), flips=i32(0),
+                           banned=jnp.zeros(len(CAND_POINTS), bool), rng=rng, preferred=self._preferred(strategy),
+                           step=i32(0), forced=i32(-1), forced_length=f32(0.0), forced_left=i32(0),
+                           forced_age=i32(0), engaged=jnp.asarray(False), last_normal=jnp.zeros(2, jnp.float32),
+                           backoff_left=i32(0), tremor=jnp.zeros(2, jnp.float32))
 
     @staticmethod
     def _preferred(strategy):
@@ -147,7 +168,8 @@ class PushTExpert:
         return es.strategy
 
     def _plan(self, pose, agent, committed, banned):
-        """Scores every (contact, push length); returns (index, length, p_pre, normal, staging)."""
+        """Scores every (contact, push length). Returns (rate [C, L], -inf where invalid; the best
+        flat index; any_valid; per contact p_pre, normal, staging point [C, 2] and engaged [C])."""
         rot = geometry.rotation(pose[2])
         pts_w = jnp.asarray(CAND_POINTS) @ rot.T + pose[:2]  # [C, 2]
         nrm_w = jnp.asarray(CAND_NORMALS) @ rot.T
@@ -173,17 +195,70 @@ class PushTExpert:
         rate = gain / (travel[:, None] + push_time[None, :])
         valid = (gain > 0) & in_walls & (reachable & ~banned)[:, None]
         rate = jnp.where(valid, rate, -jnp.inf)
-        flat = jnp.argmax(rate.reshape(-1))
-        i, j = flat // len(PUSH_LENGTHS), flat % len(PUSH_LENGTHS)
-        any_valid = jnp.any(valid)
-        i = jnp.where(any_valid, i, jnp.maximum(committed, 0))
-        return i, jnp.asarray(PUSH_LENGTHS)[j], p_pre[i], nrm_w[i], stage[i], engaged[i], any_valid
+        return rate, jnp.argmax(rate.reshape(-1)), jnp.any(valid), p_pre, nrm_w, stage, engaged
+
+    def _choose(self, es: ExpertState, rate, best_i, best_length, engaged, pose, key):
+        """The demonstrator's contact and push length: the planner's, or one held against it (a
+        detour at a new contact choice; an overshoot at a push begun near the goal). Returns
+        (contact, length, es with preference and hold updated)."""
+        d = self.demo
+        k_switch, k_detour, k_pick, k_over = jax.random.split(key, 4)
+        new_choice = (best_i != es.target) & (es.forced < 0)
+        flip = new_choice & jax.random.bernoulli(k_switch, d.switch)
+        preferred = jnp.where(flip, -es.preferred, es.preferred)
+        direction = jnp.where(flip, preferred, es.direction)
+        top_rate, top = jax.lax.top_k(rate.reshape(-1), d.detour_top)
+        pick = top[jax.random.categorical(k_pick, jnp.where(jnp.isfinite(top_rate), 0.0, -jnp.inf))]
+        detour = new_choice & jnp.isfinite(top_rate[0]) & jax.random.bernoulli(k_detour, d.detour)
+        forced = jnp.where(detour, pick // len(PUSH_LENGTHS), es.forced)
+        forced_length = jnp.where(detour, jnp.asarray(PUSH_LENGTHS)[pick % len(PUSH_LENGTHS)], es.forced_length)
+        held = forced >= 0
+        fresh = detour | ~held
+        i = jnp.where(held, forced, best_i)
+        length = jnp.where(held, forced_length, best_length)
+        onset = engaged[i] & ~es.engaged & ~held
+        over = onset & (keypoint_cost(pose) < d.near_goal) & jax.random.bernoulli(k_over, d.overshoot)
+        length = jnp.where(over, length * d.overshoot_scale, length)
+        forced = jnp.where(over, i, forced)
+        forced_length = jnp.where(over, length, forced_length)
+        fresh = fresh | over
+        left = jnp.where(fresh, d.hold_steps, es.forced_left) - engaged[i].astype(jnp.int32)
+        age = jnp.where(fresh, 0, es.forced_age + 1)
+        release = (left <= 0) | (age > d.detour_timeout)
+        es = es.replace(preferred=preferred, direction=direction, forced=jnp.where(release, -1, forced),
+                        forced_length=forced_length, forced_left=left, forced_age=age)
+        return i.astype(jnp.int32), length, es
+
+    def _hand(self, es: ExpertState, target, agent, engaged, nrm, key):
+        """Where the demonstrator's hand aims given the expert's target: a back-off after a push
+        ends, the segment's pace (0: a hesitation), the tremor. Returns (target, es)."""
+        d = self.demo
+        k_back, k_tremor = jax.random.split(key)
+        ended = es.engaged & ~engaged
+        left = jnp.where(ended & jax.random.bernoulli(k_back, d.backoff), d.backoff_steps, es.backoff_left)
+        target = jnp.where(left > 0, agent - es.last_normal * 2.0 * d.backoff_px, target)
+        pace = d.pace.pace(jax.random.fold_in(es.rng, 1), es.step)
+        target = jnp.where(pace < 1.0, agent + pace * (target - agent), target)
+        tremor = 0.8 * es.tremor + 0.6 * d.tremor * jax.random.normal(k_tremor, (2,))
+        # a hesitating hand rests: no tremor while the pace is 0
+        target = jnp.clip(jnp.where(pace > 0.0, target + tremor, target), 0.0, 512.0)
+        es = es.replace(backoff_left=jnp.maximum(left - 1, 0), tremor=tremor, engaged=engaged,
+                        last_normal=jnp.where(engaged, nrm, es.last_normal))
+        return target, es
 
     def act(self, es: ExpertState, state) -> tuple[jax.Array, ExpertState]:
         """-> (action [2]: target agent position in px, new expert state)."""
         data = state.data
         pose, agent = self.env.block_pose(data), self.env.agent_pos(data)
-        i, length, p_pre, nrm, stage, engaged, any_valid = self._plan(pose, agent, es.target, es.banned)
+        rate, flat, any_valid, p_pre_c, nrm_c, stage_c, engaged_c = self._plan(pose, agent, es.target, es.banned)
+        i, j = flat // len(PUSH_LENGTHS), flat % len(PUSH_LENGTHS)
+        i = jnp.where(any_valid, i, jnp.maximum(es.target, 0))
+        length = jnp.asarray(PUSH_LENGTHS)[j]
+        scripted = self.demo.scripted  # static: the greedy expert runs none of the demonstrator's draws
+        if not scripted:
+            k_choose, k_hand = jax.random.split(jax.random.fold_in(es.rng, 2 + es.step))
+            i, length, es = self._choose(es, rate, i, length, engaged_c, pose, k_choose)
+        p_pre, nrm, stage, engaged = p_pre_c[i], nrm_c[i], stage_c[i], engaged_c[i]
 
         # (1) Engaged: push along the normal, re-centred on the chosen contact point.
         push_target = p_pre + nrm * length
@@ -227,10 +302,12 @@ class PushTExpert:
         target = jnp.clip(target, 0.0, 512.0)
         # Back to the episode's preferred direction once a contact is reached.
         # Blocked both ways (the T in a corner): give that contact up until one is reached.
-        direction = jnp.where(engaged, self._preferred(es.strategy), sign)
+        direction = jnp.where(engaged, es.preferred, sign)
         flips = jnp.where(engaged, 0, es.flips + blocked.astype(jnp.int32))
         give_up = flips >= 2
         banned = jnp.where(engaged, False, es.banned | (give_up & (jnp.arange(len(CAND_POINTS)) == i)))
         flips = jnp.where(give_up, 0, flips)
+        if not scripted:
+            target, es = self._hand(es, target, agent, engaged, nrm, k_hand)
         return target, es.replace(target=i.astype(jnp.int32), direction=direction, flips=flips,
-                                  banned=banned)
+                                  banned=banned, step=es.step + 1)
