@@ -5,13 +5,19 @@ step) and the policy-config values named by --keys.
     python -m experiments.merge_sweeps --sweeps=OUT/k1,OUT/k10,OUT/k100 --keys=chunk=policy.horizon \
         --workdir=OUT/merged
 
-With --compare=FIELD=BASELINE (e.g. dtype=float32), every cell whose FIELD is not BASELINE also
-gets `versus`: its difference from the baseline cell of the same decoder, noise level, setting,
-sampler, action horizon, task and --keys values (success with Newcombe's interval, mean max
-reward with the normal one) and whether it lies inside the baseline's 95% interval.
+With --compare=FIELD=BASELINE (e.g. dtype=float32; several baselines joined by '+', e.g.
+decoder=closed_loop+open_loop, each cell against the one that matches it), every cell whose
+FIELD is not a BASELINE also gets `versus`: its difference from the baseline cell of the same
+decoder, noise level, setting, sampler, action horizon, task and --keys values, and whether it
+lies inside the baseline's 95% interval. Where both cells ran the same episodes under the same
+noise draws (the same `episode_set`, per-episode outcomes kept) the difference is paired,
+episode by episode (success: Newcombe's interval for paired rates; mean max reward: the normal
+interval of the paired differences; `paired: true`); otherwise the two are independent samples
+(Newcombe's hybrid score interval; the two normal intervals combined).
 
-Writes OUT/merged/results.json ({"config", "git_commit", "cells"}) atomically, and prints the
-table; reads nothing but the sweeps' results.json.
+Writes OUT/merged/results.json ({"config", "git_commit", "cells"}) atomically (with --plot=NAME
+also OUT/merged/by_NAME.png), and prints the table; reads nothing but the sweeps' results.json
+and episodes.npz.
 """
 
 from __future__ import annotations
@@ -31,6 +37,8 @@ flags.DEFINE_list("keys", [], "NAME=dotted.key of each sweep's policy config to 
 flags.DEFINE_string("compare", "", "FIELD=BASELINE: each cell whose FIELD differs from BASELINE against the "
                     "baseline cell of the same decoder, noise level, setting, sampler, action horizon, task and "
                     "--keys values (e.g. dtype=float32)")
+flags.DEFINE_string("plot", "", "one of the --keys names: also write OUT/by_NAME.png, mean max reward and success "
+                    "against its values, one line per decoder and noise level")
 flags.DEFINE_string("workdir", None, "output folder for results.json", required=True)
 
 # What makes two cells the same condition for --compare (with the --keys names); "setting" is
@@ -48,25 +56,48 @@ def lookup(config: dict, dotted: str, where: str):
     return value
 
 
-def merge(sweeps: list[dict], names: list[str], keys: dict[str, str]) -> list[dict]:
-    """The cells of every sweep, each with `checkpoint` and the `keys` values of its sweep."""
+def merge(sweeps: list[dict], names: list[str], keys: dict[str, str], outcomes=None) -> list[dict]:
+    """The cells of every sweep, each with `checkpoint` and the `keys` values of its sweep, and
+    (given `outcomes`, per sweep a list per cell, `report.read_outcomes`'s) its per-episode
+    arrays under "_outcomes" (kept out of the written table)."""
     cells = []
-    for sweep, name in zip(sweeps, names):
+    for i, (sweep, name) in enumerate(zip(sweeps, names)):
         cfg = sweep["config"]
         extra = {k: lookup(cfg["policy_config"], dotted, name) for k, dotted in keys.items()}
         checkpoint = f"{cfg.get('policy_run', cfg['policy'])}@{cfg['policy_step']}"  # older sweeps: "policy"
-        cells += [{**c, **extra, "checkpoint": checkpoint} for c in sweep["cells"]]
+        per_cell = outcomes[i] if outcomes else [None] * len(sweep["cells"])
+        cells += [{**c, **extra, "checkpoint": checkpoint, **({"_outcomes": o} if o else {})}
+                  for c, o in zip(sweep["cells"], per_cell)]
     return cells
 
 
+def paired(cell: dict, base: dict) -> bool:
+    """Both cells ran the same episodes under the same noise draws, and kept them one by one."""
+    a, b = cell.get("_outcomes"), base.get("_outcomes")
+    return bool(a and b and cell.get("episode_set") and cell.get("episode_set") == base.get("episode_set")
+                and len(a["success"]) == len(b["success"]))
+
+
 def versus(cell: dict, base: dict) -> dict:
-    """cell - base: success with Newcombe's interval, mean max reward (where both have one) with
-    the two normal intervals' half-widths combined (independent episodes), each [d, lo, hi],
-    and whether the cell's value lies inside the base's 95% interval."""
+    """cell - base, each [d, lo, hi]: success and mean max reward (where both have one), paired
+    episode by episode where `paired` (Newcombe's paired interval; the paired differences' normal
+    interval), else as independent samples (Newcombe's hybrid score interval; the two normal
+    intervals' half-widths combined); and whether the cell's value lies inside the base's 95%
+    interval."""
     from aloha_jax.utils import stats
 
+    if paired(cell, base):
+        a, b = cell["_outcomes"], base["_outcomes"]
+        out = {"paired": True, "success": list(stats.paired_difference_interval(a["success"], b["success"])),
+               "success_inside": base["success_ci95"][0] <= cell["success_rate"] <= base["success_ci95"][1]}
+        if "max_reward" in a and "max_reward" in b:
+            lo, hi = base["mean_max_reward_ci95"]
+            out.update(mean_max_reward=list(stats.paired_mean_interval(a["max_reward"], b["max_reward"])),
+                       mean_max_reward_inside=lo <= cell["mean_max_reward"] <= hi)
+        return out
     count = lambda c: round(c["success_rate"] * c["episodes"])
-    out = {"success": list(stats.difference_interval(count(cell), cell["episodes"], count(base), base["episodes"])),
+    out = {"paired": False,
+           "success": list(stats.difference_interval(count(cell), cell["episodes"], count(base), base["episodes"])),
            "success_inside": base["success_ci95"][0] <= cell["success_rate"] <= base["success_ci95"][1]}
     finite = lambda c: c.get("mean_max_reward_ci95") and all(math.isfinite(x) for x in c["mean_max_reward_ci95"])
     if finite(cell) and finite(base):
@@ -79,16 +110,17 @@ def versus(cell: dict, base: dict) -> dict:
 
 
 def compare(cells: list[dict], field: str, baseline: str, keys=()) -> list[dict]:
-    """The cells, each whose `field` is not `baseline` (compared as text) with `versus` its
-    baseline cell: the one that agrees on MATCH and `keys` (less `field`)."""
+    """The cells, each whose `field` is not `baseline` (compared as text; several joined by '+')
+    with `versus` its baseline cell: the one that agrees on MATCH and `keys` (less `field`)."""
     match = [k for k in (*MATCH, *keys) if k != field]
     key = lambda c: tuple(c.get(k, "nominal" if k == "setting" else None) for k in match)
     lacking = sum(field not in c for c in cells)
     if lacking:
         raise ValueError(f"--compare: {lacking} of {len(cells)} cells have no field {field!r}")
+    names = set(baseline.split("+"))
     bases = {}
     for c in cells:
-        if str(c.get(field)) == baseline:
+        if str(c.get(field)) in names:
             if key(c) in bases:
                 raise ValueError(f"--compare: two baseline cells ({field}={baseline}) at {dict(zip(match, key(c)))}")
             bases[key(c)] = c
@@ -97,10 +129,11 @@ def compare(cells: list[dict], field: str, baseline: str, keys=()) -> list[dict]
                          f"{sorted({str(c.get(field)) for c in cells})}")
     out = []
     for c in cells:
-        if str(c.get(field)) != baseline:
+        if str(c.get(field)) not in names:
             if key(c) not in bases:
                 raise ValueError(f"--compare: no baseline cell ({field}={baseline}) at {dict(zip(match, key(c)))}")
-            c = {**c, "versus": {"field": field, "baseline": baseline, **versus(c, bases[key(c)])}}
+            base = bases[key(c)]
+            c = {**c, "versus": {"field": field, "baseline": str(base[field]), **versus(c, base)}}
         out.append(c)
     return out
 
@@ -120,6 +153,7 @@ def shared(sweeps: list[dict]) -> dict:
 
 def main(argv):
     del argv
+    from aloha_jax.eval import report
     from aloha_jax.utils import io
 
     keys = {}
@@ -128,6 +162,8 @@ def main(argv):
         if not sep or not name or not dotted:
             raise ValueError(f"--keys: {item!r} is not NAME=dotted.key (e.g. chunk=policy.horizon)")
         keys[name] = dotted
+    if FLAGS.plot and FLAGS.plot not in keys:
+        raise ValueError(f"--plot={FLAGS.plot}: not one of the --keys names {sorted(keys)}")
     sweeps = []
     for folder in FLAGS.sweeps:
         path = os.path.join(folder, "results.json")
@@ -137,7 +173,8 @@ def main(argv):
         if not sweep.get("complete"):
             raise ValueError(f"--sweeps: {path} is a sweep that did not finish (complete: false)")
         sweeps.append(sweep)
-    cells = merge(sweeps, FLAGS.sweeps, keys)
+    outcomes = [report.read_outcomes(folder, s["cells"]) for folder, s in zip(FLAGS.sweeps, sweeps)]
+    cells = merge(sweeps, FLAGS.sweeps, keys, outcomes)
     if FLAGS.compare:
         field, sep, baseline = FLAGS.compare.partition("=")
         if not sep or not field or not baseline:
@@ -146,14 +183,18 @@ def main(argv):
     config = {**shared(sweeps), "sweeps": FLAGS.sweeps, "keys": keys, "compare": FLAGS.compare,
               "command": " ".join(sys.argv),
               "sweep_commits": [s["git_commit"] for s in sweeps]}
+    cells = [{k: v for k, v in c.items() if k != "_outcomes"} for c in cells]
     io.write_json(os.path.join(FLAGS.workdir, "results.json"), {"config": config, "git_commit": io.git_commit(),
                                                                 "cells": cells})
+    if FLAGS.plot:
+        report.plot_by_key(cells, FLAGS.plot, os.path.join(FLAGS.workdir, f"by_{FLAGS.plot}.png"),
+                           f"{config.get('env', '')} by {FLAGS.plot}")
     for c in cells:
         lo, hi = c["success_ci95"]
         tags = " ".join(f"{k}={c[k]}" for k in keys)
         vs = c.get("versus")
         diff = (f"; {vs['field']} {c[vs['field']]} - {vs['baseline']}: {vs['success'][0]:+.3f} "
-                f"[{vs['success'][1]:+.3f}, {vs['success'][2]:+.3f}]" if vs else "")
+                f"[{vs['success'][1]:+.3f}, {vs['success'][2]:+.3f}]{' paired' if vs['paired'] else ''}" if vs else "")
         print(f"{tags} {c['decoder']} noise {c['noise']:g}: {c['success_rate']:.3f} [{lo:.3f}, {hi:.3f}] "
               f"({c['episodes']} episodes, {c['checkpoint']}){diff}")
     return 0

@@ -10,7 +10,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def _sweep(folder, horizon, rate, complete=True, policy=None, run=None):
     os.makedirs(folder)
-    cell = {"decoder": "open_loop", "noise": 0.0, "episodes": 10, "success_rate": rate, "success_ci95": [0.0, 1.0]}
+    cell = {"decoder": "open_loop", "noise": 0.0, "episodes": 10, "success_rate": rate, "success_ci95": [0.0, 1.0],
+            "mean_max_reward": rate, "mean_max_reward_ci95": [rate / 2, rate]}
     with open(os.path.join(folder, "results.json"), "w") as f:
         json.dump({"config": {"policy": "diffusion", "policy_run": run or f"runs/k{horizon}", "policy_step": 2000,
                               "command": str(folder),
@@ -23,9 +24,10 @@ def test_merged_cells_carry_their_policy_and_keys(tmp_path):
     _sweep(tmp_path / "k10", 10, 0.4)
     out = tmp_path / "merged"
     res = subprocess.run([sys.executable, "-m", "experiments.merge_sweeps", f"--sweeps={tmp_path}/k1,{tmp_path}/k10",
-                          "--keys=chunk=policy.horizon", f"--workdir={out}"], cwd=ROOT, capture_output=True, text=True,
-                         timeout=120)
+                          "--keys=chunk=policy.horizon", "--plot=chunk", f"--workdir={out}"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
+    assert (out / "by_chunk.png").stat().st_size > 1000
     merged = json.load(open(out / "results.json"))
     assert [(c["chunk"], c["success_rate"], c["checkpoint"]) for c in merged["cells"]] == [
         (1, 0.1, "runs/k1@2000"), (10, 0.4, "runs/k10@2000")]
@@ -96,3 +98,64 @@ def test_compare_gives_each_cell_its_difference_from_the_matching_baseline():
         compare(cells, "dtype", "fp32")
     with pytest.raises(ValueError, match="1 of 7 cells have no field 'dtype'"):
         compare(cells + [{k: v for k, v in cells[0].items() if k != "dtype"}], "dtype", "float32")
+
+
+def test_paired_interval_reduces_to_the_independent_one_and_covers():
+    """stats.paired_difference_interval: with uncorrelated pairs (phi = 0) it is Newcombe's
+    independent interval; on pairs correlated as two decoders on the same episodes it is
+    narrower and still covers the true difference about 95% of the time."""
+    import numpy as np
+    import pytest
+
+    from aloha_jax.utils import stats
+
+    # both 10, only a 10, only b 10, neither 10: ad - bc = 0, so phi = 0
+    a = np.array([1] * 10 + [1] * 10 + [0] * 10 + [0] * 10)
+    b = np.array([1] * 10 + [0] * 10 + [1] * 10 + [0] * 10)
+    assert stats.paired_difference_interval(a, b) == pytest.approx(stats.difference_interval(20, 40, 20, 40))
+    rng = np.random.default_rng(0)
+    covered, widths, n = 0, [], 200
+    for _ in range(2000):  # an episode's difficulty drives both decoders: strongly correlated outcomes
+        hard = rng.random(n)
+        x, y = hard < 0.55, hard < 0.50  # true difference 0.05
+        x ^= rng.random(n) < 0.03  # and a little independent luck
+        p_true = 0.55 * 0.97 + 0.45 * 0.03 - 0.50
+        d, lo, hi = stats.paired_difference_interval(x, y)
+        covered += lo <= p_true <= hi
+        widths.append((hi - lo) / np.diff(stats.difference_interval(int(x.sum()), n, int(y.sum()), n)[1:])[0])
+    assert 0.93 <= covered / 2000 <= 0.98, covered / 2000
+    assert np.median(widths) < 0.6  # the pairing removes most of the spread the two rates share
+    with pytest.raises(ValueError, match="equal-length 1-D"):
+        stats.paired_difference_interval(a, b[:-1])
+
+
+def test_compare_pairs_cells_of_the_same_episodes():
+    """Vanilla solves episodes 0-59 of 100, BID the same and 60-69 too: paired, +0.10 is
+    resolved (the interval excludes 0), while as independent samples (another episode set) the
+    same rates 0.70 against 0.60 overlap 0; mean max reward paired the same way."""
+    import numpy as np
+    import pytest
+
+    from aloha_jax.utils import stats
+    from experiments.merge_sweeps import compare
+
+    def cell(decoder, solved, horizon, episode_set="seed=0;episodes=100"):
+        success = (np.arange(100) < solved).astype(np.uint8)
+        reward = np.where(success, 1.0, 0.5).astype(np.float32)
+        lo, hi = stats.wilson_interval(solved, 100)
+        return {"decoder": decoder, "noise": 0.0, "setting": "nominal", "denoise": "ddim3", "action_horizon": horizon,
+                "episodes": 100, "success_rate": solved / 100, "success_ci95": [lo, hi],
+                "mean_max_reward": float(reward.mean()), "mean_max_reward_ci95": [0.7, 0.9],
+                "episode_set": episode_set, "_outcomes": {"success": success, "max_reward": reward}}
+
+    cells = [cell("closed_loop", 60, 1), cell("bid", 70, 1), cell("open_loop", 50, 8), cell("bid_open", 55, 8),
+             cell("ema", 70, 1, episode_set="seed=1;episodes=100")]
+    out = compare(cells, "decoder", "closed_loop+open_loop")
+    bid, bid_open, ema = out[1]["versus"], out[3]["versus"], out[4]["versus"]
+    assert bid["paired"] and bid["baseline"] == "closed_loop" and bid["success"][0] == pytest.approx(0.1)
+    assert bid["success"][1] > 0 and bid["success"] == pytest.approx(
+        list(stats.paired_difference_interval(cells[1]["_outcomes"]["success"], cells[0]["_outcomes"]["success"])))
+    assert bid["mean_max_reward"][0] == pytest.approx(0.05) and bid["mean_max_reward"][1] > 0
+    assert bid_open["paired"] and bid_open["baseline"] == "open_loop"  # the open-loop pair at horizon 8
+    assert not ema["paired"] and ema["success"][0] == pytest.approx(0.1) and ema["success"][1] < 0
+    assert ema["success"] == pytest.approx(list(stats.difference_interval(70, 100, 60, 100)))

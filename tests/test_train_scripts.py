@@ -102,6 +102,16 @@ def test_sweep_script_writes_table_files(tmp_path):
         k = round(c["success_rate"] * 3)
         assert c["episodes"] == 3 and c["success_ci95"] == list(wilson_interval(k, 3)) and c["nan_episodes"] == 0
         assert c["dtype"] == "bfloat16" and c["denoise"] == "ddim1"  # the overrides, recorded per cell
+    # per-episode outcomes beside the cells, one set per cell, agreeing with its counts; the same
+    # episodes under every setting and level, so cells can be compared pair by pair
+    from aloha_jax.eval import report
+
+    outcomes = report.read_outcomes(str(out), r["cells"])
+    for c, o in zip(r["cells"], outcomes):
+        assert c["outcomes"].startswith("episodes.npz:cell") and len(o["success"]) == 3
+        assert int(o["success"].sum()) == round(c["success_rate"] * 3) and np.all(o["nan"] == 0)
+        assert np.mean(o["max_reward"]) == pytest.approx(c["mean_max_reward"], abs=1e-6)
+    assert len({c["episode_set"] for c in r["cells"]}) == 1 and "episodes=3" in r["cells"][0]["episode_set"]
     assert len(open(out / "results.csv").read().strip().splitlines()) == 5
     assert (out / "success_vs_noise.png").stat().st_size > 1000
     assert "| open_loop@4 [nominal] |" in res.stdout and "| open_loop@4 [pose] |" in res.stdout

@@ -85,10 +85,19 @@ CSV_COLUMNS = ["decoder", "setting", "noise", "episodes", "success_rate", "succe
                "mean_max_reward", "wall_s"]
 
 
+EPISODES_FILE = "episodes.npz"
+
+
 def write_sweep(workdir: str, cells: list, config: dict, commit: str, complete: bool) -> None:
-    """workdir/results.csv and results.json ({"config", "git_commit", "complete", "cells"}), each
-    atomically; `complete` is false until every cell ran, so a sweep stopped early keeps the
-    cells it finished."""
+    """workdir/results.csv, episodes.npz (each cell's per-episode "outcomes" as `cell<i>.<name>`
+    arrays; the JSON cell names its prefix) and results.json ({"config", "git_commit",
+    "complete", "cells"}), each atomically; `complete` is false until every cell ran, so a
+    sweep stopped early keeps the cells it finished."""
+    arrays = {f"cell{i}.{k}": v for i, c in enumerate(cells) for k, v in c.get("outcomes", {}).items()}
+    cells = [{**{k: v for k, v in c.items() if k != "outcomes"},
+              **({"outcomes": f"{EPISODES_FILE}:cell{i}"} if c.get("outcomes") else {})} for i, c in enumerate(cells)]
+    if arrays:
+        io.write_npz(os.path.join(workdir, EPISODES_FILE), arrays, compress=True)
     buf = stdio.StringIO()
     w = csv.writer(buf)
     w.writerow(CSV_COLUMNS)
@@ -101,6 +110,25 @@ def write_sweep(workdir: str, cells: list, config: dict, commit: str, complete: 
             f.write(buf.getvalue())
     io.write_json(os.path.join(workdir, "results.json"),
                   {"config": config, "git_commit": commit, "complete": complete, "cells": cells})
+
+
+def read_outcomes(workdir: str, cells: list) -> list[dict]:
+    """Each cell's per-episode outcomes {name: [n]} from workdir/episodes.npz (None for a cell
+    without them: sweeps written before they were kept); a ValueError names a corrupt file."""
+    path = os.path.join(workdir, EPISODES_FILE)
+    if not any(isinstance(c.get("outcomes"), str) for c in cells):
+        return [None] * len(cells)
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {k: f[k] for k in f.files}
+    except Exception as e:  # missing, truncated or foreign
+        raise ValueError(f"cannot read per-episode outcomes {path}: {type(e).__name__}: {e}") from None
+    out = []
+    for c in cells:
+        ref = c.get("outcomes")
+        prefix = ref.split(":", 1)[1] + "." if isinstance(ref, str) else None
+        out.append({k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)} if prefix else None)
+    return out
 
 
 def _pyplot():
@@ -148,6 +176,37 @@ def plot_success_vs_noise(cells, path: str, title: str) -> None:
         ax.set_ylim(-0.02, 1.02)
         ax.legend(fontsize=8)
     ax.set_title(title)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def plot_by_key(cells, key: str, path: str, title: str) -> None:
+    """Mean max reward and success rate (95% intervals) against a cell field `key` (its values in
+    the cells' order, as categories), one line per decoder and noise level: e.g. a decoder's
+    score against the demonstrations its policy learned from."""
+    plt = _pyplot()
+    values = list(dict.fromkeys(str(c[key]) for c in cells))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    groups = dict.fromkeys((c["decoder"], c["noise"]) for c in cells)
+    for decoder, noise in groups:
+        cs = {str(c[key]): c for c in cells if (c["decoder"], c["noise"]) == (decoder, noise)}
+        x = [i for i, v in enumerate(values) if v in cs]
+        row = [cs[values[i]] for i in x]
+        label = f"{decoder}, noise {noise:g}"
+        y, err = _rates(row)
+        axes[1].errorbar(x, y, yerr=err, marker="o", capsize=3, label=label)
+        m = [c["mean_max_reward"] for c in row]
+        axes[0].errorbar(x, m, yerr=[[v - c["mean_max_reward_ci95"][0] for v, c in zip(m, row)],
+                                     [c["mean_max_reward_ci95"][1] - v for v, c in zip(m, row)]],
+                         marker="o", capsize=3, label=label)
+    for ax, what in zip(axes, ("mean max reward (95% CI)", "success rate (95% CI)")):
+        ax.set_xticks(range(len(values)), values, fontsize=8, rotation=20, ha="right")
+        ax.set_xlabel(key)
+        ax.set_ylabel(what)
+        ax.set_ylim(-0.02, 1.02)
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
     fig.tight_layout()
     _save(fig, path)
     plt.close(fig)

@@ -5,6 +5,8 @@ horizons are traced arguments)."""
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 
 import jax
 import numpy as np
@@ -28,9 +30,23 @@ def robust_magnitudes(settings: dict) -> tuple[dict, dict]:
     return kinds, magnitudes
 
 
+# Per-episode outcomes a cell keeps (report.write_sweep stores them beside results.json), so
+# that two cells run on the same episodes can be compared pair by pair.
+OUTCOMES = {"success": np.uint8, "steps_to_success": np.int32, "nan": np.uint8}
+
+
+def episode_set(env, seed: int, seeds: int, episodes: int, steps: int, noise_model: str) -> str:
+    """What fixes a cell's episodes and their noise draws: cells with the same string (and noise
+    level and robustness setting) ran the same starts under the same draws, episode by episode."""
+    scene = hashlib.sha1(json.dumps(env.config.to_dict(), sort_keys=True, default=str).encode()).hexdigest()[:10]
+    return f"seed={seed};seeds={seeds};episodes={episodes};steps={steps};noise_model={noise_model};env={scene}"
+
+
 def make_cell(name: str, setting: str, level: float, results: list[dict], wall: float,
-              within: tuple[int, ...] = (), dt: float = 0.0) -> dict:
-    """One cell of the grid from its per-seed result arrays (`within`, `dt`: `report.summarize`'s)."""
+              within: tuple[int, ...] = (), dt: float = 0.0, episodes_of: str = "") -> dict:
+    """One cell of the grid from its per-seed result arrays (`within`, `dt`: `report.summarize`'s;
+    `episodes_of`: `episode_set`'s string). The cell's "outcomes" are its per-episode arrays
+    [episodes x seeds]: success, steps to success, NaN, and every max metric."""
     merged = {key: np.concatenate([r[key] for r in results]) for key in results[0]}
     summ = report.summarize(merged, within, dt)
     cell = {"decoder": name, "setting": setting, "noise": float(level), "episodes": summ["episodes"],
@@ -38,7 +54,9 @@ def make_cell(name: str, setting: str, level: float, results: list[dict], wall: 
             "mean_max_reward": summ.get("mean_max_reward"), "mean_max_reward_ci95": summ.get("mean_max_reward_ci95"),
             "seed_success_rates": [float(np.mean(r["success"] > 0.5)) for r in results],
             "mean_steps_to_success": summ["mean_steps_to_success"], "nan_episodes": summ["nan_episodes"],
-            "wall_s": round(wall, 2)}
+            "wall_s": round(wall, 2), "episode_set": episodes_of,
+            "outcomes": {k: np.asarray(v, OUTCOMES.get(k, np.float32)) for k, v in merged.items()
+                         if k in OUTCOMES or (k.startswith("max_") and np.ndim(v) == 1)}}
     cell.update({k: v for k, v in summ.items()
                  if k.startswith(("mean_max_", "success_within_", "mean_time_", "std_time_")) and k not in cell})
     return cell
@@ -63,7 +81,8 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
     in `record`; `stack_weak`: BID draws the strong and weak candidates in one sampler call
     (`rollout.make_rollout`; the same episodes).
     -> cells [{"decoder", "setting", "noise", "episodes", "success_rate", "success_ci95",
-    "mean_max_reward", "seed_success_rates", ..., "wall_s"}]."""
+    "mean_max_reward", "seed_success_rates", ..., "wall_s", "episode_set", "outcomes"}]
+    (`make_cell`'s)."""
     bad = [float(x) for x in noise_levels if not float(x) >= 0]
     if bad:
         raise ValueError(f"noise levels must be >= 0, got {bad}")
@@ -75,6 +94,7 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
     kinds, magnitudes = robust_magnitudes(settings)
     noise = make_action_noise(noise_model)
     keys = [episode_keys(seed + s, episodes) for s in range(seeds)]
+    episodes_of = episode_set(env, seed, seeds, episodes, max_steps or int(env.config.episode_length), noise_model)
     cells, compiled = [], []  # one Evaluator per static form: e.g. every open-loop horizon shares one
     for name, dec in decoders.items():
         bid = isinstance(dec, decoding.BID)  # the one decoder that samples the weak policy too
@@ -91,7 +111,7 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
                 runs = _cell_runs(ev, params, keys, level, weak_params if bid else None, dec, robust,
                                   progress and progress(f"{label} noise {level:.2f}", len(keys) * episodes * ev.steps))
                 cells.append(make_cell(name, setting, level, [r for r, _ in runs], sum(w for _, w in runs),
-                                       env.unwrapped.success_within, env.unwrapped.dt))
+                                       env.unwrapped.success_within, env.unwrapped.dt, episodes_of))
                 if on_episodes is not None:
                     on_episodes(name, setting, level, runs[0][0])
                 if on_cell is not None:

@@ -63,14 +63,15 @@ def write_json(path: str, obj) -> None:
             f.write("\n")
 
 
-def write_npz(path: str, arrays: dict[str, np.ndarray]) -> None:
-    """Plain numeric arrays only (np.load(..., allow_pickle=False) reads them back)."""
+def write_npz(path: str, arrays: dict[str, np.ndarray], compress: bool = False) -> None:
+    """Plain numeric arrays only (np.load(..., allow_pickle=False) reads them back); `compress`:
+    deflated (np.savez_compressed)."""
     for key, value in arrays.items():
         if np.asarray(value).dtype == object:
             raise ValueError(f"array {key!r} has dtype object; only numeric arrays are stored")
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
+            (np.savez_compressed if compress else np.savez)(f, **arrays)
 
 
 def git_commit() -> str:

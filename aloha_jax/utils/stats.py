@@ -45,3 +45,39 @@ def difference_interval(s1: int, n1: int, s2: int, n2: int, z: float = 1.9599639
     (l1, u1), (l2, u2) = wilson_interval(s1, n1, z), wilson_interval(s2, n2, z)
     d = p1 - p2
     return d, d - math.hypot(p1 - l1, u2 - p2), d + math.hypot(u1 - p1, p2 - l2)
+
+
+def paired_difference_interval(a, b, z: float = 1.959963984540054) -> tuple[float, float, float]:
+    """(d, lo, hi): the difference of two rates measured on the same units, mean(a) - mean(b)
+    for outcomes a, b [n] (0/1, unit i of a paired with unit i of b), with Newcombe's interval
+    for paired data (1998, Stat. Med. 17:2635, method 10: the two Wilson intervals combined with
+    the pairs' correlation phi, corrected towards 0 by n/2 as he gives it). With phi = 0 it is
+    `difference_interval`; positively correlated pairs (the same episodes under two decoders)
+    give a narrower interval."""
+    a, b = np.asarray(a) > 0.5, np.asarray(b) > 0.5
+    if a.shape != b.shape or a.ndim != 1 or len(a) == 0:
+        raise ValueError(f"paired outcomes must be two equal-length 1-D arrays, got shapes {a.shape} and {b.shape}")
+    n = len(a)
+    both, only_a, only_b = int(np.sum(a & b)), int(np.sum(a & ~b)), int(np.sum(~a & b))
+    neither = n - both - only_a - only_b
+    p1, p2 = (both + only_a) / n, (both + only_b) / n
+    (l1, u1), (l2, u2) = wilson_interval(both + only_a, n, z), wilson_interval(both + only_b, n, z)
+    margins = (both + only_a) * (only_b + neither) * (both + only_b) * (only_a + neither)
+    cross = both * neither - only_a * only_b
+    cross = cross - n / 2 if cross > n / 2 else (cross if cross < 0 else 0.0)
+    phi = cross / math.sqrt(margins) if margins else 0.0
+    d = p1 - p2
+    lo = d - math.sqrt(max((p1 - l1) ** 2 - 2 * phi * (p1 - l1) * (u2 - p2) + (u2 - p2) ** 2, 0.0))
+    hi = d + math.sqrt(max((u1 - p1) ** 2 - 2 * phi * (u1 - p1) * (p2 - l2) + (p2 - l2) ** 2, 0.0))
+    return d, max(lo, -1.0), min(hi, 1.0)
+
+
+def paired_mean_interval(a, b, z: float = 1.96) -> tuple[float, float, float]:
+    """(d, lo, hi): mean(a - b) of a metric measured on the same units [n], with the normal
+    interval of the paired differences (n in the hundreds)."""
+    diff = np.asarray(a, np.float64) - np.asarray(b, np.float64)
+    if diff.ndim != 1 or len(diff) < 2:
+        raise ValueError(f"paired metrics must be two equal-length 1-D arrays of >= 2 units, got {diff.shape}")
+    d = float(diff.mean())
+    half = float(z * diff.std(ddof=1) / math.sqrt(len(diff)))
+    return d, d - half, d + half
