@@ -101,9 +101,10 @@ class PushTDemonstrator:
 
     pace: segment speeds and hesitations (`Demonstrator.pace`; its other fields are unused here).
     switch: at a new contact choice, the preferred way round the block flips for the episode.
-    detour: at a new contact choice, the demonstrator commits to a random one of the
-        `detour_top` best valid pushes instead of the best, holding it `hold_steps` steps of
-        contact (or `detour_timeout` steps unreached); the planner corrects afterwards.
+    detour: at a new contact choice, the demonstrator commits to another contact than the
+        planner's, a random one of the `detour_top` next best (each at its best push length),
+        holding it `hold_steps` steps of contact (or `detour_timeout` steps out of contact); the
+        planner corrects afterwards.
     overshoot: at a push started within `near_goal` (keypoint error, px^2) of the goal, the
         push runs `overshoot_scale` times the planned length for `hold_steps` steps.
     backoff: when a push ends, the hand retreats along the face normal for `backoff_steps`

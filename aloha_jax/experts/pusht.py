@@ -84,7 +84,7 @@ class ExpertState:
     forced: jax.Array  # int32: contact held against the planner (a detour or an overshoot), -1: none
     forced_length: jax.Array  # float32 px: the held push's length
     forced_left: jax.Array  # int32: steps of contact the hold still lasts
-    forced_age: jax.Array  # int32: steps since the hold began
+    forced_age: jax.Array  # int32: steps of the hold spent out of contact
     engaged: jax.Array  # bool: in contact at the previous step
     last_normal: jax.Array  # float32 [2]: inward normal of the last contact pushed (world)
     backoff_left: jax.Array  # int32: back-off steps still to go
@@ -144,6 +144,9 @@ class PushTExpert:
     def __init__(self, env, demonstrator: str | dm.PushTDemonstrator = "scripted"):
         self.env = env.unwrapped
         self.demo = dm.get_pusht(demonstrator)
+        if self.demo.detour_top >= len(CAND_POINTS):
+            raise ValueError(f"Push-T demonstrator detour_top must be < {len(CAND_POINTS)} (the contacts but the "
+                             f"planner's), got {self.demo.detour_top}")
 
     def init(self, rng: jax.Array, strategy: jax.Array | None = None) -> ExpertState:
         rng, k = jax.random.split(rng)
@@ -207,11 +210,14 @@ class PushTExpert:
         flip = new_choice & jax.random.bernoulli(k_switch, d.switch)
         preferred = jnp.where(flip, -es.preferred, es.preferred)
         direction = jnp.where(flip, preferred, es.direction)
-        top_rate, top = jax.lax.top_k(rate.reshape(-1), d.detour_top)
+        # a detour: another contact than the planner's, one of the `detour_top` next best (each
+        # contact scored by its best push length), pushed at that best length
+        per_contact = jnp.where(jnp.arange(len(CAND_POINTS)) == best_i, -jnp.inf, jnp.max(rate, -1))
+        top_rate, top = jax.lax.top_k(per_contact, d.detour_top)
         pick = top[jax.random.categorical(k_pick, jnp.where(jnp.isfinite(top_rate), 0.0, -jnp.inf))]
         detour = new_choice & jnp.isfinite(top_rate[0]) & jax.random.bernoulli(k_detour, d.detour)
-        forced = jnp.where(detour, pick // len(PUSH_LENGTHS), es.forced)
-        forced_length = jnp.where(detour, jnp.asarray(PUSH_LENGTHS)[pick % len(PUSH_LENGTHS)], es.forced_length)
+        forced = jnp.where(detour, pick, es.forced)
+        forced_length = jnp.where(detour, jnp.asarray(PUSH_LENGTHS)[jnp.argmax(rate[pick])], es.forced_length)
         held = forced >= 0
         fresh = detour | ~held
         i = jnp.where(held, forced, best_i)
@@ -223,7 +229,7 @@ class PushTExpert:
         forced_length = jnp.where(over, length, forced_length)
         fresh = fresh | over
         left = jnp.where(fresh, d.hold_steps, es.forced_left) - engaged[i].astype(jnp.int32)
-        age = jnp.where(fresh, 0, es.forced_age + 1)
+        age = jnp.where(fresh, 0, es.forced_age + (~engaged[i]).astype(jnp.int32))  # steps not in contact
         release = (left <= 0) | (age > d.detour_timeout)
         es = es.replace(preferred=preferred, direction=direction, forced=jnp.where(release, -1, forced),
                         forced_length=forced_length, forced_left=left, forced_age=age)
