@@ -5,8 +5,8 @@ step) and the policy-config values named by --keys.
     python -m experiments.merge_sweeps --sweeps=OUT/k1,OUT/k10,OUT/k100 --keys=chunk=policy.horizon \
         --workdir=OUT/merged
 
-With --compare=FIELD=BASELINE (e.g. dtype=float32; several baselines joined by '+', e.g.
-decoder=closed_loop+open_loop, each cell against the one that matches it), every cell whose
+With --compare=FIELD=BASELINE (e.g. dtype=float32; several baselines joined by ',', e.g.
+decoder=closed_loop,open_loop, each cell against the one that matches it), every cell whose
 FIELD is not a BASELINE also gets `versus`: its difference from the baseline cell of the same
 decoder, noise level, setting, sampler, action horizon, task and --keys values, and whether it
 lies inside the baseline's 95% interval. Where both cells ran the same episodes under the same
@@ -15,8 +15,8 @@ episode by episode (success: Newcombe's interval for paired rates; mean max rewa
 interval of the paired differences; `paired: true`); otherwise the two are independent samples
 (Newcombe's hybrid score interval; the two normal intervals combined).
 
-Writes OUT/merged/results.json ({"config", "git_commit", "cells"}) atomically (with --plot=NAME
-also OUT/merged/by_NAME.png), and prints the table; reads nothing but the sweeps' results.json
+Writes OUT/merged/results.json ({"config", "git_commit", "cells"}) atomically (with
+--plot=NAME+NAME2 also OUT/merged/by_NAME_NAME2.png), and prints the table; reads nothing but the sweeps' results.json
 and episodes.npz.
 """
 
@@ -25,6 +25,8 @@ from __future__ import annotations
 import math
 import os
 import sys
+
+import numpy as np
 
 from absl import flags
 
@@ -36,9 +38,9 @@ flags.DEFINE_list("keys", [], "NAME=dotted.key of each sweep's policy config to 
                   "(e.g. chunk=policy.horizon)")
 flags.DEFINE_string("compare", "", "FIELD=BASELINE: each cell whose FIELD differs from BASELINE against the "
                     "baseline cell of the same decoder, noise level, setting, sampler, action horizon, task and "
-                    "--keys values (e.g. dtype=float32)")
-flags.DEFINE_string("plot", "", "one of the --keys names: also write OUT/by_NAME.png, mean max reward and success "
-                    "against its values, one line per decoder and noise level")
+                    "--keys values (e.g. dtype=float32; several baselines joined by ',': decoder=closed_loop,open_loop)")
+flags.DEFINE_string("plot", "", "--keys names joined by '+' (e.g. demos+size): also write OUT/by_NAMES.png, mean "
+                    "max reward and success against their values, one line per decoder and noise level")
 flags.DEFINE_string("workdir", None, "output folder for results.json", required=True)
 
 # What makes two cells the same condition for --compare (with the --keys names); "setting" is
@@ -72,10 +74,11 @@ def merge(sweeps: list[dict], names: list[str], keys: dict[str, str], outcomes=N
 
 
 def paired(cell: dict, base: dict) -> bool:
-    """Both cells ran the same episodes under the same noise draws, and kept them one by one."""
+    """Both cells ran the same episodes from the same random streams, kept them one by one, and
+    have at least two."""
     a, b = cell.get("_outcomes"), base.get("_outcomes")
     return bool(a and b and cell.get("episode_set") and cell.get("episode_set") == base.get("episode_set")
-                and len(a["success"]) == len(b["success"]))
+                and len(a["success"]) == len(b["success"]) >= 2)
 
 
 def versus(cell: dict, base: dict) -> dict:
@@ -90,7 +93,8 @@ def versus(cell: dict, base: dict) -> dict:
         a, b = cell["_outcomes"], base["_outcomes"]
         out = {"paired": True, "success": list(stats.paired_difference_interval(a["success"], b["success"])),
                "success_inside": base["success_ci95"][0] <= cell["success_rate"] <= base["success_ci95"][1]}
-        if "max_reward" in a and "max_reward" in b:
+        if "max_reward" in a and "max_reward" in b and np.all(np.isfinite(a["max_reward"])) \
+                and np.all(np.isfinite(b["max_reward"])):  # a NaN episode has no reward to pair
             lo, hi = base["mean_max_reward_ci95"]
             out.update(mean_max_reward=list(stats.paired_mean_interval(a["max_reward"], b["max_reward"])),
                        mean_max_reward_inside=lo <= cell["mean_max_reward"] <= hi)
@@ -111,13 +115,15 @@ def versus(cell: dict, base: dict) -> dict:
 
 def compare(cells: list[dict], field: str, baseline: str, keys=()) -> list[dict]:
     """The cells, each whose `field` is not `baseline` (compared as text; several joined by '+')
-    with `versus` its baseline cell: the one that agrees on MATCH and `keys` (less `field`)."""
+    with `versus` its baseline cell: the one that agrees on MATCH and `keys` (less `field`).
+    Several baselines are joined by ',' (decoder=closed_loop,open_loop)."""
     match = [k for k in (*MATCH, *keys) if k != field]
     key = lambda c: tuple(c.get(k, "nominal" if k == "setting" else None) for k in match)
     lacking = sum(field not in c for c in cells)
     if lacking:
         raise ValueError(f"--compare: {lacking} of {len(cells)} cells have no field {field!r}")
-    names = set(baseline.split("+"))
+    values = {str(c.get(field)) for c in cells}
+    names = {baseline} if baseline in values else set(baseline.split(","))  # 'pose+obs' is one setting
     bases = {}
     for c in cells:
         if str(c.get(field)) in names:
@@ -162,7 +168,8 @@ def main(argv):
         if not sep or not name or not dotted:
             raise ValueError(f"--keys: {item!r} is not NAME=dotted.key (e.g. chunk=policy.horizon)")
         keys[name] = dotted
-    if FLAGS.plot and FLAGS.plot not in keys:
+    plot = FLAGS.plot.split("+") if FLAGS.plot else []
+    if any(k not in keys for k in plot):
         raise ValueError(f"--plot={FLAGS.plot}: not one of the --keys names {sorted(keys)}")
     sweeps = []
     for folder in FLAGS.sweeps:
@@ -173,7 +180,8 @@ def main(argv):
         if not sweep.get("complete"):
             raise ValueError(f"--sweeps: {path} is a sweep that did not finish (complete: false)")
         sweeps.append(sweep)
-    outcomes = [report.read_outcomes(folder, s["cells"]) for folder, s in zip(FLAGS.sweeps, sweeps)]
+    outcomes = ([report.read_outcomes(folder, s["cells"]) for folder, s in zip(FLAGS.sweeps, sweeps)]
+                if FLAGS.compare else None)
     cells = merge(sweeps, FLAGS.sweeps, keys, outcomes)
     if FLAGS.compare:
         field, sep, baseline = FLAGS.compare.partition("=")
@@ -183,12 +191,15 @@ def main(argv):
     config = {**shared(sweeps), "sweeps": FLAGS.sweeps, "keys": keys, "compare": FLAGS.compare,
               "command": " ".join(sys.argv),
               "sweep_commits": [s["git_commit"] for s in sweeps]}
-    cells = [{k: v for k, v in c.items() if k != "_outcomes"} for c in cells]
+    # the per-episode outcomes stay in each sweep's episodes.npz, which a merged cell names
+    cells = [{**{k: v for k, v in c.items() if k != "_outcomes"},
+              **({"outcomes": f"{folder}/{c['outcomes']}"} if isinstance(c.get("outcomes"), str) else {})}
+             for c, folder in zip(cells, [f for f, s in zip(FLAGS.sweeps, sweeps) for _ in s["cells"]])]
     io.write_json(os.path.join(FLAGS.workdir, "results.json"), {"config": config, "git_commit": io.git_commit(),
                                                                 "cells": cells})
-    if FLAGS.plot:
-        report.plot_by_key(cells, FLAGS.plot, os.path.join(FLAGS.workdir, f"by_{FLAGS.plot}.png"),
-                           f"{config.get('env', '')} by {FLAGS.plot}")
+    if plot:
+        report.plot_by_key(cells, plot, os.path.join(FLAGS.workdir, f"by_{'_'.join(plot)}.png"),
+                           f"{config.get('env', '')} by {' / '.join(plot)}")
     for c in cells:
         lo, hi = c["success_ci95"]
         tags = " ".join(f"{k}={c[k]}" for k in keys)

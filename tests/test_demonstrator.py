@@ -119,9 +119,7 @@ def test_pusht_levels_move_their_statistics_and_keep_only_successes():
 
 def test_pusht_hesitation_alone_pauses_the_hand_as_often_as_it_says():
     """A demonstrator whose only departure is hesitating 30% of its 10-step segments stands
-    still about 30% of the time, and otherwise pushes as the expert does (no back-offs)."""
-    import dataclasses
-
+    still about 30% of the time (the greedy expert: almost never, the levels test)."""
     import envs
     from aloha_jax import experts
     from aloha_jax.data import demo_stats, demos
@@ -130,9 +128,92 @@ def test_pusht_hesitation_alone_pauses_the_hand_as_often_as_it_says():
     d = dm.PushTDemonstrator(pace=dm.Demonstrator(hesitation=0.3, segment_steps=10))
     arrays, counts = demos.collect(env, experts.PushTExpert(env, d), seed=5, num_episodes=24, batch_size=24,
                                    max_steps=300)
-    st = demo_stats.pusht(arrays)
-    assert 0.2 < st["pause_fraction"] < 0.4, st["pause_fraction"]
-    assert dataclasses.replace(d, pace=dm.Demonstrator()).scripted
+    assert counts["successes"] >= 12, counts
+    assert 0.2 < demo_stats.pusht(arrays)["pause_fraction"] < 0.4
+
+
+@functools.lru_cache(maxsize=None)
+def _planned():
+    """A Push-T start, its expert state and the planner's scores: (env, es, pose, agent, plan)."""
+    import envs
+    from aloha_jax import experts
+
+    env = envs.load("pusht")
+    state = jax.jit(env.reset)(jax.random.PRNGKey(2))
+    expert = experts.PushTExpert(env)
+    es = expert.init(jax.random.PRNGKey(0))
+    pose, agent = env.block_pose(state.data), env.agent_pos(state.data)
+    return env, es, pose, agent, jax.jit(expert._plan)(pose, agent, es.target, es.banned)
+
+
+def _choose(demo, es, engaged=None, step=0):
+    """One call of the demonstrator's contact choice on the planned start."""
+    from aloha_jax import experts
+    from aloha_jax.experts import pusht
+
+    env, _, pose, _, (rate, flat, _, _, _, _, engaged0) = _planned()
+    i, j = flat // len(pusht.PUSH_LENGTHS), flat % len(pusht.PUSH_LENGTHS)
+    expert = experts.PushTExpert(env, demo)
+    return expert._choose(es, rate, i, jnp.asarray(pusht.PUSH_LENGTHS)[j], engaged0 if engaged is None else engaged,
+                          pose, jax.random.PRNGKey(step)), int(i), rate
+
+
+def test_pusht_switch_flips_the_way_round_at_a_new_contact_choice_only():
+    _, es, *_ = _planned()
+    (_, _, new), best, _ = _choose(dm.PushTDemonstrator(switch=1.0), es)
+    assert float(new.preferred) == -float(es.preferred) and float(new.direction) == float(new.preferred)
+    (_, _, same), _, _ = _choose(dm.PushTDemonstrator(switch=1.0), es.replace(target=jnp.int32(best)))
+    assert float(same.preferred) == float(es.preferred)  # the planner kept its contact: no choice made
+
+
+def test_pusht_detour_holds_another_contact_for_its_contact_steps_then_lets_the_planner_correct():
+    from aloha_jax.experts import pusht
+
+    _, es, *_ = _planned()
+    d = dm.PushTDemonstrator(detour=1.0, hold_steps=3, detour_timeout=5)
+    (i, length, held), best, rate = _choose(d, es)
+    per_contact = np.where(np.arange(len(pusht.CAND_POINTS)) == best, -np.inf, np.max(np.asarray(rate), -1))
+    assert int(i) != best and int(i) in np.argsort(-per_contact)[:d.detour_top] and np.isfinite(per_contact[int(i)])
+    assert float(length) == pusht.PUSH_LENGTHS[int(np.argmax(np.asarray(rate)[int(i)]))]
+    touching = jnp.zeros(len(pusht.CAND_POINTS), bool).at[int(i)].set(True)
+    for k in range(3):  # three steps of contact with the held contact, then the planner's again
+        assert int(held.forced) == int(i)
+        (i2, _, held), _, _ = _choose(d, held.replace(target=i), touching, step=k + 1)
+        assert int(i2) == int(i)
+    assert int(held.forced) == -1
+    (_, _, away), _, _ = _choose(d, es)
+    for k in range(6):  # never reached: given up after detour_timeout steps out of contact
+        assert int(away.forced) == int(i)
+        (_, _, away), _, _ = _choose(d, away.replace(target=i), jnp.zeros_like(touching), step=k + 1)
+    assert int(away.forced) == -1
+
+
+def test_pusht_overshoot_lengthens_a_push_begun_near_the_goal_only():
+    from aloha_jax.experts import pusht
+
+    env, es, pose, agent, plan = _planned()
+    (_, base_length, _), best, _ = _choose(dm.PushTDemonstrator(), es)
+    touching = jnp.zeros(len(pusht.CAND_POINTS), bool).at[best].set(True)  # a push begins
+    es = es.replace(target=jnp.int32(best))
+    (_, near, held), _, _ = _choose(dm.PushTDemonstrator(overshoot=1.0, near_goal=1e9), es, touching)
+    assert float(near) == pytest.approx(2.5 * float(base_length)) and int(held.forced) == best
+    (_, far, _), _, _ = _choose(dm.PushTDemonstrator(overshoot=1.0, near_goal=0.0), es, touching)
+    assert float(far) == float(base_length)
+
+
+def test_pusht_backoff_retreats_along_the_last_face_for_its_steps():
+    from aloha_jax import experts
+
+    env, es, pose, agent, plan = _planned()
+    expert = experts.PushTExpert(env, dm.PushTDemonstrator(backoff=1.0, backoff_steps=2, backoff_px=5.0))
+    normal = jnp.array([0.0, 1.0])
+    es = es.replace(engaged=jnp.asarray(True), last_normal=normal)
+    goal = agent + jnp.array([40.0, 0.0])
+    for _ in range(2):  # the push has ended: two steps aiming 10 px behind the hand, against the normal
+        target, es = expert._hand(es, goal, agent, jnp.asarray(False), normal, jax.random.PRNGKey(0))
+        np.testing.assert_allclose(np.asarray(target), np.asarray(agent - 10.0 * normal), atol=1e-5)
+    target, es = expert._hand(es, goal, agent, jnp.asarray(False), normal, jax.random.PRNGKey(0))
+    np.testing.assert_allclose(np.asarray(target), np.asarray(goal), atol=1e-5)
 
 
 def test_bad_pusht_demonstrator_settings_raise():
@@ -145,3 +226,5 @@ def test_bad_pusht_demonstrator_settings_raise():
         dm.PushTDemonstrator(detour=1.5)
     with pytest.raises(ValueError, match="hold_steps must be >= 1"):
         dm.PushTDemonstrator(hold_steps=0)
+    with pytest.raises(ValueError, match="detour_top must be < 36"):
+        experts.PushTExpert(envs.load("pusht"), dm.PushTDemonstrator(detour_top=36))

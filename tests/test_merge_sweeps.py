@@ -150,7 +150,7 @@ def test_compare_pairs_cells_of_the_same_episodes():
 
     cells = [cell("closed_loop", 60, 1), cell("bid", 70, 1), cell("open_loop", 50, 8), cell("bid_open", 55, 8),
              cell("ema", 70, 1, episode_set="seed=1;episodes=100")]
-    out = compare(cells, "decoder", "closed_loop+open_loop")
+    out = compare(cells, "decoder", "closed_loop,open_loop")
     bid, bid_open, ema = out[1]["versus"], out[3]["versus"], out[4]["versus"]
     assert bid["paired"] and bid["baseline"] == "closed_loop" and bid["success"][0] == pytest.approx(0.1)
     assert bid["success"][1] > 0 and bid["success"] == pytest.approx(
@@ -159,3 +159,9 @@ def test_compare_pairs_cells_of_the_same_episodes():
     assert bid_open["paired"] and bid_open["baseline"] == "open_loop"  # the open-loop pair at horizon 8
     assert not ema["paired"] and ema["success"][0] == pytest.approx(0.1) and ema["success"][1] < 0
     assert ema["success"] == pytest.approx(list(stats.difference_interval(70, 100, 60, 100)))
+    # a baseline value that holds a '+' (the setting pose+obs) is one baseline
+    shifted = [{**c, "setting": "pose+obs" if c["decoder"] == "closed_loop" else "pose"} for c in cells[:2]]
+    with pytest.raises(ValueError, match="no baseline cell"):
+        compare(shifted, "setting", "pose+obs")  # bid's 'pose' cell has its own decoder's baseline only
+    out = compare([{**c, "decoder": "bid"} for c in shifted], "setting", "pose+obs")
+    assert out[1]["versus"]["baseline"] == "pose+obs" and out[1]["versus"]["paired"]

@@ -111,7 +111,10 @@ def test_sweep_script_writes_table_files(tmp_path):
         assert c["outcomes"].startswith("episodes.npz:cell") and len(o["success"]) == 3
         assert int(o["success"].sum()) == round(c["success_rate"] * 3) and np.all(o["nan"] == 0)
         assert np.mean(o["max_reward"]) == pytest.approx(c["mean_max_reward"], abs=1e-6)
-    assert len({c["episode_set"] for c in r["cells"]}) == 1 and "episodes=3" in r["cells"][0]["episode_set"]
+    # the noise levels of a setting share their episodes; the moved objects of 'pose' are another set
+    sets = {c["setting"]: {x["episode_set"] for x in r["cells"] if x["setting"] == c["setting"]} for c in r["cells"]}
+    assert [len(v) for v in sets.values()] == [1, 1] and sets["nominal"] != sets["pose"]
+    assert "episodes=3;steps=6" in next(iter(sets["nominal"]))
     assert len(open(out / "results.csv").read().strip().splitlines()) == 5
     assert (out / "success_vs_noise.png").stat().st_size > 1000
     assert "| open_loop@4 [nominal] |" in res.stdout and "| open_loop@4 [pose] |" in res.stdout

@@ -51,7 +51,8 @@ def pusht(arrays: dict, pause_px: float = 1.0, contact_px: float = 2.0, orbit_px
     the agent moves less than `pause_px`. path_length_mean: the agent's travel per episode (px).
     pushes_per_episode: contacts begun (the agent's disc within `contact_px` of the T).
     contact_entropy_bits: entropy of the face touched at each contact's start (8 faces, at most
-    3 bits): how varied the pushes are. strategy_entropy_bits: of the episodes' strategy labels.
+    3 bits): how varied the pushes are. strategy_entropy_bits: of the episodes' strategy labels
+    (None for a set without them).
     orbit_direction_entropy_bits: within an episode, of the direction (counter-/clockwise) the
     agent travels round the T's centre of gravity while more than `orbit_px` from it, averaged
     over episodes: going round both sides in one episode raises it.
@@ -80,11 +81,12 @@ def pusht(arrays: dict, pause_px: float = 1.0, contact_px: float = 2.0, orbit_px
         rel = body - COG
         phi = np.unwrap(np.arctan2(rel[:, 1], rel[:, 0]))
         far = (np.linalg.norm(rel, axis=-1) > orbit_px)[1:] & (np.linalg.norm(rel, axis=-1) > orbit_px)[:-1]
-        turn = np.diff(phi)[far & ~touching[1:]]
+        turn = np.diff(phi)[far & ~touching[1:] & ~touching[:-1]]  # the hand's own travel, not the T's turn
         turn = turn[np.abs(turn) > 1e-3]
         if len(turn):
             orbit_h.append(_entropy_bits(np.array([np.sum(turn > 0), np.sum(turn < 0)])))
-    strategies = np.bincount(np.asarray(arrays["episode_strategy"]))
+    labels = arrays.get("episode_strategy")  # a set recorded elsewhere may have none
+    strategies = np.bincount(np.asarray(labels)) if labels is not None else None
     return {
         "episodes": int(len(lengths)), "steps": int(lengths.sum()),
         "length_mean": float(lengths.mean()), "length_std": float(lengths.std()),
@@ -94,7 +96,7 @@ def pusht(arrays: dict, pause_px: float = 1.0, contact_px: float = 2.0, orbit_px
         "pushes_per_episode": pushes / len(lengths),
         "contact_entropy_bits": _entropy_bits(faces),
         "contact_faces": dict(zip(FACES, faces.tolist())),
-        "strategy_entropy_bits": _entropy_bits(strategies),
+        "strategy_entropy_bits": _entropy_bits(strategies) if strategies is not None else None,
         "orbit_direction_entropy_bits": float(np.mean(orbit_h)) if orbit_h else 0.0,
         "human_set": HUMAN_SET,
     }

@@ -181,19 +181,22 @@ def plot_success_vs_noise(cells, path: str, title: str) -> None:
     plt.close(fig)
 
 
-def plot_by_key(cells, key: str, path: str, title: str) -> None:
-    """Mean max reward and success rate (95% intervals) against a cell field `key` (its values in
-    the cells' order, as categories), one line per decoder and noise level: e.g. a decoder's
-    score against the demonstrations its policy learned from."""
+def plot_by_key(cells, keys, path: str, title: str) -> None:
+    """Mean max reward and success rate (95% intervals) against the cell fields `keys` (one name
+    or several: their values joined by " / ", in the cells' order, as categories; a path shows
+    its last part), one line per decoder, noise level and setting: e.g. a decoder's score against the
+    demonstrations its policy learned from and how many."""
     plt = _pyplot()
-    values = list(dict.fromkeys(str(c[key]) for c in cells))
+    keys = [keys] if isinstance(keys, str) else list(keys)
+    tag = lambda c: " / ".join(os.path.basename(str(c[k])) for k in keys)
+    values = list(dict.fromkeys(tag(c) for c in cells))
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    groups = dict.fromkeys((c["decoder"], c["noise"]) for c in cells)
-    for decoder, noise in groups:
-        cs = {str(c[key]): c for c in cells if (c["decoder"], c["noise"]) == (decoder, noise)}
+    group = lambda c: (c["decoder"], c["noise"], c.get("setting", "nominal"))
+    for decoder, noise, setting in dict.fromkeys(group(c) for c in cells):
+        cs = {tag(c): c for c in cells if group(c) == (decoder, noise, setting)}
         x = [i for i, v in enumerate(values) if v in cs]
         row = [cs[values[i]] for i in x]
-        label = f"{decoder}, noise {noise:g}"
+        label = f"{decoder}, noise {noise:g}" + ("" if setting == "nominal" else f" [{setting}]")
         y, err = _rates(row)
         axes[1].errorbar(x, y, yerr=err, marker="o", capsize=3, label=label)
         m = [c["mean_max_reward"] for c in row]
@@ -202,7 +205,7 @@ def plot_by_key(cells, key: str, path: str, title: str) -> None:
                          marker="o", capsize=3, label=label)
     for ax, what in zip(axes, ("mean max reward (95% CI)", "success rate (95% CI)")):
         ax.set_xticks(range(len(values)), values, fontsize=8, rotation=20, ha="right")
-        ax.set_xlabel(key)
+        ax.set_xlabel(" / ".join(keys))
         ax.set_ylabel(what)
         ax.set_ylim(-0.02, 1.02)
         ax.legend(fontsize=8)

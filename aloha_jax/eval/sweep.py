@@ -35,18 +35,21 @@ def robust_magnitudes(settings: dict) -> tuple[dict, dict]:
 OUTCOMES = {"success": np.uint8, "steps_to_success": np.int32, "nan": np.uint8}
 
 
-def episode_set(env, seed: int, seeds: int, episodes: int, steps: int, noise_model: str) -> str:
-    """What fixes a cell's episodes and their noise draws: cells with the same string (and noise
-    level and robustness setting) ran the same starts under the same draws, episode by episode."""
-    scene = hashlib.sha1(json.dumps(env.config.to_dict(), sort_keys=True, default=str).encode()).hexdigest()[:10]
-    return f"seed={seed};seeds={seeds};episodes={episodes};steps={steps};noise_model={noise_model};env={scene}"
+def episode_set(env, seed: int, seeds: int, episodes: int, steps: int, noise_model: str, robust: dict) -> str:
+    """What fixes a cell's episodes: cells with the same string (and noise level) ran the same
+    starts from the same random streams (reset, noise, observation noise), episode by episode;
+    `robust`: the cell's robustness magnitudes ({model: {field: value}})."""
+    digest = lambda x: hashlib.sha1(json.dumps(x, sort_keys=True, default=str).encode()).hexdigest()[:10]
+    return (f"seed={seed};seeds={seeds};episodes={episodes};steps={steps};noise_model={noise_model};"
+            f"env={digest(env.config.to_dict())};robust={digest(robust)}")
 
 
 def make_cell(name: str, setting: str, level: float, results: list[dict], wall: float,
               within: tuple[int, ...] = (), dt: float = 0.0, episodes_of: str = "") -> dict:
     """One cell of the grid from its per-seed result arrays (`within`, `dt`: `report.summarize`'s;
     `episodes_of`: `episode_set`'s string). The cell's "outcomes" are its per-episode arrays
-    [episodes x seeds]: success, steps to success, NaN, and every max metric."""
+    [seeds * episodes], seed by seed, each seed's episodes in order: success, steps to success,
+    NaN, and every max metric."""
     merged = {key: np.concatenate([r[key] for r in results]) for key in results[0]}
     summ = report.summarize(merged, within, dt)
     cell = {"decoder": name, "setting": setting, "noise": float(level), "episodes": summ["episodes"],
@@ -94,7 +97,6 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
     kinds, magnitudes = robust_magnitudes(settings)
     noise = make_action_noise(noise_model)
     keys = [episode_keys(seed + s, episodes) for s in range(seeds)]
-    episodes_of = episode_set(env, seed, seeds, episodes, max_steps or int(env.config.episode_length), noise_model)
     cells, compiled = [], []  # one Evaluator per static form: e.g. every open-loop horizon shares one
     for name, dec in decoders.items():
         bid = isinstance(dec, decoding.BID)  # the one decoder that samples the weak policy too
@@ -110,6 +112,7 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
                 label = name if len(settings) == 1 else f"{name} [{setting}]"
                 runs = _cell_runs(ev, params, keys, level, weak_params if bid else None, dec, robust,
                                   progress and progress(f"{label} noise {level:.2f}", len(keys) * episodes * ev.steps))
+                episodes_of = episode_set(env, seed, seeds, episodes, ev.steps, noise_model, robust)
                 cells.append(make_cell(name, setting, level, [r for r, _ in runs], sum(w for _, w in runs),
                                        env.unwrapped.success_within, env.unwrapped.dt, episodes_of))
                 if on_episodes is not None:
