@@ -113,6 +113,8 @@ CASES = [
     ("generate_demos", ["--demonstrator=sloppy"], 2, "unknown Push-T demonstrator 'sloppy'; valid: ['human', 'scripted', 'varied']"),
     ("merge_sweeps", ["--sweeps={no_run}", "--keys=chunk"], 2, "'chunk' is not NAME=dotted.key"),
     ("merge_sweeps", ["--sweeps={no_run}"], 2, "results.json is missing"),
+    ("demo_stats", ["--demos={no_run}"], 2, "no dataset at"),
+    ("demo_stats", ["--demos={demos_ok}", "--max_episodes=-1"], 1, "flag --max_episodes=-1"),
     ("merge_sweeps", ["--sweeps={no_run}", "--keys=k=policy.horizon", "--plot=chunk"], 2,
      "--plot=chunk: not one of the --keys names ['k']"),
     ("label_chunks", ["--demos={demos_truncated}"], 2, "cannot read dataset"),

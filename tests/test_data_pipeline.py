@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import envs
-from aloha_jax.data import dataset, normalize
+from aloha_jax.data import dataset, demos, normalize
 
 
 def test_window_indices_pad_at_episode_edges():
@@ -98,6 +98,24 @@ def test_dataset_loads_real_demos_and_sampler_is_seeded(pusht_demo_dir):
         np.testing.assert_array_equal(norm2.to_arrays()[k], v)
     with pytest.raises(ValueError, match="exceeds"):
         dataset.make_sampler(data, n + 1, 0)
+
+
+def test_a_prefix_of_the_episodes_cuts_steps_and_episode_rows_alike(pusht_demo_dir):
+    """max_episodes=3 (a data-size study): the windows, statistics and seeds of the first three
+    episodes alone, as if the folder held only those."""
+    arrays = demos.load(pusht_demo_dir)
+    first = demos.first_episodes(arrays, 3)
+    ends = arrays["episode_ends"]
+    assert first["episode_ends"].tolist() == ends[:3].tolist() and len(first["action"]) == ends[2]
+    assert first["episode_seed"].tolist() == arrays["episode_seed"][:3].tolist() and len(first["initial_state"]) == 3
+    np.testing.assert_array_equal(first["obs"], arrays["obs"][:ends[2]])
+    assert demos.first_episodes(arrays, 0) is arrays and demos.first_episodes(arrays, 99) is arrays
+    data, norm, seeds = dataset.load(pusht_demo_dir, obs_horizon=2, horizon=16, max_episodes=3)
+    whole, _, _ = dataset.load(pusht_demo_dir, obs_horizon=2, horizon=16)
+    assert seeds.tolist() == arrays["episode_seed"][:3].tolist() and data.num_windows < whole.num_windows
+    ref = normalize.fit(dataset.obs_arrays(first), first["action"], "minmax")
+    for k, v in norm.to_arrays().items():
+        np.testing.assert_array_equal(ref.to_arrays()[k], v)
 
 
 def test_dataset_that_does_not_fit_the_env_is_rejected(pusht_demo_dir):

@@ -102,14 +102,10 @@ def load(workdir: str, obs_horizon: int, horizon: int, norm_mode: str = "minmax"
     `chunk_labels.default_config()` to attach chunk-size labels (computed in memory over the whole
     dataset, then cut like the rest)."""
     arrays = demos.load(workdir)
-    ends = arrays["episode_ends"]
     if chunk_labels is not None:
         arrays["chunk_label"] = labels_mod.compute(arrays, chunk_labels, demos.load_meta(workdir).get("phase_names", ()))
-    if max_episodes and max_episodes < len(ends):  # a prefix of the episodes (data-size studies)
-        n = int(ends[max_episodes - 1])
-        per_step = {k for k, v in arrays.items() if k not in ("episode_ends",) and len(v) == ends[-1]}
-        arrays = {k: (v[:n] if k in per_step else v) for k, v in arrays.items()}
-        arrays["episode_ends"] = ends = ends[:max_episodes]
+    arrays = demos.first_episodes(arrays, max_episodes)  # a prefix of the episodes (data-size studies)
+    ends = arrays["episode_ends"]
     if arrays["action"].ndim != 2:
         raise ValueError(f"dataset {workdir}: 'action' must be [steps, action_size], got shape {arrays['action'].shape}")
     norm = normalize.fit(obs_arrays(arrays), arrays["action"], norm_mode)

@@ -157,6 +157,17 @@ def write(workdir: str, arrays: dict, meta: dict, summary_: dict) -> None:
     io.write_json(os.path.join(workdir, "summary.json"), summary_)
 
 
+def first_episodes(arrays: dict, n: int) -> dict:
+    """`load`'s arrays cut to their first `n` episodes (all where n is 0 or at least their
+    number): per-step arrays to those episodes' steps, per-episode ones to n rows."""
+    ends = arrays["episode_ends"]
+    if not n or n >= len(ends):
+        return arrays
+    steps, total = int(ends[n - 1]), int(ends[-1])
+    cut = lambda k, v: v if k == "episode_ends" else (v[:steps] if len(v) == total else v[:n] if len(v) == len(ends) else v)
+    return {**{k: cut(k, v) for k, v in arrays.items()}, "episode_ends": ends[:n]}
+
+
 def load_meta(workdir: str) -> dict:
     """DIR/meta.json of a generate_demos run ({} when absent); a corrupt file raises ValueError."""
     path = os.path.join(workdir, "meta.json")
