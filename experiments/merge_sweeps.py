@@ -41,6 +41,8 @@ flags.DEFINE_string("compare", "", "FIELD=BASELINE: each cell whose FIELD differ
                     "--keys values (e.g. dtype=float32; several baselines joined by ',': decoder=closed_loop,open_loop)")
 flags.DEFINE_string("plot", "", "--keys names joined by '+' (e.g. demos+size): also write OUT/by_NAMES.png, mean "
                     "max reward and success against their values, one line per decoder and noise level")
+flags.DEFINE_list("band", [], "LO,HI: shade this interval of the --plot's mean max reward axis (e.g. a calibration "
+                  "rule's band, 0.70,0.88)")
 flags.DEFINE_string("workdir", None, "output folder for results.json", required=True)
 
 # What makes two cells the same condition for --compare (with the --keys names); "setting" is
@@ -157,6 +159,21 @@ def shared(sweeps: list[dict]) -> dict:
     return common
 
 
+def _band(items, plot):
+    """--band's (lo, hi), or None when it is empty."""
+    if not items:
+        return None
+    if not plot:
+        raise ValueError("--band: it shades the --plot, which is empty")
+    try:
+        lo, hi = (float(v) for v in items)
+    except ValueError:
+        lo = hi = None
+    if lo is None or not 0.0 <= lo < hi <= 1.0:
+        raise ValueError(f"--band={','.join(items)}: not LO,HI with 0 <= LO < HI <= 1 (e.g. 0.70,0.88)")
+    return lo, hi
+
+
 def main(argv):
     del argv
     from aloha_jax.eval import report
@@ -171,6 +188,7 @@ def main(argv):
     plot = FLAGS.plot.split("+") if FLAGS.plot else []
     if any(k not in keys for k in plot):
         raise ValueError(f"--plot={FLAGS.plot}: not one of the --keys names {sorted(keys)}")
+    band = _band(FLAGS.band, plot)
     sweeps = []
     for folder in FLAGS.sweeps:
         path = os.path.join(folder, "results.json")
@@ -199,7 +217,7 @@ def main(argv):
                                                                 "cells": cells})
     if plot:
         report.plot_by_key(cells, plot, os.path.join(FLAGS.workdir, f"by_{'_'.join(plot)}.png"),
-                           f"{config.get('env', '')} by {' / '.join(plot)}")
+                           f"{config.get('env', '')} by {' / '.join(plot)}", band=band)
     for c in cells:
         lo, hi = c["success_ci95"]
         tags = " ".join(f"{k}={c[k]}" for k in keys)

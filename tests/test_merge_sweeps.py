@@ -24,7 +24,7 @@ def test_merged_cells_carry_their_policy_and_keys(tmp_path):
     _sweep(tmp_path / "k10", 10, 0.4)
     out = tmp_path / "merged"
     res = subprocess.run([sys.executable, "-m", "experiments.merge_sweeps", f"--sweeps={tmp_path}/k1,{tmp_path}/k10",
-                          "--keys=chunk=policy.horizon", "--plot=chunk", f"--workdir={out}"], cwd=ROOT,
+                          "--keys=chunk=policy.horizon", "--plot=chunk", "--band=0.70,0.88", f"--workdir={out}"], cwd=ROOT,
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
     assert (out / "by_chunk.png").stat().st_size > 1000

@@ -181,11 +181,12 @@ def plot_success_vs_noise(cells, path: str, title: str) -> None:
     plt.close(fig)
 
 
-def plot_by_key(cells, keys, path: str, title: str) -> None:
+def plot_by_key(cells, keys, path: str, title: str, band=None) -> None:
     """Mean max reward and success rate (95% intervals) against the cell fields `keys` (one name
     or several: their values joined by " / ", in the cells' order, as categories; a path shows
     its last part), one line per decoder, noise level and setting: e.g. a decoder's score against the
-    demonstrations its policy learned from and how many."""
+    demonstrations its policy learned from and how many. `band` (lo, hi), if given, is shaded on
+    the mean max reward axis (a calibration's target)."""
     plt = _pyplot()
     keys = [keys] if isinstance(keys, str) else list(keys)
     tag = lambda c: " / ".join(os.path.basename(str(c[k])) for k in keys)
@@ -203,6 +204,8 @@ def plot_by_key(cells, keys, path: str, title: str) -> None:
         axes[0].errorbar(x, m, yerr=[[v - c["mean_max_reward_ci95"][0] for v, c in zip(m, row)],
                                      [c["mean_max_reward_ci95"][1] - v for v, c in zip(m, row)]],
                          marker="o", capsize=3, label=label)
+    if band is not None:
+        axes[0].axhspan(*band, color="0.85", zorder=0, label=f"band [{band[0]:g}, {band[1]:g}]")
     for ax, what in zip(axes, ("mean max reward (95% CI)", "success rate (95% CI)")):
         ax.set_xticks(range(len(values)), values, fontsize=8, rotation=20, ha="right")
         ax.set_xlabel(" / ".join(keys))
