@@ -144,6 +144,8 @@ CASES = [
 ]
 
 
+WRITES_TO_OUT = ("export_lerobot", "demo_stats")  # scripts with --out and no --workdir
+
 DRIVER = r"""
 import contextlib, importlib, io, json, sys
 from absl import flags
@@ -175,7 +177,7 @@ def outcomes(bad, tmp_path_factory):
     for i, (script, args, _, _) in enumerate(CASES):
         args = [a.format(**bad) for a in args]
         workdir = str(tmp_path_factory.mktemp(f"out{i}") / "out")
-        if script != "export_lerobot" and not any(a.startswith("--workdir=") for a in args):  # it writes to --out
+        if script not in WRITES_TO_OUT and not any(a.startswith("--workdir=") for a in args):
             args.append(f"--workdir={workdir}")
         # one process per script; the train script's config flag cannot be parsed twice
         by_script.setdefault(script if script != "train" else f"train{i}", []).append((i, args, workdir))
