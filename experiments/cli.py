@@ -15,6 +15,7 @@ as one process of several (`--coordinator`, `--num_processes`, `--process_id`): 
 from __future__ import annotations
 
 import logging
+import os
 import sys
 import traceback
 
@@ -23,6 +24,14 @@ from absl import app, flags
 flags.DEFINE_bool("traceback", False, "on an error, print the whole traceback instead of one line")
 
 QUIET = ("jax._src.xla_bridge",)  # JAX's probing of backends that are not there (TPU, CUDA on a CPU machine)
+
+
+def command() -> str:
+    """This process's command line as it is typed from the repository root, `python -m
+    experiments.NAME ARGS...`, for the files a script writes: under `-m`, sys.argv[0] is the
+    script's absolute path, which names the machine and not the command."""
+    name = os.path.splitext(os.path.basename(sys.argv[0]))[0]
+    return " ".join([f"python -m experiments.{name}", *sys.argv[1:]])
 
 
 def distributed_flags() -> None:

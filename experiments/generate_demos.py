@@ -7,7 +7,6 @@ Writes DEMOS/demos.npz (successful episodes), DEMOS/meta.json and DEMOS/summary.
 
 from __future__ import annotations
 
-import sys
 import time
 
 from absl import flags
@@ -60,7 +59,7 @@ def main(argv):
         "phase_names": list(getattr(expert, "PHASES", ())),
         "kept_episodes": counts["successes"], "kept_steps": int(len(arrays.get("action", []))),
         "nan_failures": counts["nan_failures"], "wall_s": round(time.time() - t0, 2),
-        "command": " ".join(sys.argv),
+        "command": cli.command(),
     }
     if FLAGS.env == "pusht" and counts["successes"]:
         meta["statistics"] = demo_stats.pusht(arrays)

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 
 import numpy as np
 
@@ -207,7 +206,7 @@ def main(argv):
             raise ValueError(f"--compare: {FLAGS.compare!r} is not FIELD=BASELINE (e.g. dtype=float32)")
         cells = compare(cells, field, baseline, tuple(keys))
     config = {**shared(sweeps), "sweeps": FLAGS.sweeps, "keys": keys, "compare": FLAGS.compare,
-              "command": " ".join(sys.argv),
+              "command": cli.command(),
               "sweep_commits": [s["git_commit"] for s in sweeps]}
     # the per-episode outcomes stay in each sweep's episodes.npz, which a merged cell names
     cells = [{**{k: v for k, v in c.items() if k != "_outcomes"},

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 
 import numpy as np
 from absl import flags
@@ -106,7 +105,7 @@ def main(argv):
               f"arm joints max err {rows[-1]['arm_joint_err_max_rad']:.4f} rad, objects max err {rows[-1]['object_err_max_m'] * 1e3:.1f} mm")
     summary = summarize(rows, FLAGS.within)
     summary.update(env=meta["env"], demos=FLAGS.demos, demos_git_commit=meta.get("git_commit"),
-                   env_config=meta["env_config"], command=" ".join(sys.argv), git_commit=io.git_commit())
+                   env_config=meta["env_config"], command=cli.command(), git_commit=io.git_commit())
     print(json.dumps({k: v for k, v in summary.items() if k != "episodes_detail"}, indent=1))
     if FLAGS.out:
         io.write_json(FLAGS.out, summary)

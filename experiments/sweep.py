@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import os
 import re
-import sys
 
 from absl import flags
 
@@ -168,7 +167,7 @@ def main(argv):
                         policy=config.policy.name, policy_run=FLAGS.policy, weak_policy_run=FLAGS.weak_policy or FLAGS.policy,
                         seed=seed, train_seed_overlap=overlap,
                         env=config.env, policy_step=int(step), weak_step=int(weak_step),
-                        policy_config=config.to_dict(), command=" ".join(sys.argv), **policies.size(config.policy.to_dict()))
+                        policy_config=config.to_dict(), command=cli.command(), **policies.size(config.policy.to_dict()))
     # Read once, before any cell runs: a commit made while a long sweep runs must not be
     # recorded as the code that produced the cells.
     commit = io.git_commit()

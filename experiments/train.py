@@ -14,7 +14,6 @@ the batch is sharded over every host's devices, every process saves its part of 
 
 from __future__ import annotations
 
-import sys
 
 from absl import flags
 from ml_collections import config_flags
@@ -41,7 +40,7 @@ def main(argv):
     writes = distributed.is_main()  # every process trains and evaluates; one writes the run's files
     # Every process has read the folder (a resumed run's statistics) before process 0 writes it.
     distributed.sync("train: run folder read")
-    extra = dict(train_episode_seeds=[int(s) for s in seeds], command=" ".join(sys.argv))
+    extra = dict(train_episode_seeds=[int(s) for s in seeds], command=cli.command())
     meta = runs.write(FLAGS.workdir, config, norm, **extra) if writes else runs.describe(config, **extra)
     meta = {k: v for k, v in meta.items() if k != "train_episode_seeds"}  # the checkpoints' copy stays small
     state = trainer.run(FLAGS.workdir, meta, progress=FLAGS.progress)

@@ -82,6 +82,7 @@ def test_generate_demos_writes_dataset_and_summary(pusht_demo_run):
     meta = json.loads(open(os.path.join(out, "meta.json")).read())
     assert meta["strategy_names"] == ["counter_clockwise", "clockwise"] and meta["git_commit"]
     assert meta["seed"] == 3 and "--num_episodes=8" in meta["command"]
+    assert meta["command"].startswith("python -m experiments.generate_demos ")  # no machine path
     data = demos.load(out)
     n = len(data["action"])
     assert data["obs"].shape == (n, 5) and data["state"].shape == (n, 5) and data["action"].shape == (n, 2)
