@@ -1,7 +1,7 @@
 """A run folder: what training writes and evaluation reads, and nothing else is needed to
 evaluate a run (never its training data).
 
-    config.json     {"config": the experiment config, "git_commit", "train_episode_seeds": [E]
+    config.json     {"config": the experiment config, "git_commit", "card", "train_episode_seeds": [E]
                      (the demos' episode seeds, to tell evaluation episodes that start from a
                      training demo's initial state), "command", ...}
     norm_stats.npz  the normaliser's statistics (`Normalizer.to_arrays`)
@@ -47,8 +47,8 @@ def make_env(config: ml_collections.ConfigDict):
 
 
 def describe(config: ml_collections.ConfigDict, **meta) -> dict:
-    """What config.json holds: {"config", "git_commit", **meta}."""
-    return {"config": json.loads(config.to_json()), "git_commit": io.git_commit(), **meta}
+    """What config.json holds: {"config", "git_commit", "card" (the device it trained on), **meta}."""
+    return {"config": json.loads(config.to_json()), "git_commit": io.git_commit(), "card": io.card(), **meta}
 
 
 def write(workdir: str, config: ml_collections.ConfigDict, normalizer: Normalizer, **meta) -> dict:

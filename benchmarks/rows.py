@@ -7,15 +7,10 @@ import os
 
 
 def card() -> str:
-    """The device the rows run on: the GPU's kind, or the CPU's model and thread count."""
-    import jax
+    """The device the rows run on: the GPU's kind, or the CPU's model and thread count (`io.card`)."""
+    from aloha_jax.utils import io
 
-    d = jax.devices()[0]
-    if d.platform != "cpu":
-        return d.device_kind
-    model = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")),
-                 "cpu") if os.path.exists("/proc/cpuinfo") else "cpu"
-    return f"{model} ({os.cpu_count()} threads)"
+    return io.card()
 
 
 def merge_rows(path: str, rows: list[dict], key: tuple) -> None:

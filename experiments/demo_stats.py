@@ -5,10 +5,13 @@ Policy's human set.
     python -m experiments.demo_stats --demos=DEMOS_A,DEMOS_B --max_episodes=200 --out=stats.json
 
 Reads each folder's demos.npz (written by generate_demos or import_lerobot); writes --out (JSON,
-{folder: statistics}) atomically when given, and prints the table.
+{folder: statistics, with demos.npz's digest (`io.file_digest`, as training records it) and the
+device the set was made on}) atomically when given, and prints the table.
 """
 
 from __future__ import annotations
+
+import os
 
 from absl import flags
 
@@ -28,10 +31,13 @@ def main(argv):
 
     rows = {}
     for folder in FLAGS.demos:
-        env = demos.load_meta(folder).get("env", "pusht")
+        meta = demos.load_meta(folder)
+        env = meta.get("env", "pusht")
         if env != "pusht":
             raise ValueError(f"--demos: {folder} holds {env} episodes; the statistics are Push-T's")
         rows[folder] = demo_stats.pusht(demos.first_episodes(demos.load(folder), FLAGS.max_episodes))
+        rows[folder].update(sha256=io.file_digest(os.path.join(folder, "demos.npz")),
+                            card=meta.get("card"))
     if FLAGS.out:
         io.write_json(FLAGS.out, {"max_episodes": FLAGS.max_episodes, "sets": rows})
     print("| demos | episodes | length mean +- sd | pauses | path px | pushes | contact bits | orbit-direction bits |")

@@ -15,7 +15,7 @@ episode by episode (success: Newcombe's interval for paired rates; mean max rewa
 interval of the paired differences; `paired: true`); otherwise the two are independent samples
 (Newcombe's hybrid score interval; the two normal intervals combined).
 
-Writes OUT/merged/results.json ({"config", "git_commit", "cells"}) atomically (with
+Writes OUT/merged/results.json ({"config" with each sweep's commit and card, "git_commit", "cells"}) atomically (with
 --plot=NAME+NAME2 also OUT/merged/by_NAME_NAME2.png), and prints the table; reads nothing but the sweeps' results.json
 and episodes.npz.
 """
@@ -207,7 +207,7 @@ def main(argv):
         cells = compare(cells, field, baseline, tuple(keys))
     config = {**shared(sweeps), "sweeps": FLAGS.sweeps, "keys": keys, "compare": FLAGS.compare,
               "command": cli.command(),
-              "sweep_commits": [s["git_commit"] for s in sweeps]}
+              "sweep_commits": [s["git_commit"] for s in sweeps], "sweep_cards": [s.get("card") for s in sweeps]}
     # the per-episode outcomes stay in each sweep's episodes.npz, which a merged cell names
     cells = [{**{k: v for k, v in c.items() if k != "_outcomes"},
               **({"outcomes": f"{folder}/{c['outcomes']}"} if isinstance(c.get("outcomes"), str) else {})}

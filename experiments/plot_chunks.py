@@ -64,7 +64,7 @@ def main(argv):
     io.write_json(os.path.join(FLAGS.workdir, "chunk_sizes.json"), {
         "config": {"policy": FLAGS.policy, "policy_step": int(step), "env": config.env, "decoder": FLAGS.decoder,
                    "episodes": FLAGS.episodes, "seed": FLAGS.seed, "max_steps": steps, "sizes": list(policy.sizes)},
-        "git_commit": commit, "success_rate": float(success.mean()),
+        "git_commit": commit, "card": io.card(), "success_rate": float(success.mean()),
         "representative": traces[0], "traces": traces, "by_stage": stages})
     print(f"{config.env}: {success.sum()}/{FLAGS.episodes} solved; representative episode {rep}")
     for s, d in stages.items():

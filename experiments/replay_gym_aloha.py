@@ -105,7 +105,7 @@ def main(argv):
               f"arm joints max err {rows[-1]['arm_joint_err_max_rad']:.4f} rad, objects max err {rows[-1]['object_err_max_m'] * 1e3:.1f} mm")
     summary = summarize(rows, FLAGS.within)
     summary.update(env=meta["env"], demos=FLAGS.demos, demos_git_commit=meta.get("git_commit"),
-                   env_config=meta["env_config"], command=cli.command(), git_commit=io.git_commit())
+                   env_config=meta["env_config"], command=cli.command(), git_commit=io.git_commit(), card=io.card())
     print(json.dumps({k: v for k, v in summary.items() if k != "episodes_detail"}, indent=1))
     if FLAGS.out:
         io.write_json(FLAGS.out, summary)

@@ -4,7 +4,7 @@
         --decoders=open_loop,closed_loop,ema,warmstart,lowvar,temporal_ensemble,bid \\
         --noise=0,1.0,1.5 --episodes=1000 --seeds=3 --workdir=OUT
 
-Writes OUT/results.csv, OUT/results.json ({"config", "git_commit", "complete", "cells": [...]},
+Writes OUT/results.csv, OUT/results.json ({"config", "git_commit", "card", "complete", "cells": [...]},
 Wilson 95% intervals; rewritten after every cell) and OUT/success_vs_noise.png, and prints the
 table. `--weak_step` picks an early checkpoint of a run as the weak policy (default: the weak
 run's latest). Across hosts, one process each (docs/reproduce.md): add `--coordinator=HOST0:PORT
@@ -170,7 +170,7 @@ def main(argv):
                         policy_config=config.to_dict(), command=cli.command(), **policies.size(config.policy.to_dict()))
     # Read once, before any cell runs: a commit made while a long sweep runs must not be
     # recorded as the code that produced the cells.
-    commit = io.git_commit()
+    commit, card = io.git_commit(), io.card()
     progress = lambda label, total: Progress(total, f"  {label}", unit="ep-step", interval_s=30)
     recorded = {}  # the video decoders' episodes at the video level, with trajectories
 
@@ -191,7 +191,7 @@ def main(argv):
 
     def save_partial(cs):
         if writes:
-            report.write_sweep(FLAGS.workdir, named(cs), sweep_config, commit, False)
+            report.write_sweep(FLAGS.workdir, named(cs), sweep_config, commit, False, card)
 
     cells = evaluation.sweep(env, policy, params, decoders, noise, FLAGS.episodes, FLAGS.seeds, seed,
                              FLAGS.batch_size, FLAGS.max_steps, weak_policy=weak, weak_params=weak_params,
@@ -202,7 +202,7 @@ def main(argv):
     cells = named(cells)
     if not writes:
         return 0
-    report.write_sweep(FLAGS.workdir, cells, sweep_config, commit, True)
+    report.write_sweep(FLAGS.workdir, cells, sweep_config, commit, True, card)
     report.plot_success_vs_noise(cells, os.path.join(FLAGS.workdir, "success_vs_noise.png"), config.env)
     print()
     print(report.table(cells, noise))

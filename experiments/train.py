@@ -14,6 +14,7 @@ the batch is sharded over every host's devices, every process saves its part of 
 
 from __future__ import annotations
 
+import os
 
 from absl import flags
 from ml_collections import config_flags
@@ -28,6 +29,14 @@ flags.DEFINE_bool("progress", True, "show a progress bar")
 flags.mark_flag_as_required("config")
 
 
+def dataset_digest(config) -> dict:
+    """{"dataset_sha256": the digest of the dataset's demos.npz}, or {} for a config without one."""
+    from aloha_jax.utils import io
+
+    path = os.path.join(config.get("dataset", ""), "demos.npz")
+    return {"dataset_sha256": io.file_digest(path)} if config.get("dataset") and os.path.exists(path) else {}
+
+
 def main(argv):
     del argv
     from aloha_jax import eval as evaluation
@@ -40,7 +49,7 @@ def main(argv):
     writes = distributed.is_main()  # every process trains and evaluates; one writes the run's files
     # Every process has read the folder (a resumed run's statistics) before process 0 writes it.
     distributed.sync("train: run folder read")
-    extra = dict(train_episode_seeds=[int(s) for s in seeds], command=cli.command())
+    extra = dict(train_episode_seeds=[int(s) for s in seeds], command=cli.command(), **dataset_digest(config))
     meta = runs.write(FLAGS.workdir, config, norm, **extra) if writes else runs.describe(config, **extra)
     meta = {k: v for k, v in meta.items() if k != "train_episode_seeds"}  # the checkpoints' copy stays small
     state = trainer.run(FLAGS.workdir, meta, progress=FLAGS.progress)

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from aloha_jax.utils import stats
+from aloha_jax.utils import io, stats
 from aloha_jax.data import demos
 from aloha_jax.experts import PushTExpert, make
 
@@ -81,6 +81,7 @@ def test_generate_demos_writes_dataset_and_summary(pusht_demo_run):
     assert f"expert success {summary['successes']}/8" in res.stdout
     meta = json.loads(open(os.path.join(out, "meta.json")).read())
     assert meta["strategy_names"] == ["counter_clockwise", "clockwise"] and meta["git_commit"]
+    assert meta["card"] == io.card()  # sets made on two CPUs may differ in the last float
     assert meta["seed"] == 3 and "--num_episodes=8" in meta["command"]
     assert meta["command"].startswith("python -m experiments.generate_demos ")  # no machine path
     data = demos.load(out)
@@ -95,6 +96,23 @@ def test_generate_demos_writes_dataset_and_summary(pusht_demo_run):
     assert all(data["success"][s:e - 1].sum() == 0 for s, e in zip(starts, ends))
     assert set(np.unique(data["strategy"])) <= {0, 1}
     assert not [f for f in os.listdir(out) if f.endswith(".tmp")]  # no temp files left behind
+
+
+def test_demo_stats_script_names_each_set_by_digest_and_device(pusht_demo_run, tmp_path):
+    """experiments.demo_stats on the 8-episode set: its row counts what demos.npz holds and
+    names the file's digest and the device that made it, so a page can tell two rebuilt sets apart."""
+    import subprocess
+    import sys
+
+    out, _ = pusht_demo_run
+    res = subprocess.run([sys.executable, "-m", "experiments.demo_stats", f"--demos={out}", "--max_episodes=0",
+                          f"--out={tmp_path / 'stats.json'}"], cwd=os.path.dirname(os.path.dirname(__file__)),
+                         env=dict(os.environ, JAX_PLATFORMS="cpu"), capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    row = json.loads((tmp_path / "stats.json").read_text())["sets"][out]
+    assert row["episodes"] == len(demos.load(out)["episode_ends"])
+    assert row["sha256"] == io.file_digest(os.path.join(out, "demos.npz")) and len(row["sha256"]) == 16
+    assert row["card"] == io.card()
 
 
 def test_corrupt_or_wrong_dataset_is_rejected(tmp_path):

@@ -12,6 +12,7 @@ import jax
 import numpy as np
 import pytest
 
+from aloha_jax.utils import io
 from aloha_jax.utils.stats import wilson_interval
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -44,6 +45,8 @@ def test_train_script_writes_a_run_and_evaluates_it(trained_run):
     assert os.listdir(os.path.join(run, "tensorboard"))
     meta = json.load(open(os.path.join(run, "config.json")))
     assert meta["config"]["train"]["num_steps"] == 20 and meta["git_commit"]
+    assert meta["dataset_sha256"] == io.file_digest(os.path.join(meta["config"]["dataset"], "demos.npz"))
+    assert meta["card"] == io.card() and json.load(open(os.path.join(run, "eval.json")))["card"] == io.card()
     ev = json.load(open(os.path.join(run, "eval.json")))["summary"]
     assert ev["episodes"] == 4 and ev["success_rate"] == ev["successes"] / 4
     assert ev["success_ci95"] == list(wilson_interval(ev["successes"], 4))
@@ -93,6 +96,7 @@ def test_sweep_script_writes_table_files(tmp_path):
     assert res.returncode == 0, res.stderr[-3000:]
     r = json.load(open(out / "results.json"))
     assert r["git_commit"] == "commit-1", r["git_commit"]
+    assert r["card"] == io.card() and r["card"]  # the device the cells ran on, e.g. the CPU's model
     # (BID through the script is the README's main job; its selection is tested in test_decoding.)
     assert r["complete"] is True and r["config"]["decoders"] == ["open_loop@4"]
     assert r["config"]["unet"] == "small"  # the shipped policy's widths, by name

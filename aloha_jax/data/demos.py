@@ -153,7 +153,7 @@ def write(workdir: str, arrays: dict, meta: dict, summary_: dict) -> None:
         io.write_npz(path, arrays)
     elif os.path.exists(path):  # no success this time: leave no stale dataset beside the summary
         os.remove(path)
-    io.write_json(os.path.join(workdir, "meta.json"), dict(meta, git_commit=io.git_commit()))
+    io.write_json(os.path.join(workdir, "meta.json"), dict(meta, git_commit=io.git_commit(), card=io.card()))
     io.write_json(os.path.join(workdir, "summary.json"), summary_)
 
 

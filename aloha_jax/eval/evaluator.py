@@ -195,5 +195,6 @@ def evaluate_run(policy_dir: str, workdir: str, episodes=0, batch_size=0, seed=-
         summary["train_seed_overlap"] = train_seed_overlap(meta.get("train_episode_seeds"), [seed], episodes)
     if distributed.is_main():  # every process holds the summary; one writes it
         io.write_json(os.path.join(workdir, "eval_init_from.json" if init_from else "eval.json"),
-                      {"config": config.to_dict(), "policy": policy_dir, "git_commit": commit, "summary": summary})
+                      {"config": config.to_dict(), "policy": policy_dir, "git_commit": commit, "card": io.card(),
+                       "summary": summary})
     return summary

@@ -88,11 +88,11 @@ CSV_COLUMNS = ["decoder", "setting", "noise", "episodes", "success_rate", "succe
 EPISODES_FILE = "episodes.npz"
 
 
-def write_sweep(workdir: str, cells: list, config: dict, commit: str, complete: bool) -> None:
+def write_sweep(workdir: str, cells: list, config: dict, commit: str, complete: bool, card: str = "") -> None:
     """workdir/results.csv, episodes.npz (each cell's per-episode "outcomes" as `cell<i>.<name>`
-    arrays; the JSON cell names its prefix) and results.json ({"config", "git_commit",
-    "complete", "cells"}), each atomically; `complete` is false until every cell ran, so a
-    sweep stopped early keeps the cells it finished."""
+    arrays; the JSON cell names its prefix) and results.json ({"config", "git_commit", "card",
+    "complete", "cells"}; `card`: the device, `io.card()` if not given), each atomically;
+    `complete` is false until every cell ran, so a sweep stopped early keeps the cells it finished."""
     arrays = {f"cell{i}.{k}": v for i, c in enumerate(cells) for k, v in c.get("outcomes", {}).items()}
     cells = [{**{k: v for k, v in c.items() if k != "outcomes"},
               **({"outcomes": f"{EPISODES_FILE}:cell{i}"} if c.get("outcomes") else {})} for i, c in enumerate(cells)]
@@ -109,7 +109,8 @@ def write_sweep(workdir: str, cells: list, config: dict, commit: str, complete: 
         with open(tmp, "w") as f:
             f.write(buf.getvalue())
     io.write_json(os.path.join(workdir, "results.json"),
-                  {"config": config, "git_commit": commit, "complete": complete, "cells": cells})
+                  {"config": config, "git_commit": commit, "card": card or io.card(), "complete": complete,
+                   "cells": cells})
 
 
 def read_outcomes(workdir: str, cells: list) -> list[dict]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import shutil
@@ -72,6 +73,32 @@ def write_npz(path: str, arrays: dict[str, np.ndarray], compress: bool = False) 
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             (np.savez_compressed if compress else np.savez)(f, **arrays)
+
+
+def card() -> str:
+    """The device a result is computed on, as results record it: the accelerator's kind (e.g.
+    "NVIDIA H100 80GB HBM3"), or on CPU the processor's model and thread count. Sets made on two
+    CPUs can differ in the last float (XLA compiles for the processor it runs on)."""
+    import jax
+
+    d = jax.devices()[0]
+    if d.platform != "cpu":
+        return d.device_kind
+    model = "cpu"
+    if os.path.exists("/proc/cpuinfo"):
+        with open("/proc/cpuinfo") as f:
+            model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), "cpu")
+    return f"{model} ({os.cpu_count()} threads)"
+
+
+def file_digest(path: str) -> str:
+    """The first 16 hex digits of the file's SHA-256: tells two data files apart (a set rebuilt on
+    another CPU, or with another batch size, can differ in the last float)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
 
 
 def git_commit() -> str:
