@@ -30,7 +30,7 @@ import time
 
 from absl import app, flags
 
-from benchmarks.rows import card, merge_rows, traced
+from benchmarks.rows import merge_rows, traced
 from experiments import cli
 
 FLAGS = flags.FLAGS
@@ -260,7 +260,7 @@ def write_rows(rows: list[dict]) -> None:
     from aloha_jax.policies.nets.unet1d import resolve_conv_impl
     from aloha_jax.utils import io
 
-    name, commit = card(), io.git_commit()
+    name, commit = io.card(), io.git_commit()
     num = lambda x: x if x == x else None  # NaN (no count) -> null
     out = [{"card": name, "commit": commit, "policy": policy_name(), "decoder": r["decoder"], "samples": r["samples"],
             "denoise": r["sampler"], "E": r["e"], "precision": r["precision"], "conv": resolve_conv_impl(r["conv"]),

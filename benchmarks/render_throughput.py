@@ -31,7 +31,7 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")  # before mujoco is imported
 
 from absl import app, flags
 
-from benchmarks.rows import card, merge_rows, traced
+from benchmarks.rows import merge_rows, traced
 from experiments import cli
 
 FLAGS = flags.FLAGS
@@ -189,7 +189,7 @@ def main(argv):
     bad = sorted(set(FLAGS.impls) - {"warp", "classic", "reference"})
     if bad:
         raise app.UsageError(f"--impls: unknown {bad}; valid: warp, classic, reference")
-    name, commit = card(), io.git_commit()
+    name, commit = io.card(), io.git_commit()
 
     def save(r: dict) -> None:
         """Merges one finished row into --out, so that a run cut short keeps what it timed."""

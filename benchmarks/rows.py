@@ -1,16 +1,9 @@
-"""What every benchmark's JSON rows share: the card a row was measured on, and rows merged by key
-into one file, so that rows of several cards (or runs) live side by side."""
+"""What every benchmark's JSON rows share: rows merged by key into one file, so that rows of several
+cards (`io.card()`, which each row names) or runs live side by side."""
 
 from __future__ import annotations
 
 import os
-
-
-def card() -> str:
-    """The device the rows run on: the GPU's kind, or the CPU's model and thread count (`io.card`)."""
-    from aloha_jax.utils import io
-
-    return io.card()
 
 
 def merge_rows(path: str, rows: list[dict], key: tuple) -> None:

@@ -20,7 +20,7 @@ import time
 
 from absl import app, flags
 
-from benchmarks.rows import card, merge_rows, traced
+from benchmarks.rows import merge_rows, traced
 from experiments import cli
 
 FLAGS = flags.FLAGS
@@ -152,7 +152,7 @@ def write_rows(rows: list[dict]) -> None:
     """The timed rows as `--out`'s rows (merged by KEY with the file's other rows)."""
     from aloha_jax.utils import io
 
-    name, commit = card(), io.git_commit()
+    name, commit = io.card(), io.git_commit()
     finite = lambda x: x if x == x else None  # a backend without a FLOP count: null, not NaN, in the JSON
     mfu = lambda r: finite(r["tflops"] / FLAGS.peak_tflops)
     merge_rows(FLAGS.out, [{"card": name, "commit": commit, "policy": r["policy"],

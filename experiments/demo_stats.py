@@ -5,13 +5,11 @@ Policy's human set.
     python -m experiments.demo_stats --demos=DEMOS_A,DEMOS_B --max_episodes=200 --out=stats.json
 
 Reads each folder's demos.npz (written by generate_demos or import_lerobot); writes --out (JSON,
-{folder: statistics, with demos.npz's digest (`io.file_digest`, as training records it) and the
+{folder: statistics, with demos.npz's digest (`demos.digest`, as training records it) and the
 device the set was made on}) atomically when given, and prints the table.
 """
 
 from __future__ import annotations
-
-import os
 
 from absl import flags
 
@@ -36,8 +34,7 @@ def main(argv):
         if env != "pusht":
             raise ValueError(f"--demos: {folder} holds {env} episodes; the statistics are Push-T's")
         rows[folder] = demo_stats.pusht(demos.first_episodes(demos.load(folder), FLAGS.max_episodes))
-        rows[folder].update(sha256=io.file_digest(os.path.join(folder, "demos.npz")),
-                            card=meta.get("card"))
+        rows[folder].update(sha256=demos.digest(folder), card=meta.get("card"))
     if FLAGS.out:
         io.write_json(FLAGS.out, {"max_episodes": FLAGS.max_episodes, "sets": rows})
     print("| demos | episodes | length mean +- sd | pauses | path px | pushes | contact bits | orbit-direction bits |")

@@ -14,8 +14,6 @@ the batch is sharded over every host's devices, every process saves its part of 
 
 from __future__ import annotations
 
-import os
-
 from absl import flags
 from ml_collections import config_flags
 
@@ -31,10 +29,10 @@ flags.mark_flag_as_required("config")
 
 def dataset_digest(config) -> dict:
     """{"dataset_sha256": the digest of the dataset's demos.npz}, or {} for a config without one."""
-    from aloha_jax.utils import io
+    from aloha_jax.data import demos
 
-    path = os.path.join(config.get("dataset", ""), "demos.npz")
-    return {"dataset_sha256": io.file_digest(path)} if config.get("dataset") and os.path.exists(path) else {}
+    digest = demos.digest(config.dataset) if config.get("dataset") else None
+    return {"dataset_sha256": digest} if digest else {}
 
 
 def main(argv):

@@ -174,6 +174,13 @@ def load_meta(workdir: str) -> dict:
     return io.read_json(path) if os.path.exists(path) else {}
 
 
+def digest(workdir: str) -> str | None:
+    """`io.file_digest` of DIR/demos.npz (None when absent): names the exact set, as a set rebuilt on
+    another CPU or with another batch size can differ in the last float."""
+    path = os.path.join(workdir, "demos.npz")
+    return io.file_digest(path) if os.path.exists(path) else None
+
+
 def load(workdir: str) -> dict[str, np.ndarray]:
     """Reads demos.npz (no pickle) and checks it; raises ValueError naming what is wrong."""
     path = os.path.join(workdir, "demos.npz")

@@ -88,10 +88,10 @@ CSV_COLUMNS = ["decoder", "setting", "noise", "episodes", "success_rate", "succe
 EPISODES_FILE = "episodes.npz"
 
 
-def write_sweep(workdir: str, cells: list, config: dict, commit: str, complete: bool, card: str = "") -> None:
+def write_sweep(workdir: str, cells: list, config: dict, commit: str, complete: bool, card: str) -> None:
     """workdir/results.csv, episodes.npz (each cell's per-episode "outcomes" as `cell<i>.<name>`
     arrays; the JSON cell names its prefix) and results.json ({"config", "git_commit", "card",
-    "complete", "cells"}; `card`: the device, `io.card()` if not given), each atomically;
+    "complete", "cells"}; `card`: the device, `io.card()`), each atomically;
     `complete` is false until every cell ran, so a sweep stopped early keeps the cells it finished."""
     arrays = {f"cell{i}.{k}": v for i, c in enumerate(cells) for k, v in c.get("outcomes", {}).items()}
     cells = [{**{k: v for k, v in c.items() if k != "outcomes"},
@@ -109,7 +109,7 @@ def write_sweep(workdir: str, cells: list, config: dict, commit: str, complete: 
         with open(tmp, "w") as f:
             f.write(buf.getvalue())
     io.write_json(os.path.join(workdir, "results.json"),
-                  {"config": config, "git_commit": commit, "card": card or io.card(), "complete": complete,
+                  {"config": config, "git_commit": commit, "card": card, "complete": complete,
                    "cells": cells})
 
 
