@@ -15,7 +15,8 @@ episode by episode (success: Newcombe's interval for paired rates; mean max rewa
 interval of the paired differences; `paired: true`); otherwise the two are independent samples
 (Newcombe's hybrid score interval; the two normal intervals combined).
 
-Writes OUT/merged/results.json ({"config" with each sweep's commit and card, "git_commit", "cells"}) atomically (with
+Writes OUT/merged/results.json ({"config" with each sweep's commit and card, "git_commit", "cells"}; every
+absolute path made relative to the repository, or named by its last component when outside it) atomically (with
 --plot=NAME+NAME2 also OUT/merged/by_NAME_NAME2.png), and prints the table; reads nothing but the sweeps' results.json
 and episodes.npz.
 """
@@ -42,6 +43,8 @@ flags.DEFINE_string("plot", "", "--keys names joined by '+' (e.g. demos+size): a
                     "max reward and success against their values, one line per decoder and noise level")
 flags.DEFINE_list("band", [], "LO,HI: shade this interval of the --plot's mean max reward axis (e.g. a calibration "
                   "rule's band, 0.70,0.88)")
+flags.DEFINE_bool("partial", False, "also merge sweeps that stopped before their last cell (complete: false); "
+                  "the merged config lists them as `incomplete_sweeps`")
 flags.DEFINE_string("workdir", None, "output folder for results.json", required=True)
 
 # What makes two cells the same condition for --compare (with the --keys names); "setting" is
@@ -194,8 +197,9 @@ def main(argv):
         if not os.path.isfile(path):
             raise ValueError(f"--sweeps: {path} is missing (written by experiments.sweep)")
         sweep = io.read_json(path)
-        if not sweep.get("complete"):
-            raise ValueError(f"--sweeps: {path} is a sweep that did not finish (complete: false)")
+        if not sweep.get("complete") and not FLAGS.partial:
+            raise ValueError(f"--sweeps: {path} is a sweep that did not finish (complete: false); "
+                             "--partial merges the cells it has")
         sweeps.append(sweep)
     outcomes = ([report.read_outcomes(folder, s["cells"]) for folder, s in zip(FLAGS.sweeps, sweeps)]
                 if FLAGS.compare else None)
@@ -207,11 +211,14 @@ def main(argv):
         cells = compare(cells, field, baseline, tuple(keys))
     config = {**shared(sweeps), "sweeps": FLAGS.sweeps, "keys": keys, "compare": FLAGS.compare,
               "command": cli.command(),
-              "sweep_commits": [s["git_commit"] for s in sweeps], "sweep_cards": [s.get("card") for s in sweeps]}
+              "sweep_commits": [s["git_commit"] for s in sweeps], "sweep_cards": [s.get("card") for s in sweeps],
+              "incomplete_sweeps": [f for f, s in zip(FLAGS.sweeps, sweeps) if not s.get("complete")]}
     # the per-episode outcomes stay in each sweep's episodes.npz, which a merged cell names
     cells = [{**{k: v for k, v in c.items() if k != "_outcomes"},
               **({"outcomes": f"{folder}/{c['outcomes']}"} if isinstance(c.get("outcomes"), str) else {})}
              for c, folder in zip(cells, [f for f, s in zip(FLAGS.sweeps, sweeps) for _ in s["cells"]])]
+    # a merged table is what a page publishes: its paths are the repository's, not the machines'
+    cells, config = io.portable(cells), io.portable(config)
     io.write_json(os.path.join(FLAGS.workdir, "results.json"), {"config": config, "git_commit": io.git_commit(),
                                                                 "cells": cells})
     if plot:

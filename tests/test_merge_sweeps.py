@@ -60,6 +60,32 @@ def test_an_unfinished_sweep_or_missing_key_is_refused(tmp_path):
         assert not (tmp_path / "out").exists()
 
 
+def test_partial_merges_an_unfinished_sweep_and_the_table_names_no_machine_folder(tmp_path):
+    """--partial takes a sweep that stopped early and lists it; the merged file's paths are
+    relative to the repository (inside it) or a folder's own name (outside it), never absolute."""
+    _sweep(tmp_path / "k1", 1, 0.1, complete=False, run=f"{tmp_path}/runs/k1")
+    _sweep(tmp_path / "k10", 10, 0.4, run=os.path.join(ROOT, "workdir", "runs", "k10"))
+    out = tmp_path / "merged"
+    res = subprocess.run([sys.executable, "-m", "experiments.merge_sweeps", f"--sweeps={tmp_path}/k1,{tmp_path}/k10",
+                          "--partial", f"--workdir={out}"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    merged = json.load(open(out / "results.json"))
+    assert [c["checkpoint"] for c in merged["cells"]] == ["k1@2000", "workdir/runs/k10@2000"]
+    assert merged["config"]["incomplete_sweeps"] == ["k1"]
+    text = (out / "results.json").read_text()
+    assert str(tmp_path) not in text and ROOT not in text
+
+
+def test_portable_rewrites_absolute_paths_only():
+    from aloha_jax.utils import io
+
+    doc = {"cmd": "python -m x --policy=/tmp/a/run --workdir=/repo/out/t", "cells": ["/repo/r/e.npz:cell0"],
+           "units": "env-steps/s", "rel": "workdir/a", "n": 3}
+    assert io.portable(doc, root="/repo") == {
+        "cmd": "python -m x --policy=run --workdir=out/t", "cells": ["r/e.npz:cell0"], "units": "env-steps/s",
+        "rel": "workdir/a", "n": 3}
+
+
 def test_compare_gives_each_cell_its_difference_from_the_matching_baseline():
     """--compare=dtype=float32: each bf16 cell against the fp32 cell of the same decoder, noise,
     setting and sampler (Newcombe's interval for success, Newcombe's Table II example (a) as the

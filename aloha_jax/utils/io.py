@@ -6,6 +6,7 @@ import contextlib
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -64,6 +65,35 @@ def write_json(path: str, obj) -> None:
             f.write("\n")
 
 
+# An absolute path inside a string: a '/' that starts the string or follows a space, '=' or ','.
+_ABSOLUTE = re.compile(r"(?:(?<=^)|(?<=[\s=,]))/[^\s=,\"']+")
+
+
+def portable(obj, root: str | None = None):
+    """`obj` (a JSON tree) with each absolute path in its strings made portable: relative to
+    `root` (default: the repository) where it lies inside it, else its last component alone, so
+    that a published file names no folder of the machine it ran on."""
+    root = os.path.abspath(root or repo_root())
+
+    def one(match):
+        path = os.path.normpath(match.group(0))
+        inside = path == root or path.startswith(root + os.sep)
+        return os.path.relpath(path, root) if inside else os.path.basename(path) or path
+
+    if isinstance(obj, str):
+        return _ABSOLUTE.sub(one, obj)
+    if isinstance(obj, dict):
+        return {k: portable(v, root) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [portable(v, root) for v in obj]
+    return obj
+
+
+def repo_root() -> str:
+    """The checkout's root folder (the one holding the aloha_jax package)."""
+    return os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
 def write_npz(path: str, arrays: dict[str, np.ndarray], compress: bool = False) -> None:
     """Plain numeric arrays only (np.load(..., allow_pickle=False) reads them back); `compress`:
     deflated (np.savez_compressed)."""
@@ -109,7 +139,7 @@ def git_commit() -> str:
     """
     if os.environ.get("ALOHA_JAX_GIT_COMMIT"):
         return os.environ["ALOHA_JAX_GIT_COMMIT"]
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    root = repo_root()
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
                                 text=True, check=True, timeout=10).stdout.strip()
