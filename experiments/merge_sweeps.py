@@ -16,7 +16,8 @@ interval of the paired differences; `paired: true`); otherwise the two are indep
 (Newcombe's hybrid score interval; the two normal intervals combined).
 
 Writes OUT/merged/results.json ({"config" with each sweep's commit and card, "git_commit", "cells"}; every
-absolute path made relative to the repository, or named by its last component when outside it) atomically (with
+absolute path made relative to the repository, or named by its last component when outside it) atomically (a cell two
+sweeps both ran, with the same episodes and outcome, is kept once; with
 --plot=NAME+NAME2 also OUT/merged/by_NAME_NAME2.png), and prints the table; reads nothing but the sweeps' results.json
 and episodes.npz.
 """
@@ -75,6 +76,21 @@ def merge(sweeps: list[dict], names: list[str], keys: dict[str, str], outcomes=N
         cells += [{**c, **extra, "checkpoint": checkpoint, **({"_outcomes": o} if o else {})}
                   for c, o in zip(sweep["cells"], per_cell)]
     return cells
+
+
+def drop_repeats(cells: list[dict]) -> tuple[list[dict], int]:
+    """The cells less each that repeats an earlier one: the same policy, decoder, condition and
+    episodes with the same outcome (a cell two sweeps both ran), and how many went."""
+    fields = ("checkpoint", "decoder_spec", *MATCH, "dtype", "episode_set", "episodes", "success_rate",
+              "mean_max_reward")
+    seen, kept = set(), []
+    for c in cells:
+        key = tuple(str(c.get(k)) for k in fields)
+        if c.get("episode_set") and key in seen:
+            continue
+        seen.add(key)
+        kept.append(c)
+    return kept, len(cells) - len(kept)
 
 
 def paired(cell: dict, base: dict) -> bool:
@@ -203,7 +219,7 @@ def main(argv):
         sweeps.append(sweep)
     outcomes = ([report.read_outcomes(folder, s["cells"]) for folder, s in zip(FLAGS.sweeps, sweeps)]
                 if FLAGS.compare else None)
-    cells = merge(sweeps, FLAGS.sweeps, keys, outcomes)
+    cells, repeats = drop_repeats(merge(sweeps, FLAGS.sweeps, keys, outcomes))
     if FLAGS.compare:
         field, sep, baseline = FLAGS.compare.partition("=")
         if not sep or not field or not baseline:
@@ -212,7 +228,7 @@ def main(argv):
     config = {**shared(sweeps), "sweeps": FLAGS.sweeps, "keys": keys, "compare": FLAGS.compare,
               "command": cli.command(),
               "sweep_commits": [s["git_commit"] for s in sweeps], "sweep_cards": [s.get("card") for s in sweeps],
-              "incomplete_sweeps": [f for f, s in zip(FLAGS.sweeps, sweeps) if not s.get("complete")]}
+              "repeated_cells": repeats, "incomplete_sweeps": [f for f, s in zip(FLAGS.sweeps, sweeps) if not s.get("complete")]}
     # the per-episode outcomes stay in each sweep's episodes.npz, which a merged cell names
     cells = [{**{k: v for k, v in c.items() if k != "_outcomes"},
               **({"outcomes": f"{folder}/{c['outcomes']}"} if isinstance(c.get("outcomes"), str) else {})}

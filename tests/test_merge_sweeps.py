@@ -86,6 +86,17 @@ def test_portable_rewrites_absolute_paths_only():
         "rel": "workdir/a", "n": 3}
 
 
+def test_a_cell_two_sweeps_both_ran_is_kept_once_unless_its_outcome_differs():
+    from experiments.merge_sweeps import drop_repeats
+
+    cell = {"checkpoint": "runs/dp@40000", "decoder_spec": "open_loop", "decoder": "open_loop", "noise": 1.0,
+            "episode_set": "seed=1;episodes=10", "episodes": 10, "success_rate": 0.3, "mean_max_reward": 0.5}
+    other = {**cell, "decoder_spec": "ema", "decoder": "ema"}
+    assert drop_repeats([cell, other, dict(cell)]) == ([cell, other], 1)
+    changed = {**cell, "success_rate": 0.4}
+    assert drop_repeats([cell, changed]) == ([cell, changed], 0)
+
+
 def test_compare_gives_each_cell_its_difference_from_the_matching_baseline():
     """--compare=dtype=float32: each bf16 cell against the fp32 cell of the same decoder, noise,
     setting and sampler (Newcombe's interval for success, Newcombe's Table II example (a) as the
