@@ -202,3 +202,19 @@ def test_compare_pairs_cells_of_the_same_episodes():
         compare(shifted, "setting", "pose+obs")  # bid's 'pose' cell has its own decoder's baseline only
     out = compare([{**c, "decoder": "bid"} for c in shifted], "setting", "pose+obs")
     assert out[1]["versus"]["baseline"] == "pose+obs" and out[1]["versus"]["paired"]
+
+
+def test_the_noise_plot_draws_either_metric_with_its_intervals(tmp_path):
+    """plot_success_vs_noise puts success or mean score on its axis; an unknown metric is named."""
+    import pytest
+
+    from aloha_jax.eval import report
+
+    cells = [{"decoder": d, "decoder_spec": d, "noise": n, "success_rate": 0.3, "success_ci95": [0.2, 0.4],
+              "mean_max_reward": 0.7, "mean_max_reward_ci95": [0.6, 0.8], "action_horizon": 1}
+             for d in ("closed_loop", "ema") for n in (0.0, 1.0)]
+    for metric in ("success_rate", "mean_max_reward"):
+        report.plot_success_vs_noise(cells, str(tmp_path / f"{metric}.png"), "t", metric=metric)
+        assert (tmp_path / f"{metric}.png").stat().st_size > 1000
+    with pytest.raises(ValueError, match="metric 'coverage': not one of"):
+        report.plot_success_vs_noise(cells, str(tmp_path / "x.png"), "t", metric="coverage")

@@ -146,34 +146,44 @@ def _save(fig, path: str) -> None:
         fig.savefig(tmp, format="png", dpi=120)
 
 
-def _rates(cs) -> tuple[list, list]:
-    """Success rates of cells and their 95% intervals as matplotlib's [below, above] error bars."""
-    y = [c["success_rate"] for c in cs]
-    return y, [[r - c["success_ci95"][0] for r, c in zip(y, cs)], [c["success_ci95"][1] - r for r, c in zip(y, cs)]]
+# What a plot can put on its y axis: each metric's cell field, its 95% interval's field and its label.
+METRICS = {"success_rate": ("success_ci95", "success rate"),
+           "mean_max_reward": ("mean_max_reward_ci95", "mean score (max reward)")}
 
 
-def plot_success_vs_noise(cells, path: str, title: str) -> None:
-    """Success rate against the noise level, one line per decoder (and setting), 95% error bars;
-    with a single noise level, one bar per decoder."""
+def _rates(cs, metric: str = "success_rate") -> tuple[list, list]:
+    """A metric of cells (success rate by default) and its 95% intervals as matplotlib's
+    [below, above] error bars."""
+    ci = METRICS[metric][0]
+    y = [c[metric] for c in cs]
+    return y, [[r - c[ci][0] for r, c in zip(y, cs)], [c[ci][1] - r for r, c in zip(y, cs)]]
+
+
+def plot_success_vs_noise(cells, path: str, title: str, metric: str = "success_rate") -> None:
+    """Success rate (or another of METRICS) against the noise level, one line per decoder (and
+    setting), 95% error bars; with a single noise level, one bar per decoder."""
+    if metric not in METRICS:
+        raise ValueError(f"metric {metric!r}: not one of {sorted(METRICS)}")
+    name = METRICS[metric][1]
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
     lines = series(cells)
     if len({c["noise"] for c in cells}) == 1:
         cs = [next(iter(by_noise.values())) for _, by_noise in lines]
-        y, err = _rates(cs)
+        y, err = _rates(cs, metric)
         ax.bar(range(len(cs)), y, yerr=err, capsize=4, color="tab:blue")
         many = len(cs) > 4  # slanted, so that long decoder names do not run into each other
         ax.set_xticks(range(len(cs)), [label for label, _ in lines], fontsize=8, rotation=30 if many else 0,
                       ha="right" if many else "center")
-        ax.set_ylabel(f"success rate (95% CI), noise {cs[0]['noise']:g}")
+        ax.set_ylabel(f"{name} (95% CI), noise {cs[0]['noise']:g}")
         ax.set_ylim(0, 1.02)
     else:
         for label, by_noise in lines:
             cs = [by_noise[n] for n in sorted(by_noise)]
-            y, err = _rates(cs)
+            y, err = _rates(cs, metric)
             ax.errorbar([c["noise"] for c in cs], y, yerr=err, marker="o", capsize=3, label=label)
         ax.set_xlabel("action noise level")
-        ax.set_ylabel("success rate (95% CI)")
+        ax.set_ylabel(f"{name} (95% CI)")
         ax.set_ylim(-0.02, 1.02)
         ax.legend(fontsize=8)
     ax.set_title(title)
