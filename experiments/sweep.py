@@ -65,6 +65,8 @@ flags.DEFINE_list("settings", [], "robustness settings, each a cell row per deco
                   "pose (--init_shift / --init_yaw_deg), obs (--obs_noise), pose+obs (empty: the one setting the "
                   "flags above give)")
 flags.DEFINE_string("workdir", None, "output folder", required=True)
+flags.DEFINE_bool("resume", False, "keep the cells a stopped sweep of the same config, commit and device finished "
+                  "in --workdir and run only the rest (none there: run them all)")
 flags.DEFINE_list("video_decoders", [], "of --decoders: write MP4s of one of the sweep's episodes under each "
                   "(e.g. closed_loop,bid), alone and side by side: the first that the last one solves and the "
                   "first does not (else the first where they differ, else episode 0)")
@@ -193,12 +195,13 @@ def main(argv):
         if writes:
             report.write_sweep(FLAGS.workdir, named(cs), sweep_config, commit, False, card)
 
+    done = resumed(FLAGS.workdir, sweep_config, commit, card) if FLAGS.resume else {}
     cells = evaluation.sweep(env, policy, params, decoders, noise, FLAGS.episodes, FLAGS.seeds, seed,
                              FLAGS.batch_size, FLAGS.max_steps, weak_policy=weak, weak_params=weak_params,
                              on_cell=save_partial,
                              noise_model=FLAGS.noise_model, settings=settings,
                              progress=progress if FLAGS.progress else None, record=set(FLAGS.video_decoders),
-                             on_episodes=keep, stack_weak=FLAGS.stack_weak)
+                             on_episodes=keep, stack_weak=FLAGS.stack_weak, done=done)
     cells = named(cells)
     if not writes:
         return 0
@@ -214,6 +217,34 @@ def main(argv):
         print(f"\nvideos of episode {out['episode']} at noise {video_level:g} ({'; '.join(out['captions'])}):")
         print("\n".join(f"  {f}" for f in out["files"]))
     return 0
+
+
+def resumed(workdir: str, sweep_config: dict, commit: str, card: str) -> dict:
+    """{(decoder label, setting, noise): cell with its per-episode outcomes} of the sweep results
+    in `workdir` ({} where there are none); a ValueError where they were written by another
+    config (the command aside), commit or device, whose cells this sweep must not take."""
+    import json
+
+    from aloha_jax.eval import report
+    from aloha_jax.utils import io
+
+    path = os.path.join(workdir, "results.json")
+    if not os.path.isfile(path):
+        return {}
+    old = io.read_json(path)
+    now = json.loads(json.dumps(sweep_config))
+    differ = sorted(k for k in set(now) | set(old.get("config", {}))
+                    if k != "command" and now.get(k) != old.get("config", {}).get(k))
+    for what, mine, theirs in (("commit", commit, old.get("git_commit")), ("device", card, old.get("card"))):
+        if mine != theirs:
+            differ.append(f"{what} {theirs} (now {mine})")
+    if differ:
+        raise ValueError(f"--resume: {path} is another sweep's (differs in {', '.join(differ)}); give a new "
+                         "--workdir or leave out --resume")
+    outcomes = report.read_outcomes(workdir, old["cells"])
+    return {(c["decoder"], c["setting"], float(c["noise"])): {**{k: v for k, v in c.items() if k != "outcomes"},
+                                                               **({"outcomes": o} if o else {})}
+            for c, o in zip(old["cells"], outcomes)}
 
 
 def decoder_specs(entries) -> dict:

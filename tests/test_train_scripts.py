@@ -130,6 +130,41 @@ def test_sweep_script_writes_table_files(tmp_path):
     assert fps == 10 and frames.shape[1:] == (256 + 24, 256, 3) and frames.std() > 10
 
 
+def test_a_stopped_sweep_resumes_where_it_stopped(tmp_path):
+    """A sweep killed right after its first cell, run again with --resume, keeps that cell (not run
+    again) and ends with the cells and per-episode outcomes of an uninterrupted sweep; another
+    config's results are refused."""
+    from aloha_jax.eval import report
+
+    args = ["--policy=experiments/policies/pusht_dp", "--decoders=open_loop@4,open_loop@8", "--noise=0,1.5",
+            "--episodes=3", "--batch_size=3", "--max_steps=6", "--inference_steps=1", "--progress=false"]
+    hook = tmp_path / "hook"  # the process dies as soon as the first cell is saved
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(
+        f"import os, sys\nsys.path.insert(0, {ROOT!r})\nfrom aloha_jax.eval import report\n_write = report.write_sweep\n"
+        "def write_sweep(*a, **k):\n    _write(*a, **k)\n    os._exit(9)\n"
+        "report.write_sweep = write_sweep\n")
+    killed = _run("experiments.sweep", *args, f"--workdir={tmp_path}/s",
+                  extra_env={"PYTHONPATH": os.pathsep.join(filter(None, [str(hook), os.environ.get("PYTHONPATH")]))})
+    assert killed.returncode == 9, killed.stderr[-3000:]
+    first = json.load(open(tmp_path / "s" / "results.json"))
+    assert first["complete"] is False and len(first["cells"]) == 1
+    resumed = _run("experiments.sweep", *args, "--resume", f"--workdir={tmp_path}/s")
+    whole = _run("experiments.sweep", *args, f"--workdir={tmp_path}/w")
+    assert resumed.returncode == 0 and whole.returncode == 0, resumed.stderr[-3000:] + whole.stderr[-3000:]
+    assert resumed.stdout.count("(resumed)") == 1
+    a, b = (json.load(open(tmp_path / d / "results.json")) for d in ("s", "w"))
+    assert a["complete"] is True and a["cells"][0]["wall_s"] == first["cells"][0]["wall_s"]
+    strip = lambda cs: [{k: v for k, v in c.items() if k != "wall_s"} for c in cs]
+    assert strip(a["cells"]) == strip(b["cells"]) and len(a["cells"]) == 4
+    for x, y in zip(report.read_outcomes(str(tmp_path / "s"), a["cells"]),
+                    report.read_outcomes(str(tmp_path / "w"), b["cells"])):
+        assert x.keys() == y.keys() and all(np.array_equal(x[k], y[k]) for k in x)
+    other = _run("experiments.sweep", *args, "--episodes=4", "--resume", f"--workdir={tmp_path}/s")
+    assert other.returncode == 2 and "--resume:" in other.stderr and "differs in episodes" in other.stderr, \
+        other.stderr[-2000:]
+
+
 def test_export_writes_a_small_run_folder_that_loads_as_the_run(trained_run, tmp_path):
     from aloha_jax import runs
 

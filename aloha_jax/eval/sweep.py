@@ -68,7 +68,7 @@ def make_cell(name: str, setting: str, level: float, results: list[dict], wall: 
 def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seeds: int, seed: int = 0,
           batch_size: int = 1000, max_steps: int = 0, weak_policy=None, weak_params=None, devices=None,
           log=print, on_cell=None, noise_model: str = "chunk", settings: dict | None = None,
-          progress=None, record=(), on_episodes=None, stack_weak: bool = False) -> list[dict]:
+          progress=None, record=(), on_episodes=None, stack_weak: bool = False, done=None) -> list[dict]:
     """Every decoder x robustness setting x noise level, `episodes` per seed for `seeds` seeds
     (episode seeds of seed `seed + s`, so the same episodes meet every decoder). decoders: {name:
     Decoder}. Action noise: `noise_model` ('chunk': envs.noise.ChunkNoise, the BID reference's;
@@ -82,7 +82,9 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
     `on_episodes(name, setting, level, result)` (optional) hears each cell's per-episode arrays
     (first seed), with the trajectories (`rollout.make_rollout`'s `record`) of the decoders named
     in `record`; `stack_weak`: BID draws the strong and weak candidates in one sampler call
-    (`rollout.make_rollout`; the same episodes).
+    (`rollout.make_rollout`; the same episodes). `done` {(name, setting, level): cell}: cells a
+    stopped sweep finished, taken as they are instead of run again (a decoder with none left to
+    run is not compiled).
     -> cells [{"decoder", "setting", "noise", "episodes", "success_rate", "success_ci95",
     "mean_max_reward", "seed_success_rates", ..., "wall_s", "episode_set", "outcomes"}]
     (`make_cell`'s)."""
@@ -97,11 +99,13 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
     kinds, magnitudes = robust_magnitudes(settings)
     noise = make_action_noise(noise_model)
     keys = [episode_keys(seed + s, episodes) for s in range(seeds)]
+    done = done or {}
     cells, compiled = [], []  # one Evaluator per static form: e.g. every open-loop horizon shares one
     for name, dec in decoders.items():
         bid = isinstance(dec, decoding.BID)  # the one decoder that samples the weak policy too
+        pending = any((name, st, float(lv)) not in done for st in magnitudes for lv in noise_levels)
         ev = next((ev for ev in compiled if ev.serves(dec) and ev.record == (name in record)), None)
-        if ev is None:
+        if ev is None and pending:
             steps = max_steps or int(env.config.episode_length)
             ev = Evaluator(env, policy, dec, max_steps, noise, weak_policy if bid else None, devices,
                            min(batch_size, episodes), progress_interval(steps) if progress else 0,
@@ -110,6 +114,10 @@ def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seed
         for setting, robust in magnitudes.items():
             for level in noise_levels:
                 label = name if len(settings) == 1 else f"{name} [{setting}]"
+                if (name, setting, float(level)) in done:
+                    cells.append(done[(name, setting, float(level))])
+                    log(_cell_line(cells[-1], label) + "  (resumed)")
+                    continue
                 runs = _cell_runs(ev, params, keys, level, weak_params if bid else None, dec, robust,
                                   progress and progress(f"{label} noise {level:.2f}", len(keys) * episodes * ev.steps))
                 episodes_of = episode_set(env, seed, seeds, episodes, ev.steps, noise_model, robust)
