@@ -15,10 +15,11 @@ episode by episode (success: Newcombe's interval for paired rates; mean max rewa
 interval of the paired differences; `paired: true`); otherwise the two are independent samples
 (Newcombe's hybrid score interval; the two normal intervals combined).
 
-Writes OUT/merged/results.json ({"config" with each sweep's commit and card, "git_commit", "cells"}; every
-absolute path made relative to the repository, or named by its last component when outside it) atomically (a cell two
-sweeps both ran, with the same episodes and outcome, is kept once; with
---plot=NAME+NAME2 also OUT/merged/by_NAME_NAME2.png), and prints the table; reads nothing but the sweeps' results.json
+Writes OUT/merged/results.json ({"config" with each sweep's commit and card, "git_commit", "cells"};
+every absolute path made relative to the repository, or `<outside>/` and its last component when
+outside it) atomically (a cell two sweeps both ran, with the same episodes and outcome, is kept
+once; with --plot=NAME+NAME2 also OUT/merged/by_NAME_NAME2.png), and prints the table; reads
+nothing but the sweeps' results.json
 and episodes.npz.
 """
 
@@ -73,22 +74,26 @@ def merge(sweeps: list[dict], names: list[str], keys: dict[str, str], outcomes=N
         extra = {k: lookup(cfg["policy_config"], dotted, name) for k, dotted in keys.items()}
         checkpoint = f"{cfg.get('policy_run', cfg['policy'])}@{cfg['policy_step']}"  # older sweeps: "policy"
         per_cell = outcomes[i] if outcomes else [None] * len(sweep["cells"])
-        cells += [{**c, **extra, "checkpoint": checkpoint, **({"_outcomes": o} if o else {})}
+        # the per-episode outcomes stay in each sweep's episodes.npz, which a merged cell names
+        where = lambda c: {"outcomes": f"{name}/{c['outcomes']}"} if isinstance(c.get("outcomes"), str) else {}
+        cells += [{**c, **extra, "checkpoint": checkpoint, **where(c), **({"_outcomes": o} if o else {})}
                   for c, o in zip(sweep["cells"], per_cell)]
     return cells
 
 
 def drop_repeats(cells: list[dict]) -> tuple[list[dict], int]:
     """The cells less each that repeats an earlier one: the same policy, decoder, condition and
-    episodes with the same outcome (a cell two sweeps both ran), and how many went."""
-    fields = ("checkpoint", "decoder_spec", *MATCH, "dtype", "episode_set", "episodes", "success_rate",
-              "mean_max_reward")
-    seen, kept = set(), []
+    episodes with the same outcome, episode by episode where both kept theirs (a cell two sweeps
+    both ran), and how many went."""
+    fields = ("checkpoint", "decoder_spec", *MATCH, "dtype", "temperature", "episode_set", "episodes",
+              "success_rate", "mean_max_reward")
+    same = lambda a, b: (a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)) if a and b else True
+    seen, kept = {}, []
     for c in cells:
         key = tuple(str(c.get(k)) for k in fields)
-        if c.get("episode_set") and key in seen:
+        if c.get("episode_set") and key in seen and same(seen[key].get("_outcomes"), c.get("_outcomes")):
             continue
-        seen.add(key)
+        seen.setdefault(key, c)
         kept.append(c)
     return kept, len(cells) - len(kept)
 
@@ -229,10 +234,7 @@ def main(argv):
               "command": cli.command(),
               "sweep_commits": [s["git_commit"] for s in sweeps], "sweep_cards": [s.get("card") for s in sweeps],
               "repeated_cells": repeats, "incomplete_sweeps": [f for f, s in zip(FLAGS.sweeps, sweeps) if not s.get("complete")]}
-    # the per-episode outcomes stay in each sweep's episodes.npz, which a merged cell names
-    cells = [{**{k: v for k, v in c.items() if k != "_outcomes"},
-              **({"outcomes": f"{folder}/{c['outcomes']}"} if isinstance(c.get("outcomes"), str) else {})}
-             for c, folder in zip(cells, [f for f, s in zip(FLAGS.sweeps, sweeps) for _ in s["cells"]])]
+    cells = [{k: v for k, v in c.items() if k != "_outcomes"} for c in cells]
     # a merged table is what a page publishes: its paths are the repository's, not the machines'
     cells, config = io.portable(cells), io.portable(config)
     io.write_json(os.path.join(FLAGS.workdir, "results.json"), {"config": config, "git_commit": io.git_commit(),

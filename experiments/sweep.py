@@ -196,6 +196,8 @@ def main(argv):
             report.write_sweep(FLAGS.workdir, named(cs), sweep_config, commit, False, card)
 
     done = resumed(FLAGS.workdir, sweep_config, commit, card) if FLAGS.resume else {}
+    # a video decoder's cells at the video level run again: their episodes are what the videos draw
+    done = {k: c for k, c in done.items() if not (k[0] in FLAGS.video_decoders and k[2] == video_level)}
     cells = evaluation.sweep(env, policy, params, decoders, noise, FLAGS.episodes, FLAGS.seeds, seed,
                              FLAGS.batch_size, FLAGS.max_steps, weak_policy=weak, weak_params=weak_params,
                              on_cell=save_partial,
@@ -228,6 +230,11 @@ def resumed(workdir: str, sweep_config: dict, commit: str, card: str) -> dict:
     from aloha_jax.eval import report
     from aloha_jax.utils import io
 
+    import jax
+
+    if jax.process_count() > 1:  # each process would need the same cells to skip, from one file
+        raise ValueError("--resume: runs in one process only (this sweep has "
+                         f"{jax.process_count()}); give a new --workdir")
     path = os.path.join(workdir, "results.json")
     if not os.path.isfile(path):
         return {}

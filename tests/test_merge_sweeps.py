@@ -70,8 +70,8 @@ def test_partial_merges_an_unfinished_sweep_and_the_table_names_no_machine_folde
                           "--partial", f"--workdir={out}"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
     merged = json.load(open(out / "results.json"))
-    assert [c["checkpoint"] for c in merged["cells"]] == ["k1@2000", "workdir/runs/k10@2000"]
-    assert merged["config"]["incomplete_sweeps"] == ["k1"]
+    assert [c["checkpoint"] for c in merged["cells"]] == ["<outside>/k1@2000", "workdir/runs/k10@2000"]
+    assert merged["config"]["incomplete_sweeps"] == ["<outside>/k1"]
     text = (out / "results.json").read_text()
     assert str(tmp_path) not in text and ROOT not in text
 
@@ -80,10 +80,12 @@ def test_portable_rewrites_absolute_paths_only():
     from aloha_jax.utils import io
 
     doc = {"cmd": "python -m x --policy=/tmp/a/run --workdir=/repo/out/t", "cells": ["/repo/r/e.npz:cell0"],
-           "units": "env-steps/s", "rel": "workdir/a", "n": 3}
+           "units": "env-steps/s", "rel": "workdir/a", "n": 3, "env": "PYTHONPATH=/a/b:/repo/c",
+           "quoted": "open('/tmp/x/y.json') (/repo/z)"}
     assert io.portable(doc, root="/repo") == {
-        "cmd": "python -m x --policy=run --workdir=out/t", "cells": ["r/e.npz:cell0"], "units": "env-steps/s",
-        "rel": "workdir/a", "n": 3}
+        "cmd": "python -m x --policy=<outside>/run --workdir=out/t", "cells": ["r/e.npz:cell0"],
+        "units": "env-steps/s", "rel": "workdir/a", "n": 3, "env": "PYTHONPATH=<outside>/b:c",
+        "quoted": "open('<outside>/y.json') (z)"}
 
 
 def test_a_cell_two_sweeps_both_ran_is_kept_once_unless_its_outcome_differs():
@@ -95,6 +97,21 @@ def test_a_cell_two_sweeps_both_ran_is_kept_once_unless_its_outcome_differs():
     assert drop_repeats([cell, other, dict(cell)]) == ([cell, other], 1)
     changed = {**cell, "success_rate": 0.4}
     assert drop_repeats([cell, changed]) == ([cell, changed], 0)
+    import numpy as np  # equal totals, other episodes: both stay
+    a, b = ({**cell, "_outcomes": {"success": np.array(x)}} for x in ([1, 0, 0], [0, 0, 1]))
+    assert drop_repeats([a, b])[1] == 0 and drop_repeats([a, dict(a)])[1] == 1
+
+
+def test_after_a_repeat_each_cell_still_names_its_own_sweeps_episodes():
+    from experiments.merge_sweeps import drop_repeats, merge
+
+    cell = lambda rate: {"decoder": "open_loop", "noise": 1.0, "episode_set": "s", "episodes": 10,
+                         "success_rate": rate, "mean_max_reward": rate, "outcomes": "episodes.npz:cell0"}
+    sweep = lambda rate: {"config": {"policy": "diffusion", "policy_run": "runs/dp", "policy_step": 1,
+                                     "policy_config": {}},
+                          "cells": [cell(rate)]}
+    cells, repeats = drop_repeats(merge([sweep(0.3), sweep(0.3), sweep(0.9)], ["A", "B", "C"], {}))
+    assert repeats == 1 and [c["outcomes"] for c in cells] == ["A/episodes.npz:cell0", "C/episodes.npz:cell0"]
 
 
 def test_compare_gives_each_cell_its_difference_from_the_matching_baseline():
@@ -216,5 +233,6 @@ def test_the_noise_plot_draws_either_metric_with_its_intervals(tmp_path):
     for metric in ("success_rate", "mean_max_reward"):
         report.plot_success_vs_noise(cells, str(tmp_path / f"{metric}.png"), "t", metric=metric)
         assert (tmp_path / f"{metric}.png").stat().st_size > 1000
+    assert (tmp_path / "success_rate.png").read_bytes() != (tmp_path / "mean_max_reward.png").read_bytes()
     with pytest.raises(ValueError, match="metric 'coverage': not one of"):
         report.plot_success_vs_noise(cells, str(tmp_path / "x.png"), "t", metric="coverage")

@@ -131,9 +131,9 @@ def test_sweep_script_writes_table_files(tmp_path):
 
 
 def test_a_stopped_sweep_resumes_where_it_stopped(tmp_path):
-    """A sweep killed right after its first cell, run again with --resume, keeps that cell (not run
-    again) and ends with the cells and per-episode outcomes of an uninterrupted sweep; another
-    config's results are refused."""
+    """A sweep killed right after its second cell (its first decoder's last), run again with
+    --resume, keeps those cells (not run again) and ends with the cells and per-episode outcomes
+    of an uninterrupted sweep; another config's results are refused."""
     from aloha_jax.eval import report
 
     args = ["--policy=experiments/policies/pusht_dp", "--decoders=open_loop@4,open_loop@8", "--noise=0,1.5",
@@ -141,20 +141,22 @@ def test_a_stopped_sweep_resumes_where_it_stopped(tmp_path):
     hook = tmp_path / "hook"  # the process dies as soon as the first cell is saved
     hook.mkdir()
     (hook / "sitecustomize.py").write_text(
-        f"import os, sys\nsys.path.insert(0, {ROOT!r})\nfrom aloha_jax.eval import report\n_write = report.write_sweep\n"
-        "def write_sweep(*a, **k):\n    _write(*a, **k)\n    os._exit(9)\n"
+        f"import os, sys\nsys.path.insert(0, {ROOT!r})\n"
+        "from aloha_jax.eval import report\n_write = report.write_sweep\n"
+        "_saves = []\ndef write_sweep(*a, **k):\n    _write(*a, **k)\n    _saves.append(1)\n"
+        "    if len(_saves) == 2:\n        os._exit(9)\n"
         "report.write_sweep = write_sweep\n")
     killed = _run("experiments.sweep", *args, f"--workdir={tmp_path}/s",
                   extra_env={"PYTHONPATH": os.pathsep.join(filter(None, [str(hook), os.environ.get("PYTHONPATH")]))})
     assert killed.returncode == 9, killed.stderr[-3000:]
     first = json.load(open(tmp_path / "s" / "results.json"))
-    assert first["complete"] is False and len(first["cells"]) == 1
+    assert first["complete"] is False and len(first["cells"]) == 2
     resumed = _run("experiments.sweep", *args, "--resume", f"--workdir={tmp_path}/s")
     whole = _run("experiments.sweep", *args, f"--workdir={tmp_path}/w")
     assert resumed.returncode == 0 and whole.returncode == 0, resumed.stderr[-3000:] + whole.stderr[-3000:]
-    assert resumed.stdout.count("(resumed)") == 1
+    assert resumed.stdout.count("(resumed)") == 2
     a, b = (json.load(open(tmp_path / d / "results.json")) for d in ("s", "w"))
-    assert a["complete"] is True and a["cells"][0]["wall_s"] == first["cells"][0]["wall_s"]
+    assert a["complete"] is True and [c["wall_s"] for c in a["cells"][:2]] == [c["wall_s"] for c in first["cells"]]
     strip = lambda cs: [{k: v for k, v in c.items() if k != "wall_s"} for c in cs]
     assert strip(a["cells"]) == strip(b["cells"]) and len(a["cells"]) == 4
     for x, y in zip(report.read_outcomes(str(tmp_path / "s"), a["cells"]),

@@ -176,7 +176,8 @@ def plot_success_vs_noise(cells, path: str, title: str, metric: str = "success_r
         ax.set_xticks(range(len(cs)), [label for label, _ in lines], fontsize=8, rotation=30 if many else 0,
                       ha="right" if many else "center")
         ax.set_ylabel(f"{name} (95% CI), noise {cs[0]['noise']:g}")
-        ax.set_ylim(0, 1.02)
+        if metric == "success_rate":  # a reward's scale is the task's (ALOHA's runs to 4)
+            ax.set_ylim(0, 1.02)
     else:
         for label, by_noise in lines:
             cs = [by_noise[n] for n in sorted(by_noise)]
@@ -184,7 +185,8 @@ def plot_success_vs_noise(cells, path: str, title: str, metric: str = "success_r
             ax.errorbar([c["noise"] for c in cs], y, yerr=err, marker="o", capsize=3, label=label)
         ax.set_xlabel("action noise level")
         ax.set_ylabel(f"{name} (95% CI)")
-        ax.set_ylim(-0.02, 1.02)
+        if metric == "success_rate":
+            ax.set_ylim(-0.02, 1.02)
         ax.legend(fontsize=8)
     ax.set_title(title)
     fig.tight_layout()

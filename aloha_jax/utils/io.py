@@ -65,20 +65,25 @@ def write_json(path: str, obj) -> None:
             f.write("\n")
 
 
-# An absolute path inside a string: a '/' that starts the string or follows a space, '=' or ','.
-_ABSOLUTE = re.compile(r"(?:(?<=^)|(?<=[\s=,]))/[^\s=,\"']+")
+# An absolute path inside a string: a '/' that starts the string or follows a space, '=', ',',
+# ':' (a search path), a bracket or a quote; it runs to the next such separator (a ':' only
+# where another path follows it, so "episodes.npz:cell0" stays whole).
+_ABSOLUTE = re.compile(r"""(?:(?<=^)|(?<=[\s=,:(\['"]))/(?:[^\s=,:()\[\]'"]|:(?!/))+""")
+OUTSIDE = "<outside>"
 
 
 def portable(obj, root: str | None = None):
     """`obj` (a JSON tree) with each absolute path in its strings made portable: relative to
-    `root` (default: the repository) where it lies inside it, else its last component alone, so
-    that a published file names no folder of the machine it ran on."""
+    `root` (default: the repository) where it lies inside it, else `<outside>/` and its last
+    component, so that a published file names no folder of the machine it ran on and no such
+    path reads as one of the repository's."""
     root = os.path.abspath(root or repo_root())
 
     def one(match):
         path = os.path.normpath(match.group(0))
-        inside = path == root or path.startswith(root + os.sep)
-        return os.path.relpath(path, root) if inside else os.path.basename(path) or path
+        if path == root or path.startswith(root + os.sep):
+            return os.path.relpath(path, root)
+        return f"{OUTSIDE}/{os.path.basename(path)}" if os.path.basename(path) else path
 
     if isinstance(obj, str):
         return _ABSOLUTE.sub(one, obj)
