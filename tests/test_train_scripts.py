@@ -84,6 +84,7 @@ def test_sweep_script_writes_table_files(tmp_path):
     hook = tmp_path / "hook"
     hook.mkdir()
     (hook / "sitecustomize.py").write_text(
+        f"import sys\nsys.path.insert(0, {ROOT!r})\n"  # the checkout, wherever the package is installed from
         "from aloha_jax.utils import io\n_calls = []\n"
         "def git_commit():\n    _calls.append(1)\n    return f'commit-{len(_calls)}'\n"
         "io.git_commit = git_commit\n")
