@@ -233,7 +233,8 @@ def main(argv):
     config = {**shared(sweeps), "sweeps": FLAGS.sweeps, "keys": keys, "compare": FLAGS.compare,
               "command": cli.command(),
               "sweep_commits": [s["git_commit"] for s in sweeps], "sweep_cards": [s.get("card") for s in sweeps],
-              "repeated_cells": repeats, "incomplete_sweeps": [f for f, s in zip(FLAGS.sweeps, sweeps) if not s.get("complete")]}
+              "repeated_cells": repeats,
+              "incomplete_sweeps": [f for f, s in zip(FLAGS.sweeps, sweeps) if not s.get("complete")]}
     cells = [{k: v for k, v in c.items() if k != "_outcomes"} for c in cells]
     # a merged table is what a page publishes: its paths are the repository's, not the machines'
     cells, config = io.portable(cells), io.portable(config)

@@ -227,10 +227,10 @@ def resumed(workdir: str, sweep_config: dict, commit: str, card: str) -> dict:
     config (the command aside), commit or device, whose cells this sweep must not take."""
     import json
 
+    import jax
+
     from aloha_jax.eval import report
     from aloha_jax.utils import io
-
-    import jax
 
     if jax.process_count() > 1:  # each process would need the same cells to skip, from one file
         raise ValueError("--resume: runs in one process only (this sweep has "
