@@ -135,6 +135,57 @@ def test_gate_executes_exactly_k_actions_before_replanning():
         decoding.make("adaptive", object())
 
 
+class _Staged:
+    """A task whose stage is the number of steps taken // 6 (0, 1, 2, ...), for the rollout."""
+    action_size, init_state_size = 1, 1
+
+    def _state(self, t):
+        from envs.base import State
+        return State(data={"t": t}, obs=jnp.stack([t]), reward=t // 6, done=jnp.zeros(()),
+                     metrics={"success": jnp.zeros(()), "stage": (t // 6).astype(jnp.float32), "nan": jnp.zeros(())})
+
+    def reset(self, rng):
+        return self._state(jnp.zeros((), jnp.int32))
+
+    def step(self, state, action):
+        return self._state(state.data["t"] + 1)
+
+    def state_vector(self, data):
+        return data["t"][None]
+
+
+class _ChunkPolicy:
+    chunk_size, obs_horizon, past_steps, sizes = 6, 1, 0, ()
+
+    def sample_chunk(self, params, hist, rng, n, **kw):  # chunk planned at step t: 100 t + i
+        return jnp.broadcast_to(100.0 * hist[-1, 0] + jnp.arange(6.0)[:, None], (n, 6, 1))
+
+
+def test_stage_schedule_executes_the_stages_chunk_length_read_at_each_plan():
+    from aloha_jax.eval import rollout
+
+    dec = decoding.make("stage_schedule:4-2-1", _ChunkPolicy())
+    assert isinstance(dec, decoding.StageSchedule) and dec.lengths == (4, 2, 1)
+    assert dec.static_form() == decoding.make("stage_schedule:5-5-5", _ChunkPolicy()).static_form()
+    run = rollout.make_rollout(_Staged(), _ChunkPolicy(), dec.static_form(), 20, record=True)
+    out = jax.jit(run)(None, jax.random.split(jax.random.PRNGKey(0), 2), dec_args=dec.traced())
+    # plans at 0 and 4 (stage 0: 4 actions), 8 and 10 (stage 1: 2), then every step from 12 (stage 2: 1)
+    planned = [0, 0, 0, 0, 4, 4, 4, 4, 8, 8, 10, 10, 12, 13, 14, 15, 16, 17, 18, 19]
+    offset = [0, 1, 2, 3] * 2 + [0, 1] * 2 + [0] * 8
+    np.testing.assert_array_equal(out["action"][0, :, 0], 100 * np.array(planned) + np.array(offset))
+    np.testing.assert_array_equal(out["chunk_size"][0], [4] * 8 + [2] * 4 + [1] * 8)
+    # the stages past the schedule's last take its last length; the lengths are checked
+    assert decoding.make("stage_schedule:lengths=(3,)", None).lengths == (3,)
+    for bad, match in [("stage_schedule", "one chunk length"), ("stage_schedule:2-0", "one chunk length"),
+                       ("stage_schedule:2-x", "bad value")]:
+        with pytest.raises(ValueError, match=match):
+            decoding.make(bad, None)
+    with pytest.raises(ValueError, match="exceeds"):
+        decoding.make("stage_schedule:7", None).init(1, 6)
+    with pytest.raises(ValueError, match="stage metric"):
+        dec.observe(dec.init(1, 6), {"success": jnp.zeros(())})
+
+
 def test_robustness_perturbations_move_objects_and_blur_observations():
     import envs
     from aloha_jax.eval import rollout

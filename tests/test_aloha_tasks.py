@@ -198,3 +198,49 @@ def test_flip_handover_expert_turns_and_places_the_cuboid():
     assert solved.sum() >= 9, solved
     assert np.all(normal[solved, 1] < -0.94), normal[solved]  # within 20 degrees of -y
     assert np.all(np.abs(xy[solved] - [0.0, 0.5]) < 0.03), xy[solved]
+
+
+def test_transport_place_disturbances_move_the_goal_once_and_kick_the_bar_once(transport):
+    """`goal_move` moves the region (and the observed goal) once, the step after the bar is first
+    lifted, by d in [goal_move / 2, goal_move] along x; `nudge_speed` kicks the bar once, its
+    drawn delay after it first comes above the goal; before either strikes, and in the default
+    task, the steps are the undisturbed ones."""
+    import envs
+
+    env, reset, step = transport
+    moved = envs.load("aloha_transport_place", goal_move=0.06, nudge_speed=0.3)
+    m_reset, m_step = jax.jit(moved.reset), jax.jit(moved.step)
+    action = env.robot_qpos(reset(jax.random.PRNGKey(1)).data)  # hold the start pose
+    base, dist = reset(jax.random.PRNGKey(1)), m_reset(jax.random.PRNGKey(1))
+    assert set(base.info) < set(dist.info) and not {"goal_offset", "nudge_vel"} & set(base.info)
+    delay = int(dist.info["nudge_delay"])
+    goal0 = np.asarray(moved.goal_xy(dist.data))
+    for t in range(12):
+        stage = 2.0 if t < 2 else 3.0  # the episode so far: lifted from step 1, above the goal from step 2
+        if t >= 1:
+            base = base.replace(info=dict(base.info, max_stage=jnp.float32(stage)))
+            dist = dist.replace(info=dict(dist.info, max_stage=jnp.float32(stage)))
+        before = np.asarray(dist.data.qvel[moved._object_dofs()[:2]])
+        base, dist = step(base, action), m_step(dist, action)
+        goal = np.asarray(moved.goal_xy(dist.data))
+        if t == 0:  # nothing lifted yet: the undisturbed step
+            np.testing.assert_array_equal(np.asarray(dist.data.qpos), np.asarray(base.data.qpos))
+            np.testing.assert_array_equal(goal, goal0)
+        else:
+            shift = goal - goal0
+            assert 0.03 <= abs(shift[0]) <= 0.06 and shift[1] == 0.0, shift
+            np.testing.assert_allclose(np.asarray(dist.obs[-2:]), goal, atol=1e-6)
+            np.testing.assert_array_equal(np.asarray(moved.goal_xy(base.data)), goal0)
+        if t == 1:
+            first = goal
+        if t > 1:
+            np.testing.assert_array_equal(goal, first)  # it moves once
+        kicked = np.linalg.norm(np.asarray(dist.data.qvel[moved._object_dofs()[:2]]) - before)
+        if t == 2 + delay:
+            kick_seen = kicked
+    assert kick_seen > 0.1, kick_seen  # the step that kicks changes the bar's speed
+    assert not np.array_equal(np.asarray(dist.data.qpos[moved._object_qpos[:2]]),
+                              np.asarray(base.data.qpos[env._object_qpos[:2]]))
+    for bad in ({"goal_move": -0.01}, {"goal_move": 0.2}, {"nudge_speed": 5.0}):
+        with pytest.raises(ValueError, match="transport_place (goal_move|nudge_speed)"):
+            envs.load("aloha_transport_place", **bad)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import re
 
-from aloha_jax.decoding.base import ChunkDecoder, Decoder, Gate, OpenLoop, PairedWeak
+from aloha_jax.decoding.base import ChunkDecoder, Decoder, Gate, OpenLoop, PairedWeak, StageSchedule
 from aloha_jax.decoding.strategies import BID, EMA, Sampled, TemporalEnsemble, shift
 from aloha_jax.utils import overrides
 
@@ -50,7 +50,12 @@ _REFERENCE = {
     # then a replan; as OpenLoop it shares the fixed-chunk rows' compiled rollout
     "frozen": lambda p: (OpenLoop, {"action_horizon": 25}, {}),
     "adaptive": lambda p: (Gate, {}, {}),
+    # the gate with K_t read from the task's stage (an upper bound on a gate over those lengths)
+    "stage_schedule": lambda p: (StageSchedule, {"lengths": ()}, {}),
 }
+# decoders whose main argument may be given bare: stage_schedule:30-30-5-5 is lengths=(30,30,5,5)
+# ('-' since ',' separates the entries of a --decoders list; ',' is taken too)
+_BARE = {"stage_schedule": "lengths"}
 NAMES = tuple(_REFERENCE)
 
 
@@ -62,6 +67,9 @@ def parse_name(name: str) -> tuple[str, int | None, str]:
         raise ValueError(f"unknown decoder {name!r}; valid: {list(NAMES)} (open_loop@K, frozenK)")
     base, horizon, frozen_k = m.groups()
     horizon = horizon if frozen_k is None else frozen_k  # frozenK: K actions open loop
+    first, sep, rest = suffix.partition(":")
+    if base in _BARE and first and "=" not in first:
+        suffix = f"{_BARE[base]}=({first.replace('-', ',')},){sep}{rest}"
     return base, None if horizon is None else int(horizon), suffix
 
 
@@ -86,7 +94,8 @@ def make(name: str, policy, defaults: dict | None = None, **kw) -> Decoder:
     BID: N 15, num_mode 3, rho 0.5 (`bid_released`: the same with the reference code's
     selection; `bid_lerobot`: VQ-BeT's reference, N 20, num_mode 2, rho 0.9); EMA beta 0.5;
     low-variance noise scale 0.5; temporal ensembling m 0.01; adaptive: the policy's K_t; frozen:
-    K = 25, open loop); keyword arguments override them. `name@K` sets the action horizon (`open_loop@10`: execute 10 actions per chunk),
+    K = 25, open loop; stage_schedule: the chunk lengths per stage, `stage_schedule:30-30-5-5`);
+    keyword arguments override them. `name@K` sets the action horizon (`open_loop@10`: execute 10 actions per chunk),
     `frozenK` the frozen gate's K (`frozen25`, the same as `frozen@25`), and `:key=value` suffixes any other argument
     (`temporal_ensemble:noise_scale=0`, `bid:rho=0.9:num_samples=8`), so that a sweep's decoder
     list can name them. `defaults` replaces reference defaults of whichever decoder takes those
@@ -98,7 +107,7 @@ def make(name: str, policy, defaults: dict | None = None, **kw) -> Decoder:
             raise ValueError(f"decoder {base}@{horizon}: the action horizon is given twice")
         kw = {**kw, "action_horizon": horizon}
     if base == "adaptive" and not getattr(policy, "sizes", ()):
-        raise ValueError(f"decoder 'adaptive' needs a policy with a chunk-size head (adaptive, or ACT with "
+        raise ValueError(f"decoder {base!r} needs a policy with a chunk-size head (adaptive, or ACT with "
                          f"chunk_sizes); got {type(policy).__name__}")
     cls, reference, fixed = _REFERENCE[base](policy)
     if issubclass(cls, ChunkDecoder):  # chunks carry the prediction's past steps (see ChunkDecoder)
@@ -112,5 +121,5 @@ def make(name: str, policy, defaults: dict | None = None, **kw) -> Decoder:
     return cls(**args, **fixed)
 
 
-__all__ = ["BID", "Decoder", "EMA", "Gate", "NAMES", "OpenLoop", "PairedWeak", "Sampled", "TemporalEnsemble", "make",
-           "parse_name", "shift"]
+__all__ = ["BID", "Decoder", "EMA", "Gate", "NAMES", "OpenLoop", "PairedWeak", "Sampled", "StageSchedule",
+           "TemporalEnsemble", "make", "parse_name", "shift"]

@@ -52,6 +52,13 @@ class Decoder:
         an ALOHA task takes about a minute on the GPU, far longer than 1000 episodes run."""
         return self
 
+    def observe(self, dec_state, metrics: dict) -> Any:
+        """The state after seeing the episode's env metrics ({name: scalar}, e.g. ALOHA's
+        `stage`) of the step just taken (the reset's before the first step); the rollout calls it
+        every step before `needs_plan`. Decoders that do not read the task's state ignore it."""
+        del metrics
+        return dec_state
+
     def plan(self, dec_state, sample_fn: SampleFn, rng: jax.Array, weak_fn: SampleFn | None = None):
         raise NotImplementedError
 
@@ -160,3 +167,45 @@ class Gate(_Counted):
         chunks, k = self._sample(sample_fn, rng, 1, return_chunk_size=True)
         chunk = chunks[0]
         return {**self._hold(chunk), "k": jnp.clip(k, 1, chunk.shape[0] - self.past).astype(jnp.int32)}
+
+
+@dataclasses.dataclass(frozen=True)
+class StageSchedule(Gate):
+    """The gate with an oracle for K_t: on each plan it executes `lengths[stage]` actions of the
+    chunk, where `stage` is the task's stage metric (env `metrics["stage"]`, ALOHA's 0..4) when
+    the plan is made, and stages past the last entry take the last length
+    (`make("stage_schedule:30-30-5-5")`). With the gate's action head and the stage known it
+    bounds from above what a gate over those chunk lengths can do by choosing K_t from the
+    stage. The lengths are traced state, so every schedule of one length shares a compiled
+    rollout (a schedule search compiles once)."""
+
+    lengths: tuple[int, ...] = ()
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not self.lengths or any(int(k) < 1 for k in self.lengths):
+            raise ValueError(f"stage_schedule needs one chunk length >= 1 per stage, e.g. stage_schedule:30-30-5-5; "
+                             f"got {self.lengths}")
+
+    def init(self, action_size, chunk_size):
+        if max(self.lengths) > chunk_size:
+            raise ValueError(f"stage_schedule {self.lengths}: a length exceeds the policy's chunk of {chunk_size}")
+        return {**super().init(action_size, chunk_size), "lengths": jnp.asarray(self.lengths, jnp.int32),
+                "stage": jnp.zeros((), jnp.int32)}
+
+    def traced(self):
+        return {"lengths": tuple(self.lengths)}
+
+    def static_form(self):
+        return dataclasses.replace(self, lengths=(1,) * len(self.lengths))
+
+    def observe(self, dec_state, metrics):
+        if "stage" not in metrics:
+            raise ValueError(f"stage_schedule needs a task with a stage metric (the ALOHA tasks); this one reports "
+                             f"{sorted(metrics)}")
+        return {**dec_state, "stage": metrics["stage"].astype(jnp.int32)}
+
+    def plan(self, dec_state, sample_fn, rng, weak_fn=None):
+        chunk = self._sample(sample_fn, rng, 1)[0]
+        k = dec_state["lengths"][jnp.clip(dec_state["stage"], 0, len(self.lengths) - 1)]
+        return {**dec_state, **self._hold(chunk), "k": k}

@@ -198,6 +198,7 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
         def body(carry, t):
             state, hist, dec, ns, acc = carry
             step_keys = _fold(k_loop, t)
+            dec = jax.vmap(decoder.observe)(dec, state.metrics)  # e.g. the task's stage, for stage_schedule
             # Episodes that need a plan get one; the sampler runs only on steps where any does.
             need = jax.vmap(lambda d: decoder.needs_plan(d, t))(dec)
             dec = jax.lax.cond(jnp.any(need), lambda d: _where(need, plan(d, hist, step_keys), d), lambda d: d, dec)

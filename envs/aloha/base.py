@@ -278,8 +278,20 @@ class AlohaEnv(Env):
         data = self._place(data, init_state)
         ctrl = jnp.zeros(self.mj_model.nu).at[self._act_order].set(jnp.asarray(START_ARM_POSE))
         data = mjx.forward(self.mjx_model, data.replace(ctrl=ctrl))
-        info = {"rng": rng, "init_state": init_state, "max_stage": jnp.zeros((), jnp.float32)}
+        info = {"rng": rng, "init_state": init_state, "max_stage": jnp.zeros((), jnp.float32),
+                **self._episode_info(rng)}
         return self._finish(data, info, jnp.zeros((), bool))
+
+    def _episode_info(self, rng: jax.Array) -> dict:
+        """A task's own per-episode bookkeeping, drawn at reset from the reset's key (e.g. when
+        and how a disturbance strikes); none by default."""
+        del rng
+        return {}
+
+    def _disturb(self, data: mjx.Data, info: dict) -> tuple[mjx.Data, dict]:
+        """A task's disturbances before each control step, from the episode so far (`info`:
+        `max_stage` and the task's own entries): (data, info) unchanged by default."""
+        return data, info
 
     def _finish(self, data, info, is_nan) -> State:
         stage = jnp.where(is_nan, 0.0, self.stage(data).astype(jnp.float32))
@@ -296,11 +308,12 @@ class AlohaEnv(Env):
         action = jnp.asarray(action, jnp.float32)
         if action.shape != (14,):
             raise ValueError(f"ALOHA action must have shape (14,) (per arm 6 joints + gripper), got {action.shape}")
-        data = state.data.replace(ctrl=self.ctrl_from_action(action))
+        data, info = self._disturb(state.data, state.info)
+        data = data.replace(ctrl=self.ctrl_from_action(action))
 
         def substep(d, _):
             return mjx.step(self.mjx_model, d), None
 
         new, _ = jax.lax.scan(substep, data, None, length=self.n_substeps)
         new, is_nan = nan_guard(state.data, new)
-        return self._finish(new, state.info, is_nan | (state.metrics["nan"] > 0))
+        return self._finish(new, info, is_nan | (state.metrics["nan"] > 0))

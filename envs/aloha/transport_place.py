@@ -11,6 +11,8 @@ from envs.aloha.base import AlohaEnv, footprint_inside, size_goal_region
 
 BAR_HALF = np.array([0.1, 0.015, 0.015], np.float32)
 GOAL_HALF = np.array([0.15, 0.04], np.float32)
+MAX_GOAL_MOVE = 0.1  # m: a goal centre at most 15 cm off the table's centre line
+MAX_NUDGE_SPEED = 1.0  # m/s
 
 
 class TransportPlace(AlohaEnv):
@@ -26,6 +28,15 @@ class TransportPlace(AlohaEnv):
     robustness test turns its objects by +-10 degrees); 0, the default, keeps it along x.
     `goal_half` is the placement tolerance: the region's half sizes in metres (default
     (0.15, 0.04), so a bar set down at the centre has 5 cm to spare along it and 2.5 cm across).
+
+    Disturbances, off by default (0), for regimes where the plan made at a chunk's start goes
+    stale (the closed-loop reactivity adaptive chunking and BID pay for):
+    `goal_move` (m): the step after the bar is first lifted (stage 2) the goal region moves along
+    x by d ~ U[goal_move / 2, goal_move] with a random sign (the BID paper's moving cup); the
+    observation's goal centre and the cameras' region move with it.
+    `nudge_speed` (m/s): the bar gets one horizontal velocity kick of this speed in a random
+    direction, 0 to 9 steps (drawn per episode) after it first comes above the goal (stage 3), as
+    an object that slips in the grasp during placement.
     """
 
     xml = "transport_place.xml"
@@ -38,10 +49,43 @@ class TransportPlace(AlohaEnv):
         with config.unlocked():
             config.bar_yaw_deg = 0.0  # the bar's initial yaw ~ U[-this, this] degrees
             config.goal_half = tuple(float(h) for h in GOAL_HALF)  # the goal region's half sizes (m)
+            config.goal_move = 0.0  # m: the goal moves by up to this along x once the bar is lifted
+            config.nudge_speed = 0.0  # m/s: one kick of the bar above the goal
         return config
 
     def _edit_spec(self, spec, config) -> None:
         size_goal_region(spec, "transport_place", config.goal_half, BAR_HALF, "bar")
+        if not 0.0 <= config.goal_move <= MAX_GOAL_MOVE:
+            raise ValueError(f"transport_place goal_move {config.goal_move}: expected metres in [0, {MAX_GOAL_MOVE}] "
+                             f"(the region stays on the arms' side of the table)")
+        if not 0.0 <= config.nudge_speed <= MAX_NUDGE_SPEED:
+            raise ValueError(f"transport_place nudge_speed {config.nudge_speed}: expected m/s in [0, {MAX_NUDGE_SPEED}]")
+
+    def _episode_info(self, rng):
+        c, info = self.config, {}
+        k_move, k_sign, k_dir, k_delay = jax.random.split(jax.random.fold_in(rng, 11), 4)
+        if c.goal_move > 0:
+            d = jax.random.uniform(k_move, (), minval=c.goal_move / 2, maxval=c.goal_move)
+            info.update(goal_offset=jnp.stack([jnp.where(jax.random.bernoulli(k_sign), d, -d), 0.0]),
+                        goal_moved=jnp.zeros((), bool))
+        if c.nudge_speed > 0:
+            theta = jax.random.uniform(k_dir, (), maxval=2 * jnp.pi)
+            info.update(nudge_vel=c.nudge_speed * jnp.stack([jnp.cos(theta), jnp.sin(theta)]),
+                        nudge_delay=jax.random.randint(k_delay, (), 0, 10), nudge_count=jnp.zeros((), jnp.int32))
+        return info
+
+    def _disturb(self, data, info):
+        if "goal_offset" in info:
+            move = (info["max_stage"] >= 2) & ~info["goal_moved"]
+            data = data.replace(mocap_pos=data.mocap_pos.at[0, :2].add(jnp.where(move, info["goal_offset"], 0.0)))
+            info = dict(info, goal_moved=info["goal_moved"] | move)
+        if "nudge_vel" in info:
+            above = info["max_stage"] >= 3
+            kick = above & (info["nudge_count"] == info["nudge_delay"])
+            dofs = self._object_dofs()[:2]
+            data = data.replace(qvel=data.qvel.at[dofs].add(jnp.where(kick, info["nudge_vel"], 0.0)))
+            info = dict(info, nudge_count=info["nudge_count"] + above.astype(jnp.int32))
+        return data, info
 
     @property
     def init_state_size(self) -> int:
