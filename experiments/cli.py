@@ -7,7 +7,9 @@
 backends that are not there, keeps the libraries' warnings, and turns a ValueError or OSError out of `main`
 (a bad flag value, a missing or corrupt file) into `error: <message>` on one line and exit
 status 2; `--traceback` shows the whole traceback instead. Outputs are written atomically, so a
-failed run leaves nothing half-written. A script that calls `distributed_flags()` at import runs
+failed run leaves nothing half-written. A script whose `--workdir` or `--out` lies in the
+repository's `results/` or `benchmarks/results/` refuses to start from a tree with uncommitted
+changes unless `--allow_dirty` (`check_publishable`). A script that calls `distributed_flags()` at import runs
 as one process of several (`--coordinator`, `--num_processes`, `--process_id`): `run` joins them
 (`aloha_jax.utils.distributed.initialize`) before `main`.
 """
@@ -16,12 +18,15 @@ from __future__ import annotations
 
 import logging
 import os
+import subprocess
 import sys
 import traceback
 
 from absl import app, flags
 
 flags.DEFINE_bool("traceback", False, "on an error, print the whole traceback instead of one line")
+flags.DEFINE_bool("allow_dirty", False, "write into results/ or benchmarks/results/ from a tree with uncommitted "
+                  "changes; the files then name the diff's hash in their commit")
 
 QUIET = ("jax._src.xla_bridge",)  # JAX's probing of backends that are not there (TPU, CUDA on a CPU machine)
 
@@ -67,6 +72,7 @@ def guard(main):
 
         absl_logging.set_verbosity(absl_logging.WARNING)
         try:
+            check_publishable()
             join_processes()
             return main(argv)
         except (ValueError, OSError) as e:
@@ -80,6 +86,32 @@ def guard(main):
             return 2
 
     return guarded
+
+
+OUTPUT_FLAGS = ("workdir", "out")  # the flags that name where a script writes
+
+
+def check_publishable(outputs: dict | None = None, allow_dirty: bool | None = None) -> None:
+    """A script that writes into the repository's published folders (`io.PUBLISHED`) runs from a
+    committed tree, so the files it writes name the code that made them; `--allow_dirty` lets it
+    run anyway (the commit it records then carries the diff's hash). A ValueError otherwise.
+    outputs: {flag name: value} (default: this script's OUTPUT_FLAGS); allow_dirty: default the flag."""
+    from aloha_jax.utils import io
+
+    f = flags.FLAGS
+    outputs = {n: f[n].value for n in OUTPUT_FLAGS if n in f} if outputs is None else outputs
+    allow_dirty = f.allow_dirty if allow_dirty is None else allow_dirty
+    targets = [(n, v) for n, v in outputs.items() if v and io.published(v)]
+    if not targets or allow_dirty or os.environ.get("ALOHA_JAX_GIT_COMMIT"):
+        return
+    try:
+        changed = io.uncommitted()
+    except (OSError, subprocess.SubprocessError):
+        return  # no git checkout: the commit is recorded as 'unknown'
+    if changed:
+        name, value = targets[0]
+        raise ValueError(f"--{name}={value}: the tree has uncommitted changes to tracked files; commit them before "
+                         f"writing published results, or pass --allow_dirty (the files then name the diff's hash)")
 
 
 def join_processes() -> None:

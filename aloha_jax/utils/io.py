@@ -137,19 +137,39 @@ def file_digest(path: str) -> str:
 
 
 def git_commit() -> str:
-    """The checkout's HEAD commit (with '-dirty' if there are uncommitted changes), or 'unknown'.
+    """The checkout's HEAD commit, or 'unknown'; with uncommitted changes to tracked files
+    '<commit>-dirty-<hash>', the hash the first 12 hex digits of the sha256 of their `git diff
+    HEAD`, so that a result computed from such a tree names the code it ran.
 
     A source tree without its .git (an unpacked archive, a copied tree) names its commit in
     $ALOHA_JAX_GIT_COMMIT.
     """
     if os.environ.get("ALOHA_JAX_GIT_COMMIT"):
         return os.environ["ALOHA_JAX_GIT_COMMIT"]
-    root = repo_root()
     try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
-                                text=True, check=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=10).stdout.strip()
-        return commit + ("-dirty" if dirty else "")
+        commit = _git("rev-parse", "HEAD").strip()
+        diff = uncommitted()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+    return commit + (f"-dirty-{hashlib.sha256(diff.encode()).hexdigest()[:12]}" if diff else "")
+
+
+def uncommitted() -> str:
+    """`git diff HEAD` of the checkout's tracked files ('' when there is none); an OSError or
+    SubprocessError where there is no git checkout."""
+    return _git("diff", "HEAD", "--no-color", "--no-ext-diff")
+
+
+def _git(*args: str) -> str:
+    return subprocess.run(["git", *args], cwd=repo_root(), capture_output=True, text=True, check=True,
+                          timeout=30).stdout
+
+
+# The repository's folders of published figures: a result written there names a commit.
+PUBLISHED = ("results", os.path.join("benchmarks", "results"))
+
+
+def published(path: str) -> bool:
+    """Whether `path` lies in one of the repository's PUBLISHED folders."""
+    path, root = os.path.realpath(path), os.path.realpath(repo_root())
+    return any(path == os.path.join(root, d) or path.startswith(os.path.join(root, d) + os.sep) for d in PUBLISHED)
