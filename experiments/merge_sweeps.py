@@ -76,9 +76,20 @@ def merge(sweeps: list[dict], names: list[str], keys: dict[str, str], outcomes=N
         per_cell = outcomes[i] if outcomes else [None] * len(sweep["cells"])
         # the per-episode outcomes stay in each sweep's episodes.npz, which a merged cell names
         where = lambda c: {"outcomes": f"{name}/{c['outcomes']}"} if isinstance(c.get("outcomes"), str) else {}
-        cells += [{**c, **extra, "checkpoint": checkpoint, **where(c), **({"_outcomes": o} if o else {})}
+        cells += [{**c, **extra, "setting": regime(c.get("setting", "nominal"), cfg.get("env_config", "")),
+                   "checkpoint": checkpoint, **where(c), **({"_outcomes": o} if o else {})}
                   for c, o in zip(sweep["cells"], per_cell)]
     return cells
+
+
+def regime(setting: str, env_config: str) -> str:
+    """A cell's setting as the merged table names it: a sweep run in a changed scene
+    (`sweep --env_config`) names the change, so that cells of two scenes are never taken for
+    one condition: ("nominal", "goal_move=0.06") -> "goal_move=0.06", ("obs", ...) ->
+    "goal_move=0.06+obs"."""
+    if not env_config:
+        return setting
+    return env_config if setting == "nominal" else f"{env_config}+{setting}"
 
 
 def drop_repeats(cells: list[dict]) -> tuple[list[dict], int]:

@@ -236,3 +236,23 @@ def test_the_noise_plot_draws_either_metric_with_its_intervals(tmp_path):
     assert (tmp_path / "success_rate.png").read_bytes() != (tmp_path / "mean_max_reward.png").read_bytes()
     with pytest.raises(ValueError, match="metric 'coverage': not one of"):
         report.plot_success_vs_noise(cells, str(tmp_path / "x.png"), "t", metric="coverage")
+
+
+def test_a_sweep_in_a_changed_scene_names_it_in_each_cells_setting():
+    """Cells of sweeps run with --env_config are never one condition with the task's own: their
+    setting names the change, so --compare pairs each cell with its own scene's baseline."""
+    from experiments.merge_sweeps import compare, merge
+
+    def sweep(env_config, rates):
+        cells = [{"decoder": d, "noise": 0.0, "setting": s, "episodes": 10, "success_rate": r,
+                  "success_ci95": [0.0, 1.0]} for (d, s), r in rates.items()]
+        return {"config": {"policy": "adaptive", "policy_run": "runs/a", "policy_step": 5, "env_config": env_config,
+                           "policy_config": {}}, "cells": cells}
+
+    plain = sweep("", {("k30", "nominal"): 0.6, ("sched", "nominal"): 0.5})
+    moved = sweep("goal_move=0.06", {("k30", "nominal"): 0.3, ("sched", "nominal"): 0.4, ("k30", "obs"): 0.2})
+    cells = merge([plain, moved], ["a", "b"], {})
+    assert [c["setting"] for c in cells] == ["nominal", "nominal", "goal_move=0.06", "goal_move=0.06",
+                                             "goal_move=0.06+obs"]
+    out = compare(cells[:4], "decoder", "k30")
+    assert [round(c["versus"]["success"][0], 3) for c in out if "versus" in c] == [-0.1, 0.1]
