@@ -152,14 +152,18 @@ def versus(cell: dict, base: dict) -> dict:
 def compare(cells: list[dict], field: str, baseline: str, keys=()) -> list[dict]:
     """The cells, each whose `field` is not `baseline` (compared as text; several joined by '+')
     with `versus` its baseline cell: the one that agrees on MATCH and `keys` (less `field`).
-    Several baselines are joined by ',' (decoder=closed_loop,open_loop)."""
-    match = [k for k in (*MATCH, *keys) if k != field]
-    key = lambda c: tuple(c.get(k, "nominal" if k == "setting" else None) for k in match)
+    Several baselines are joined by ',' (decoder=closed_loop,open_loop). A decoder's action
+    horizon is its own: against one decoder baseline every decoder is compared whatever its
+    horizon (each fixed chunk and a gate against the best fixed chunk); among several it picks
+    the baseline (closed-loop decoders against closed_loop, BID open loop against open_loop)."""
     lacking = sum(field not in c for c in cells)
     if lacking:
         raise ValueError(f"--compare: {lacking} of {len(cells)} cells have no field {field!r}")
     values = {str(c.get(field)) for c in cells}
     names = {baseline} if baseline in values else set(baseline.split(","))  # 'pose+obs' is one setting
+    own = {field} | ({"action_horizon"} if field == "decoder" and len(names) == 1 else set())
+    match = [k for k in (*MATCH, *keys) if k not in own]
+    key = lambda c: tuple(c.get(k, "nominal" if k == "setting" else None) for k in match)
     bases = {}
     for c in cells:
         if str(c.get(field)) in names:

@@ -254,5 +254,7 @@ def test_a_sweep_in_a_changed_scene_names_it_in_each_cells_setting():
     cells = merge([plain, moved], ["a", "b"], {})
     assert [c["setting"] for c in cells] == ["nominal", "nominal", "goal_move=0.06", "goal_move=0.06",
                                              "goal_move=0.06+obs"]
+    for c, horizon in zip(cells, (30, None, 30, None, 30)):  # a fixed chunk's horizon, a gate's none
+        c["action_horizon"] = horizon
     out = compare(cells[:4], "decoder", "k30")
     assert [round(c["versus"]["success"][0], 3) for c in out if "versus" in c] == [-0.1, 0.1]
