@@ -82,6 +82,8 @@ CASES = [
     ("sweep", [P, "--env_config=obs_type=pixels_agent_pos"], 2, "the observation is the config's obs_type"),
     ("sweep", [P, "--decoders=open_loop,bogus"], 2, "unknown decoder 'bogus'"),
     ("sweep", [P, "--decoders=a=open_loop,a=closed_loop"], 2, "the label 'a' is given twice"),
+    ("sweep", [P, "--decoders=stage_schedule:5-0"], 2, "stage_schedule needs one chunk length >= 1 per stage"),
+    ("sweep", [P, "--decoders=stage_schedule:5", "--noise=0"], 2, "stage_schedule needs a task with a stage metric"),
     ("sweep", [P, "--temperature=0.5"], 2, "--temperature applies to VQ-BeT policies; this one is diffusion"),
     ("sweep", [P, "--settings=nominal,wind"], 2, "unknown robustness setting 'wind'"),
     ("sweep", [P, "--settings=pose"], 2, "give --init_shift and/or --init_yaw_deg > 0"),
