@@ -37,6 +37,7 @@ def main(argv):
     import envs
     from aloha_jax import experts
     from aloha_jax.data import demo_stats, demos
+    from aloha_jax.utils import io
     from aloha_jax.utils.progress import Progress
 
     env = envs.load(FLAGS.env, obs_type=FLAGS.obs_type, **cli.env_overrides(FLAGS.env, FLAGS.env_config))
@@ -47,7 +48,7 @@ def main(argv):
     def progress(done, successes):
         bar.update_to(done, success=f"{successes}/{done}")
 
-    t0 = time.time()
+    t0, commit = time.time(), io.git_commit()  # the code that makes the demos, not HEAD at the end
     arrays, counts = demos.collect(env, expert, FLAGS.seed, FLAGS.num_episodes,
                                    min(FLAGS.batch_size, FLAGS.num_episodes), max_steps, progress)
     bar.close()
@@ -59,7 +60,7 @@ def main(argv):
         "phase_names": list(getattr(expert, "PHASES", ())),
         "kept_episodes": counts["successes"], "kept_steps": int(len(arrays.get("action", []))),
         "nan_failures": counts["nan_failures"], "wall_s": round(time.time() - t0, 2),
-        "command": cli.command(),
+        "command": cli.command(), "git_commit": commit,
     }
     if FLAGS.env == "pusht" and counts["successes"]:
         meta["statistics"] = demo_stats.pusht(arrays)

@@ -146,14 +146,15 @@ def summary(env_name: str, counts: dict) -> dict:
 
 
 def write(workdir: str, arrays: dict, meta: dict, summary_: dict) -> None:
-    """Writes demos.npz, meta.json, then summary.json (last, so its presence marks a full run)."""
+    """Writes demos.npz, meta.json, then summary.json (last, so its presence marks a full run).
+    meta's `git_commit` (read when the run began) is kept; without one, the checkout's now."""
     os.makedirs(workdir, exist_ok=True)
     path = os.path.join(workdir, "demos.npz")
     if arrays:
         io.write_npz(path, arrays)
     elif os.path.exists(path):  # no success this time: leave no stale dataset beside the summary
         os.remove(path)
-    io.write_json(os.path.join(workdir, "meta.json"), dict(meta, git_commit=io.git_commit(), card=io.card()))
+    io.write_json(os.path.join(workdir, "meta.json"), {"git_commit": io.git_commit(), **meta, "card": io.card()})
     io.write_json(os.path.join(workdir, "summary.json"), summary_)
 
 
