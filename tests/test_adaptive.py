@@ -301,3 +301,22 @@ def test_adaptive_mlp_uses_the_papers_relu_and_gelu_as_an_option():
     assert float(jnp.max(jnp.abs(a - b))) > 1e-3
     with pytest.raises(ValueError, match="unknown adaptive activation 'tanh'; valid: \\['relu', 'gelu'\\]"):
         _labelled_data("adaptive", **TINY["adaptive"], activation="tanh")
+
+
+def test_nan_trace_measures_commands_out_of_range_up_to_the_freeze():
+    from aloha_jax.eval import diagnose
+
+    action = np.zeros((2, 5, 3), np.float32)
+    action[0, 1, 0] = 1.5  # 0.5 beyond the first joint's range [-1, 1]
+    action[0, 3, 1] = 9.0  # after episode 0 froze: not counted
+    action[1, :, 2] = 5.0  # the gripper command is not a checked joint
+    state = np.cumsum(np.ones((2, 5, 2), np.float32), axis=1)
+    state[0, 2:] = state[0, 2]  # episode 0 blew up after step 2: its state stays at the last finite one
+    out = diagnose.nan_trace(action, state, [True, False], [-1.0] * 3, [1.0] * 3, [0, 1], dt=0.5, last=2)
+    nan, fine = out["episodes"]
+    assert nan["steps"] == 3 and fine["steps"] == 5
+    assert nan["out_of_range_fraction"] == pytest.approx(1 / 3) and nan["max_excess"] == pytest.approx(0.5)
+    assert nan["out_of_range_fraction_last"] == pytest.approx(0.5)  # steps 1 and 2
+    assert fine["out_of_range_fraction"] == 0.0 and fine["max_excess"] == 0.0
+    assert nan["max_speed_last"] == pytest.approx(2.0) and fine["max_speed_last"] == pytest.approx(2.0)
+    assert out["nan"]["episodes"] == 1 and out["finite"]["episodes"] == 1

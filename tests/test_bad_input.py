@@ -143,10 +143,11 @@ CASES = [
     ("export_lerobot", ["--demos={no_run}", "--out={exists}"], 2, "no dataset at"),
     ("export_lerobot", ["--demos={demos_ok}", "--out={demos_ok}"], 2, "exists and is not an empty folder"),
     ("import_lerobot", ["--root={demos_ok}"], 2, "meta/info.json is missing (not a LeRobot dataset?)"),
+    ("trace_nan", [P, "--out={exists}/trace.json"], 2, "trace_nan checks ALOHA's joint targets"),
 ]
 
 
-WRITES_TO_OUT = ("export_lerobot", "demo_stats")  # scripts with --out and no --workdir
+WRITES_TO_OUT = ("export_lerobot", "demo_stats", "trace_nan")  # scripts with --out and no --workdir
 
 DRIVER = r"""
 import contextlib, importlib, io, json, sys
