@@ -81,7 +81,7 @@ def portable(obj, root: str | None = None):
 
     def one(match):
         path = os.path.normpath(match.group(0))
-        if path == root or path.startswith(root + os.sep):
+        if _inside(path, root):
             return os.path.relpath(path, root)
         return f"{OUTSIDE}/{os.path.basename(path)}" if os.path.basename(path) else path
 
@@ -172,4 +172,9 @@ PUBLISHED = ("results", os.path.join("benchmarks", "results"))
 def published(path: str) -> bool:
     """Whether `path` lies in one of the repository's PUBLISHED folders."""
     path, root = os.path.realpath(path), os.path.realpath(repo_root())
-    return any(path == os.path.join(root, d) or path.startswith(os.path.join(root, d) + os.sep) for d in PUBLISHED)
+    return any(_inside(path, os.path.join(root, d)) for d in PUBLISHED)
+
+
+def _inside(path: str, folder: str) -> bool:
+    """Whether normalised path `path` is `folder` or lies under it."""
+    return path == folder or path.startswith(folder + os.sep)
