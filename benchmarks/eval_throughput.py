@@ -287,7 +287,7 @@ def wanted_rows() -> list[dict]:
         ns = [int(n) for n in FLAGS.num_samples]
     except ValueError:
         raise app.UsageError(f"--rows must be decoder:sampler:E items and --num_samples integers, got "
-                             f"{FLAGS.rows}, {FLAGS.num_samples}")
+                             f"{FLAGS.rows}, {FLAGS.num_samples}") from None
     bad = [s for _, s, _ in base if not (s[:4] in ("ddim", "ddpm") and s[4:].isdigit())]
     if bad:
         raise app.UsageError(f"--samplers / --rows: {bad} are not ddimK or ddpmK")

@@ -121,7 +121,6 @@ def time_train_batch(size: tuple, b: int) -> tuple[float, float]:
     one jitted call, against gathered from a stored uint8 image array of 20,000 steps."""
     import jax
     import jax.numpy as jnp
-    import numpy as np
 
     import envs
     from envs.aloha.base import CAMERAS
@@ -183,7 +182,7 @@ def main(argv):
         batches = [int(e) for e in FLAGS.episodes]
     except ValueError:
         raise app.UsageError(f"--cameras, --episodes must be integers and --sizes HxW, got "
-                             f"{FLAGS.cameras}, {FLAGS.episodes}, {FLAGS.sizes}")
+                             f"{FLAGS.cameras}, {FLAGS.episodes}, {FLAGS.sizes}") from None
     if any(c not in CAMERA_SETS for c in counts) or any(len(s) != 2 or min(s) < 1 for s in sizes) or min(batches) < 1:
         raise app.UsageError(f"--cameras in {list(CAMERA_SETS)}, --sizes HxW >= 1, --episodes >= 1")
     bad = sorted(set(FLAGS.impls) - {"warp", "classic", "reference"})

@@ -175,7 +175,7 @@ def main(argv):
     try:
         batches = [int(b) for b in FLAGS.batches]
     except ValueError:
-        raise app.UsageError(f"--batches must be integers, got {FLAGS.batches}")
+        raise app.UsageError(f"--batches must be integers, got {FLAGS.batches}") from None
     rows = []
     for model in FLAGS.models:
         for b in batches:

@@ -186,7 +186,7 @@ def outcomes(bad, tmp_path_factory):
         by_script.setdefault(script if script != "train" else f"train{i}", []).append((i, args, workdir))
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     found = {}
-    for key, cases in by_script.items():
+    for cases in by_script.values():
         script = CASES[cases[0][0]][0]
         res = subprocess.run([sys.executable, "-c", DRIVER, script, json.dumps([a for _, a, _ in cases])], cwd=ROOT,
                              env=env, capture_output=True, text=True, timeout=600)

@@ -151,7 +151,7 @@ def test_bid_released_matches_a_transcription_of_the_reference(started):
     """bid_released picks the reference's index on 1000 random cases; bid (the paper's equation)
     differs from it only in the negative term's indexing, and picks another chunk often."""
     rng = np.random.default_rng(int(started))
-    b, n, h, ah = 1000, 15, 16, 1
+    b, n, ah = 1000, 15, 1
     strong, weak = _candidates(rng, b), _candidates(rng, b)
     prior = _candidates(rng, b, n=1)[:, 0, ah:]  # the previous prediction advanced by ah: [B, 15, 2]
     prior_full = np.concatenate([prior, prior[:, -1:]], axis=1)  # what shift() pads it to

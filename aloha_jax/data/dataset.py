@@ -14,7 +14,7 @@ function of (seed, k): a resumed run sees exactly the data an uninterrupted one 
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
