@@ -2,7 +2,7 @@
 Diffusion Policy, against a host loop in the same run, with the time split into policy, physics
 and BID's selection, the achieved TFLOP/s and GB/s, and how the cost grows with the work.
 
-    python -m benchmarks.eval_throughput --episodes=256,1024,4096 --samplers=ddim10,ddpm100 --precisions=fp32,bf16
+    python -m benchmarks.eval_throughput --batches=256,1024,4096 --samplers=ddim10,ddpm100 --precisions=fp32,bf16
 
 Rows: decoder (closed_loop: one chunk per step; bid: N strong + N weak candidates per step,
 `--num_samples`) x sampler x E episodes x precision x U-Net convolution (`--conv_impls`) x, for
@@ -34,7 +34,7 @@ from benchmarks.rows import merge_rows, traced
 from experiments import cli
 
 FLAGS = flags.FLAGS
-flags.DEFINE_list("episodes", ["256", "1024", "4096"], "episode batch sizes E")
+flags.DEFINE_list("batches", ["256", "1024", "4096"], "episode batch sizes E")
 flags.DEFINE_list("decoders", ["closed_loop", "bid"], "decoders")
 flags.DEFINE_list("samplers", ["ddim10", "ddpm100"], "diffusion samplers: ddimK or ddpmK")
 flags.DEFINE_integer("steps", 20, "control steps timed per rollout")
@@ -281,7 +281,7 @@ def wanted_rows() -> list[dict]:
         if bad:
             raise app.UsageError(f"--{flag}: unknown {bad}; valid: {list(valid)}")
     try:
-        base = [(d, s, int(e)) for d in FLAGS.decoders for s in FLAGS.samplers for e in FLAGS.episodes]
+        base = [(d, s, int(e)) for d in FLAGS.decoders for s in FLAGS.samplers for e in FLAGS.batches]
         if FLAGS.rows:
             base = [(d, s, int(e)) for d, s, e in (r.split(":") for r in FLAGS.rows)]
         ns = [int(n) for n in FLAGS.num_samples]

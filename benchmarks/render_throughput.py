@@ -1,7 +1,7 @@
 """Camera throughput on ALOHA: env-steps/s and frames/s of pixel observations, the render inside
 the jitted, vmapped env step, against gym-aloha's way in the same run.
 
-    python -m benchmarks.render_throughput --cameras=1,3 --sizes=84x84,224x224,480x640 --episodes=1,64,1024,4096
+    python -m benchmarks.render_throughput --cameras=1,3 --sizes=84x84,224x224,480x640 --batches=1,64,1024,4096
 
 Rows:
   warp       envs.load(task, obs_type="pixels_agent_pos", renderer="warp"): E episodes under
@@ -38,15 +38,15 @@ FLAGS = flags.FLAGS
 flags.DEFINE_string("env", "aloha_transfer_cube", "ALOHA task")
 flags.DEFINE_list("cameras", ["1", "3"], "camera counts: 1 = top, 3 = top + left/right wrist")
 flags.DEFINE_list("sizes", ["84x84", "224x224", "480x640"], "image sizes HxW")
-flags.DEFINE_list("episodes", ["1", "64", "1024", "4096"], "episode batch sizes E")
+flags.DEFINE_list("batches", ["1", "64", "1024", "4096"], "episode batch sizes E")
 flags.DEFINE_list("impls", ["warp", "reference"], "rows: warp, classic, reference")
 flags.DEFINE_integer("steps", 10, "control steps per timed rollout")
 flags.DEFINE_integer("ref_steps", 20, "control steps timed for the reference")
 flags.DEFINE_float("max_pixels", 4e9, "skip rows whose E x cameras x pixels exceeds this (memory)")
 flags.DEFINE_list("train_batches", [], "also time a training batch's images (3 cameras, each of --sizes): "
                   "rendered from B states against gathered from stored images, for these B (e.g. 8,16,64)")
-flags.DEFINE_string("policy", "", "also time the fused evaluation of this trained image-policy run folder (decoder, "
-                    "env, renderer and policy in one jit) at each E of --episodes")
+flags.DEFINE_string("policy", None, "also time the fused evaluation of this trained image-policy run folder (decoder, "
+                    "env, renderer and policy in one jit) at each E of --batches")
 flags.DEFINE_list("policy_decoders", ["temporal_ensemble", "open_loop"], "decoders timed with --policy")
 flags.DEFINE_string("trace_dir", "", "also trace one timed rollout of every fused row into TRACE_DIR/<impl>_<cameras>cam_<size>_E<E> "
                     "and print where its device time went")
@@ -179,12 +179,12 @@ def main(argv):
     try:
         counts = [int(c) for c in FLAGS.cameras]
         sizes = [tuple(int(v) for v in s.lower().split("x")) for s in FLAGS.sizes]
-        batches = [int(e) for e in FLAGS.episodes]
+        batches = [int(e) for e in FLAGS.batches]
     except ValueError:
-        raise app.UsageError(f"--cameras, --episodes must be integers and --sizes HxW, got "
-                             f"{FLAGS.cameras}, {FLAGS.episodes}, {FLAGS.sizes}") from None
+        raise app.UsageError(f"--cameras, --batches must be integers and --sizes HxW, got "
+                             f"{FLAGS.cameras}, {FLAGS.batches}, {FLAGS.sizes}") from None
     if any(c not in CAMERA_SETS for c in counts) or any(len(s) != 2 or min(s) < 1 for s in sizes) or min(batches) < 1:
-        raise app.UsageError(f"--cameras in {list(CAMERA_SETS)}, --sizes HxW >= 1, --episodes >= 1")
+        raise app.UsageError(f"--cameras in {list(CAMERA_SETS)}, --sizes HxW >= 1, --batches >= 1")
     bad = sorted(set(FLAGS.impls) - {"warp", "classic", "reference"})
     if bad:
         raise app.UsageError(f"--impls: unknown {bad}; valid: warp, classic, reference")

@@ -16,6 +16,7 @@ as one process of several (`--coordinator`, `--num_processes`, `--process_id`): 
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import subprocess
@@ -148,6 +149,18 @@ def parse_flags(argv):
     print(f"FATAL Flags parsing error: {message}", file=sys.stderr)
     print("Pass --helpshort or --helpfull to see help on flags.", file=sys.stderr)
     sys.exit(1)
+
+
+@contextlib.contextmanager
+def rollout_progress(episodes: int, steps: int, desc: str, enabled: bool):
+    """A progress bar over one compiled rollout of `episodes` x `steps`, reported from inside it:
+    yields the keyword arguments (`on_step`, `every`) for `aloha_jax.eval.make_rollout`, none
+    when not `enabled`."""
+    from aloha_jax.eval import progress_interval
+    from aloha_jax.utils.progress import Progress
+
+    with Progress(episodes * steps, desc, unit="ep-step", enabled=enabled) as bar:
+        yield {"on_step": lambda t: bar.update_to(episodes * int(t)), "every": progress_interval(steps)} if enabled else {}
 
 
 def nonnegative_numbers(values) -> bool:

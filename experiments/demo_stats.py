@@ -19,7 +19,7 @@ FLAGS = flags.FLAGS
 flags.DEFINE_list("demos", None, "Push-T demonstration folders", required=True)
 flags.DEFINE_integer("max_episodes", 0, "the first N episodes of each (0: all), as training's max_episodes takes them",
                      lower_bound=0)
-flags.DEFINE_string("out", "", "JSON file to write (empty: print only)")
+flags.DEFINE_string("out", None, "JSON file to write (absent: print only)")
 
 
 def main(argv):

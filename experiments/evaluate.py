@@ -17,12 +17,14 @@ from experiments import cli
 FLAGS = flags.FLAGS
 flags.DEFINE_string("policy", None, "a run folder written by experiments.train (or experiments.export)", required=True)
 flags.DEFINE_string("workdir", None, "output folder for eval.json", required=True)
-flags.DEFINE_integer("episodes", 0, "episodes (0: the run config's eval.episodes)", lower_bound=0)
-flags.DEFINE_integer("batch_size", 0, "episodes per jitted rollout (0: the config's eval.batch_size)", lower_bound=0)
-flags.DEFINE_integer("seed", -1, "episode seed (-1: the config's eval.seed)", lower_bound=-1)
+flags.DEFINE_integer("episodes", None, "episodes (absent: the run config's eval.episodes)", lower_bound=1)
+flags.DEFINE_integer("batch_size", None, "episodes per jitted rollout (absent: the config's eval.batch_size)",
+                     lower_bound=1)
+flags.DEFINE_integer("seed", None, "first episode seed, the episode-seed set: episode i starts from data.demos.episode_seeds(seed, n)[i] (absent: the config's eval.seed)",
+                     lower_bound=0)
 flags.DEFINE_string("decoder", "", "decoder (default: the config's eval.decoder)")
 flags.DEFINE_enum("weights", "", ["", "ema", "params"], "ema or params (default: the config's eval.weights)")
-flags.DEFINE_integer("step", -1, "checkpoint step (-1: the latest)", lower_bound=-1)
+flags.DEFINE_integer("step", None, "checkpoint step (absent: the latest)", lower_bound=0)
 flags.DEFINE_string("init_from", "", "a demos folder: start episode i from its episode i's initial object state "
                     "(e.g. the training demos, against fresh resets: how much the policy generalises)")
 flags.DEFINE_bool("progress", True, "show progress (a bar on a terminal, lines otherwise)")

@@ -19,7 +19,7 @@ from experiments import cli
 
 FLAGS = flags.FLAGS
 flags.DEFINE_string("policy", None, "run folder written by experiments.train", required=True)
-flags.DEFINE_integer("step", -1, "checkpoint step (-1: the latest)", lower_bound=-1)
+flags.DEFINE_integer("step", None, "checkpoint step (absent: the latest)", lower_bound=0)
 flags.DEFINE_string("workdir", None, "output run folder (must not exist)", required=True)
 
 
@@ -34,7 +34,7 @@ def main(argv):
         raise ValueError(f"--workdir={FLAGS.workdir} exists; choose a new folder")
     meta = runs.read_meta(FLAGS.policy)
     weights = meta["config"].eval.weights
-    _, _, _, params, step = runs.load(FLAGS.policy, weights, None if FLAGS.step < 0 else FLAGS.step)
+    _, _, _, params, step = runs.load(FLAGS.policy, weights, FLAGS.step)
     parent = os.path.dirname(os.path.abspath(FLAGS.workdir))
     os.makedirs(parent, exist_ok=True)
     tmp = tempfile.mkdtemp(prefix="." + os.path.basename(FLAGS.workdir) + ".", dir=parent)

@@ -15,7 +15,7 @@ from experiments import cli
 
 FLAGS = flags.FLAGS
 flags.DEFINE_string("demos", None, "a generate_demos folder", required=True)
-flags.DEFINE_string("out", None, "output folder (new or empty)", required=True)
+flags.DEFINE_string("workdir", None, "output folder of the dataset (new or empty)", required=True)
 flags.DEFINE_string("task", "", "the task's instruction (default: the env's)")
 
 
@@ -36,11 +36,11 @@ def main(argv):
     env = envs.load(name, **meta.get("env_config", {}))
     fps = 1.0 / env.dt
     fps = int(round(fps)) if abs(fps - round(fps)) < 1e-6 else fps  # LeRobot's fps is an int where it can be
-    info = lerobot.export(FLAGS.demos, FLAGS.out, fps=fps, task=FLAGS.task or gym.TASKS.get(name, name),
+    info = lerobot.export(FLAGS.demos, FLAGS.workdir, fps=fps, task=FLAGS.task or gym.TASKS.get(name, name),
                           robot_type="pusht" if name == "pusht" else "aloha")
     videos = [k for k, f in info["features"].items() if f["dtype"] == "video"]
     print(f"wrote {info['total_episodes']} episodes, {info['total_frames']} frames at {info['fps']:g} fps"
-          f"{', videos ' + ', '.join(videos) if videos else ''} -> {FLAGS.out}")
+          f"{', videos ' + ', '.join(videos) if videos else ''} -> {FLAGS.workdir}")
     return 0
 
 

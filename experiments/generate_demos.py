@@ -15,11 +15,11 @@ from experiments import cli
 
 FLAGS = flags.FLAGS
 flags.DEFINE_string("env", "pusht", "environment name (see envs.ALL_ENVS)")
-flags.DEFINE_integer("num_episodes", 50, "episodes to attempt (kept: the successful ones)", lower_bound=1)
+flags.DEFINE_integer("episodes", 50, "episodes to attempt (kept: the successful ones)", lower_bound=1)
 flags.DEFINE_string("workdir", None, "output folder", required=True)
-flags.DEFINE_integer("seed", 0, "run seed; episode seeds derive from it", lower_bound=0)
-flags.DEFINE_integer("batch_size", 64, "episodes simulated at once", lower_bound=1)
-flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_length)", lower_bound=0)
+flags.DEFINE_integer("seed", None, "first episode seed, the episode-seed set: episode i starts from data.demos.episode_seeds(seed, n)[i] (absent: 0)", lower_bound=0)
+flags.DEFINE_integer("batch_size", None, "episodes simulated at once (absent: up to 64)", lower_bound=1)
+flags.DEFINE_integer("max_steps", None, "steps per episode (absent: the task's episode_length)", lower_bound=1)
 flags.DEFINE_string("env_config", "", "env config overrides 'key=value;key=value' (e.g. 'n_substeps=5;timestep=0.004')")
 flags.DEFINE_string("demonstrator", "scripted", "the expert's variability (aloha_jax.experts.demonstrator LEVELS, "
                     "PUSHT_LEVELS): scripted (the scripts, the greedy Push-T planner), varied, human (ALOHA: uneven "
@@ -43,20 +43,21 @@ def main(argv):
     env = envs.load(FLAGS.env, obs_type=FLAGS.obs_type, **cli.env_overrides(FLAGS.env, FLAGS.env_config))
     expert = experts.make(FLAGS.env, env, FLAGS.demonstrator)
     max_steps = FLAGS.max_steps or int(env.config.episode_length)
-    bar = Progress(FLAGS.num_episodes, f"{FLAGS.env} expert", unit="ep", enabled=FLAGS.progress)
+    seed = FLAGS.seed or 0
+    bar = Progress(FLAGS.episodes, f"{FLAGS.env} expert", unit="ep", enabled=FLAGS.progress)
 
     def progress(done, successes):
         bar.update_to(done, success=f"{successes}/{done}")
 
     t0, commit = time.time(), io.git_commit()  # the code that makes the demos, not HEAD at the end
-    arrays, counts = demos.collect(env, expert, FLAGS.seed, FLAGS.num_episodes,
-                                   min(FLAGS.batch_size, FLAGS.num_episodes), max_steps, progress)
+    arrays, counts = demos.collect(env, expert, seed, FLAGS.episodes,
+                                   min(FLAGS.batch_size or 64, FLAGS.episodes), max_steps, progress)
     bar.close()
     summary = demos.summary(FLAGS.env, counts)
     meta = {
         "env": FLAGS.env, "env_config": env.config.to_dict(), "expert": type(expert).__name__,
         "demonstrator": FLAGS.demonstrator,
-        "strategy_names": list(expert.STRATEGIES), "seed": FLAGS.seed, "max_steps": max_steps,
+        "strategy_names": list(expert.STRATEGIES), "seed": seed, "max_steps": max_steps,
         "phase_names": list(getattr(expert, "PHASES", ())),
         "kept_episodes": counts["successes"], "kept_steps": int(len(arrays.get("action", []))),
         "nan_failures": counts["nan_failures"], "wall_s": round(time.time() - t0, 2),

@@ -25,10 +25,13 @@ FLAGS = flags.FLAGS
 flags.DEFINE_string("policy", None, "a run folder of an adaptive policy (policy.chunk_sizes set)", required=True)
 flags.DEFINE_string("decoder", "adaptive", "decoder whose chunk sizes are recorded (adaptive or frozenK)")
 flags.DEFINE_integer("episodes", 100, "episodes rolled out", lower_bound=1)
-flags.DEFINE_integer("seed", 100_000, "first episode seed (default: disjoint from the demos')", lower_bound=0)
-flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_length)", lower_bound=0)
+flags.DEFINE_integer("seed", None, "first episode seed, the episode-seed set: episode i starts from "
+                     "data.demos.episode_seeds(seed, n)[i] (absent: the policy run's eval.seed, disjoint from the demos')",
+                     lower_bound=0)
+flags.DEFINE_integer("max_steps", None, "steps per episode (absent: the task's episode_length)", lower_bound=1)
 flags.DEFINE_integer("traces", 3, "episodes whose K_t is drawn", lower_bound=1)
 flags.DEFINE_string("workdir", None, "output folder", required=True)
+flags.DEFINE_bool("progress", True, "show progress (a bar on a terminal, lines otherwise)")
 
 
 def main(argv):
@@ -48,8 +51,10 @@ def main(argv):
         raise ValueError(f"--decoder={FLAGS.decoder} keeps no chunk size; use adaptive or frozenK")
     commit = io.git_commit()  # before the rollouts: the code that runs them, not HEAD at the end
     steps = FLAGS.max_steps or int(env.config.episode_length)
-    res = jax.device_get(jax.jit(make_rollout(env, policy, dec, steps, record=True))(
-        params, episode_keys(FLAGS.seed, FLAGS.episodes)))
+    seed = config.eval.seed if FLAGS.seed is None else FLAGS.seed
+    with cli.rollout_progress(FLAGS.episodes, steps, f"{FLAGS.decoder}", FLAGS.progress) as hook:
+        res = jax.device_get(jax.jit(make_rollout(env, policy, dec, steps, record=True, **hook))(
+            params, episode_keys(seed, FLAGS.episodes)))
     k, reward, success = np.asarray(res["chunk_size"]), np.asarray(res["reward"]), np.asarray(res["success"]) > 0.5
     order = np.r_[np.flatnonzero(success), np.flatnonzero(~success)]  # solved ones first
     traces = []
@@ -63,7 +68,7 @@ def main(argv):
                             f"{config.env}: K_t of {FLAGS.decoder}")
     io.write_json(os.path.join(FLAGS.workdir, "chunk_sizes.json"), {
         "config": {"policy": FLAGS.policy, "policy_step": int(step), "env": config.env, "decoder": FLAGS.decoder,
-                   "episodes": FLAGS.episodes, "seed": FLAGS.seed, "max_steps": steps, "sizes": list(policy.sizes)},
+                   "episodes": FLAGS.episodes, "seed": seed, "max_steps": steps, "sizes": list(policy.sizes)},
         "git_commit": commit, "card": io.card(), "success_rate": float(success.mean()),
         "representative": traces[0], "traces": traces, "by_stage": stages})
     print(f"{config.env}: {success.sum()}/{FLAGS.episodes} solved; representative episode {rep}")

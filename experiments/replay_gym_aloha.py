@@ -28,7 +28,8 @@ from experiments import cli
 flags.DEFINE_string("demos", None, "a demos folder written by experiments.generate_demos (ALOHA task)", required=True)
 flags.DEFINE_integer("episodes", 30, "episodes to replay (the first ones)", lower_bound=1)
 flags.DEFINE_integer("within", 300, "also report success within this many steps (gym-aloha's limit)", lower_bound=1)
-flags.DEFINE_string("out", "", "write the figures here as JSON (optional)")
+flags.DEFINE_string("out", None, "JSON file to write the figures to (absent: print only)")
+flags.DEFINE_bool("progress", True, "print each episode's line as it is replayed")
 FLAGS = flags.FLAGS
 
 # our task -> (gym-aloha scene, its task class name, objects of 7 qpos each)
@@ -101,8 +102,9 @@ def main(argv):
                      "gripper_err_max": float(np.max(err[:, GRIPPERS])),
                      "object_err_max_m": float(np.max(np.linalg.norm(pos(objects) - pos(ours_objects), axis=-1))),
                      "object_err_final_m": float(np.max(np.linalg.norm(pos(objects)[-1] - pos(ours_objects)[-1], axis=-1)))})
-        print(f"episode {e}: ours {ours_success}, gym-aloha {rows[-1]['gym_success_step']} (first success step); "
-              f"arm joints max err {rows[-1]['arm_joint_err_max_rad']:.4f} rad, objects max err {rows[-1]['object_err_max_m'] * 1e3:.1f} mm")
+        if FLAGS.progress:
+            print(f"episode {e}: ours {ours_success}, gym-aloha {rows[-1]['gym_success_step']} (first success step); "
+                  f"arm joints max err {rows[-1]['arm_joint_err_max_rad']:.4f} rad, objects max err {rows[-1]['object_err_max_m'] * 1e3:.1f} mm")
     summary = summarize(rows, FLAGS.within)
     summary.update(env=meta["env"], demos=FLAGS.demos, demos_git_commit=meta.get("git_commit"),
                    env_config=meta["env_config"], command=cli.command(), git_commit=io.git_commit(), card=io.card())

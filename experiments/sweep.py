@@ -26,7 +26,8 @@ cli.distributed_flags()
 flags.DEFINE_string("env", "", "environment the policy was trained on (checked against the run; empty: the run's)")
 flags.DEFINE_string("policy", None, "strong policy: a run folder written by experiments.train", required=True)
 flags.DEFINE_string("weak_policy", "", "BID's weak policy: a run folder (default: the strong run itself)")
-flags.DEFINE_integer("weak_step", -1, "checkpoint step of the weak run (-1: its latest; BID's 'early checkpoint')")
+flags.DEFINE_integer("weak_step", None, "checkpoint step of the weak run (absent: its latest; BID's 'early checkpoint')",
+                     lower_bound=0)
 flags.DEFINE_list("decoders", ["open_loop", "closed_loop", "ema", "temporal_ensemble", "bid"], "decoders to compare, "
                   "each a name (aloha_jax.decoding.make: open_loop@5, bid:rho=0.9, ...) or LABEL=NAME, whose cells "
                   "are labelled LABEL (e.g. bid_open_loop=bid_lerobot@5)")
@@ -37,13 +38,15 @@ flags.DEFINE_enum("noise_model", "chunk", ["chunk", "chunk_ahead", "step"], "act
                   "differences of the executed actions, redrawn every 5 steps; much stronger)")
 flags.DEFINE_integer("episodes", 100, "episodes per cell and seed", lower_bound=1)
 flags.DEFINE_integer("seeds", 1, "episode-seed sets per cell", lower_bound=1)
-flags.DEFINE_integer("seed", -1, "first episode seed (-1: the policy run's eval.seed, whose episodes are "
+flags.DEFINE_integer("seed", None, "first episode seed (absent: the policy run's eval.seed, whose episodes are "
                      "disjoint from the demos of generate_demos --seed 0; the same seed as the demos' starts from "
-                     "their initial states)", lower_bound=-1)
-flags.DEFINE_integer("batch_size", 1000, "episodes per jitted rollout", lower_bound=1)
-flags.DEFINE_integer("max_steps", 0, "steps per episode (0: the task's episode_length)", lower_bound=0)
-flags.DEFINE_integer("bid_samples", 0, "BID: candidates from each policy (0: each BID decoder's own, 15; "
-                     "bid_lerobot 20)", lower_bound=0)
+                     "their initial states); the episode-seed set: episode i starts from "
+                     "data.demos.episode_seeds(seed, n)[i]", lower_bound=0)
+flags.DEFINE_integer("batch_size", None, "episodes per jitted rollout (absent: the policy run's eval.batch_size)",
+                     lower_bound=1)
+flags.DEFINE_integer("max_steps", None, "steps per episode (absent: the task's episode_length)", lower_bound=1)
+flags.DEFINE_integer("bid_samples", None, "BID: candidates from each policy (absent: each BID decoder's own, 15; "
+                     "bid_lerobot 20)", lower_bound=1)
 flags.DEFINE_integer("inference_steps", 0, "diffusion sampler steps (0: the policy's own; fewer = faster, coarser)",
                      lower_bound=0)
 flags.DEFINE_enum("sampler", "", ["", "ddpm", "ddim"], "diffusion sampler ('': the policy's own; the released "
@@ -70,11 +73,13 @@ flags.DEFINE_bool("resume", False, "keep the cells a stopped sweep of the same c
 flags.DEFINE_list("video_decoders", [], "of --decoders: write MP4s of one of the sweep's episodes under each "
                   "(e.g. closed_loop,bid), alone and side by side: the first that the last one solves and the "
                   "first does not (else the first where they differ, else episode 0)")
-flags.DEFINE_float("video_noise", -1.0, "noise level of the videos, one of --noise (-1: the largest)", lower_bound=-1.0)
+flags.DEFINE_float("video_noise", None, "noise level of the videos, one of --noise (absent: the largest)", lower_bound=0.0)
 flags.DEFINE_bool("stack_weak", False, "BID: draw the strong and weak candidates in one sampler call over the two "
                   "parameter sets stacked (the same episodes; the weak policy must be a checkpoint of the same run)")
 flags.DEFINE_bool("progress", True, "show each cell's progress (a bar on a terminal, lines otherwise)")
-flags.register_validator("noise", cli.nonnegative_numbers, "--noise must be a list of numbers >= 0, e.g. 0,1.0,1.5")
+flags.register_validator("noise", lambda v: bool(v) and cli.nonnegative_numbers(v),
+                         "--noise must be a list of numbers >= 0, e.g. 0,1.0,1.5")
+flags.register_validator("decoders", bool, "--decoders must name at least one decoder, e.g. open_loop,closed_loop,bid")
 FLAG_NAMES = ("env", "policy", "weak_policy", "weak_step", "decoders", "noise", "noise_model", "episodes", "seeds",
               "seed", "batch_size", "max_steps", "bid_samples", "inference_steps", "sampler", "timestep_spacing", "dtype",
               "temperature", "init_shift", "init_yaw_deg", "obs_noise", "settings", "env_config", "stack_weak")
@@ -88,7 +93,7 @@ def load_policies():
     if FLAGS.env and FLAGS.env != config.env:
         raise ValueError(f"--env={FLAGS.env} but the policy in {FLAGS.policy} was trained on {config.env}")
     weak_dir = FLAGS.weak_policy or FLAGS.policy
-    wcfg, _, weak, weak_params, weak_step = runs.load(weak_dir, step=None if FLAGS.weak_step < 0 else FLAGS.weak_step)
+    wcfg, _, weak, weak_params, weak_step = runs.load(weak_dir, step=FLAGS.weak_step)
     if wcfg.env != config.env:
         raise ValueError(f"--weak_policy: its env {wcfg.env} differs from the strong policy's {config.env}")
     if FLAGS.inference_steps or FLAGS.sampler or FLAGS.timestep_spacing or FLAGS.dtype or FLAGS.temperature >= 0:
@@ -153,8 +158,11 @@ def main(argv):
     specs = decoder_specs(FLAGS.decoders)
     decoders = {label: make(spec) for label, spec in specs.items()}
     video_level = check_videos(noise, specs)
+    if not FLAGS.weak_policy and any(isinstance(d, decoding.BID) for d in decoders.values()):
+        print(f"# BID without --weak_policy: its weak policy is the strong run itself ({FLAGS.policy}, step "
+              f"{FLAGS.weak_step if FLAGS.weak_step is not None else 'latest'})")
     settings = evaluation.robustness_settings(FLAGS.settings, FLAGS.init_shift, FLAGS.init_yaw_deg, FLAGS.obs_noise)
-    seed = config.eval.seed if FLAGS.seed < 0 else FLAGS.seed
+    seed = config.eval.seed if FLAGS.seed is None else FLAGS.seed
     overlap = evaluation.train_seed_overlap(runs.read_meta(FLAGS.policy).get("train_episode_seeds"),
                                             range(seed, seed + FLAGS.seeds), FLAGS.episodes)
     print(f"# sweep {config.env}: policy {FLAGS.policy} (step {step}), weak {FLAGS.weak_policy or FLAGS.policy} "
@@ -167,7 +175,7 @@ def main(argv):
     # "policy": the kind ("diffusion", "vqbet", ...); the runs are "policy_run" and "weak_policy_run"
     sweep_config = dict({f: getattr(FLAGS, f) for f in FLAG_NAMES if f not in ("policy", "weak_policy")},
                         policy=config.policy.name, policy_run=FLAGS.policy, weak_policy_run=FLAGS.weak_policy or FLAGS.policy,
-                        seed=seed, train_seed_overlap=overlap,
+                        seed=seed, train_seed_overlap=overlap, noise=noise,  # as numbers: --noise=1 is --noise=1.0
                         env=config.env, policy_step=int(step), weak_step=int(weak_step),
                         policy_config=config.to_dict(), command=cli.command(), **policies.size(config.policy.to_dict()))
     # Read once, before any cell runs: a commit made while a long sweep runs must not be
@@ -199,7 +207,7 @@ def main(argv):
     # a video decoder's cells at the video level run again: their episodes are what the videos draw
     done = {k: c for k, c in done.items() if not (k[0] in FLAGS.video_decoders and k[2] == video_level)}
     cells = evaluation.sweep(env, policy, params, decoders, noise, FLAGS.episodes, FLAGS.seeds, seed,
-                             FLAGS.batch_size, FLAGS.max_steps, weak_policy=weak, weak_params=weak_params,
+                             FLAGS.batch_size or config.eval.batch_size, FLAGS.max_steps or 0, weak_policy=weak, weak_params=weak_params,
                              on_cell=save_partial,
                              noise_model=FLAGS.noise_model, settings=settings,
                              progress=progress if FLAGS.progress else None, record=set(FLAGS.video_decoders),
@@ -278,7 +286,7 @@ def check_videos(noise, specs: dict) -> float | None:
     missing = [d for d in FLAGS.video_decoders if d not in specs]
     if missing:
         raise ValueError(f"--video_decoders {missing} are not in --decoders {FLAGS.decoders}")
-    level = max(noise) if FLAGS.video_noise < 0 else FLAGS.video_noise
+    level = max(noise) if FLAGS.video_noise is None else FLAGS.video_noise
     if level not in noise:
         raise ValueError(f"--video_noise={FLAGS.video_noise:g} is not one of --noise {FLAGS.noise}")
     return level

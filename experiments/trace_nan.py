@@ -18,8 +18,11 @@ FLAGS = flags.FLAGS
 flags.DEFINE_string("policy", None, "a run folder of an ALOHA policy", required=True)
 flags.DEFINE_string("decoder", "open_loop", "decoder to roll out (decoding.make's names)")
 flags.DEFINE_integer("episodes", 200, "episodes rolled out", lower_bound=1)
-flags.DEFINE_integer("seed", 200_000, "first episode seed", lower_bound=0)
+flags.DEFINE_integer("seed", None, "first episode seed, the episode-seed set: episode i starts from "
+                     "data.demos.episode_seeds(seed, n)[i] (absent: the policy run's eval.seed, disjoint from the demos')",
+                     lower_bound=0)
 flags.DEFINE_string("out", None, "JSON file to write", required=True)
+flags.DEFINE_bool("progress", True, "show progress (a bar on a terminal, lines otherwise)")
 
 
 def main(argv):
@@ -37,14 +40,16 @@ def main(argv):
         raise ValueError(f"--policy={FLAGS.policy} is a {config.env} policy; trace_nan checks ALOHA's joint targets")
     dec = decoding.make(FLAGS.decoder, policy)
     steps = int(env.config.episode_length)
-    res = jax.device_get(jax.jit(make_rollout(env, policy, dec, steps, record=True))(
-        params, episode_keys(FLAGS.seed, FLAGS.episodes)))
+    seed = config.eval.seed if FLAGS.seed is None else FLAGS.seed
+    with cli.rollout_progress(FLAGS.episodes, steps, f"trace {FLAGS.decoder}", FLAGS.progress) as hook:
+        res = jax.device_get(jax.jit(make_rollout(env, policy, dec, steps, record=True, **hook))(
+            params, episode_keys(seed, FLAGS.episodes)))
     joints = np.r_[0:6, 7:13]  # per arm 6 joint targets; the grippers' commands are 0..1 by construction
     trace = diagnose.nan_trace(res["action"], res["state"], np.asarray(res["nan"]) > 0, env.action_low,
                                env.action_high, joints, float(env.dt))
     io.write_json(FLAGS.out, io.portable({
         "config": {"policy_run": FLAGS.policy, "policy_step": int(step), "env": config.env, "decoder": FLAGS.decoder,
-                   "episodes": FLAGS.episodes, "seed": FLAGS.seed, "steps": steps, "command": cli.command()},
+                   "episodes": FLAGS.episodes, "seed": seed, "steps": steps, "command": cli.command()},
         "git_commit": commit, "card": card, "nan_episodes": trace["nan"]["episodes"], **trace}))
     for kind in ("nan", "finite"):
         s = trace[kind]

@@ -67,7 +67,7 @@ def pusht_vmapped(pusht):
 
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-DEMO_FLAGS = ["--env=pusht", "--num_episodes=8", "--batch_size=8", "--seed=3"]
+DEMO_FLAGS = ["--env=pusht", "--episodes=8", "--batch_size=8", "--seed=3"]
 
 
 @pytest.fixture(scope="session")

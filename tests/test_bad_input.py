@@ -76,6 +76,9 @@ CASES = [
     ("sweep", [P, "--episodes=-5"], 1, "flag --episodes=-5"),
     ("sweep", [P, "--noise=-1"], 1, "--noise must be a list of numbers >= 0"),
     ("sweep", [P, "--noise=0,loud"], 1, "--noise must be a list of numbers >= 0"),
+    ("sweep", [P, "--noise="], 1, "--noise must be a list of numbers >= 0"),
+    ("sweep", [P, "--decoders="], 1, "--decoders must name at least one decoder"),
+    ("sweep", [P, "--seed=-1"], 1, "flag --seed=-1"),
     ("sweep", [P, "--noise_model=gauss"], 1, "flag --noise_model=gauss"),
     ("sweep", [P, "--env_config=goal_half=(0.1,0.03)"], 2,
      "--env_config=goal_half=(0.1,0.03): unknown config key 'goal_half' for pusht"),
@@ -109,7 +112,7 @@ CASES = [
     ("train", ["--config=experiments/configs/pusht_diffusion.py:state,image"], 1, "each pick the observation"),
     ("train", ["--config=experiments/configs/pusht_diffusion.py", "--config.train.lr_typo=1"], 1, "'lr_typo'"),
     ("generate_demos", ["--env=pushq"], 2, "unknown environment 'pushq'"),
-    ("generate_demos", ["--num_episodes=0"], 1, "flag --num_episodes=0"),
+    ("generate_demos", ["--episodes=0"], 1, "flag --episodes=0"),
     ("generate_demos", ["--env_config=substeps=5"], 2, "unknown config key 'substeps' for pusht"),
     ("generate_demos", ["--obs_type=rgb"], 2, "unknown obs_type 'rgb'"),
     ("generate_demos", ["--demonstrator=sloppy"], 2, "unknown Push-T demonstrator 'sloppy'; valid: ['human', 'scripted', 'varied']"),
@@ -140,14 +143,14 @@ CASES = [
      2, "coordinator must be HOST:PORT"),
     ("sweep", [P, "--noise=0,1.0", "--decoders=bid", "--video_decoders=bid", "--video_noise=1.5"], 2,
      "--video_noise=1.5 is not one of --noise"),
-    ("export_lerobot", ["--demos={no_run}", "--out={exists}"], 2, "no dataset at"),
-    ("export_lerobot", ["--demos={demos_ok}", "--out={demos_ok}"], 2, "exists and is not an empty folder"),
+    ("export_lerobot", ["--demos={no_run}", "--workdir={exists}"], 2, "no dataset at"),
+    ("export_lerobot", ["--demos={demos_ok}", "--workdir={demos_ok}"], 2, "exists and is not an empty folder"),
     ("import_lerobot", ["--root={demos_ok}"], 2, "meta/info.json is missing (not a LeRobot dataset?)"),
     ("trace_nan", [P, "--out={exists}/trace.json"], 2, "trace_nan checks ALOHA's joint targets"),
 ]
 
 
-WRITES_TO_OUT = ("export_lerobot", "demo_stats", "trace_nan")  # scripts with --out and no --workdir
+WRITES_TO_OUT = ("demo_stats", "trace_nan")  # scripts with --out and no --workdir
 
 DRIVER = r"""
 import contextlib, importlib, io, json, sys

@@ -53,7 +53,7 @@ def test_normalizer_ranges_and_round_trip():
                                       np.asarray(norm.normalize("obs/agent_pos", obs["agent_pos"])))
     with pytest.raises(ValueError, match="mode"):
         normalize.fit(obs, action, "bogus")
-    with pytest.raises(KeyError, match="no normalisation statistics"):
+    with pytest.raises(ValueError, match="no normalisation statistics"):
         norm.normalize("nope", action)
     # meanstd floors a nearly constant dim's std at MIN_STD: a 0.05 deviation maps to 5, not 5000
     tiny = np.stack([np.full(100, 1.0), 1.0 + rng.normal(0, 1e-3, 100)], 1).astype(np.float32)

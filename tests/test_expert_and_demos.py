@@ -82,7 +82,7 @@ def test_generate_demos_writes_dataset_and_summary(pusht_demo_run):
     meta = json.loads(open(os.path.join(out, "meta.json")).read())
     assert meta["strategy_names"] == ["counter_clockwise", "clockwise"] and meta["git_commit"]
     assert meta["card"] == io.card()  # sets made on two CPUs may differ in the last float
-    assert meta["seed"] == 3 and "--num_episodes=8" in meta["command"]
+    assert meta["seed"] == 3 and "--episodes=8" in meta["command"]
     assert meta["command"].startswith("python -m experiments.generate_demos ")  # no machine path
     data = demos.load(out)
     n = len(data["action"])

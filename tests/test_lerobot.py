@@ -28,7 +28,7 @@ def _run(module, *flags):
 
 def test_export_has_lerobots_layout_and_types_and_round_trips(pusht_demo_dir, tmp_path):
     out = tmp_path / "lerobot"
-    res = _run("experiments.export_lerobot", f"--demos={pusht_demo_dir}", f"--out={out}")
+    res = _run("experiments.export_lerobot", f"--demos={pusht_demo_dir}", f"--workdir={out}")
     assert res.returncode == 0, res.stderr[-2000:]
     orig = demos.load(pusht_demo_dir)
     n, e = len(orig["action"]), len(orig["episode_ends"])
@@ -72,7 +72,7 @@ def test_export_has_lerobots_layout_and_types_and_round_trips(pusht_demo_dir, tm
         np.testing.assert_array_equal(again[k], v, err_msg=k)
     assert demos.load_meta(str(back))["env"] == "pusht"
 
-    res = _run("experiments.export_lerobot", f"--demos={pusht_demo_dir}", f"--out={out}")
+    res = _run("experiments.export_lerobot", f"--demos={pusht_demo_dir}", f"--workdir={out}")
     assert res.returncode == 2 and "is not an empty folder" in res.stderr  # nothing overwritten
 
 

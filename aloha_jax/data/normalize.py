@@ -71,7 +71,7 @@ class Normalizer:
 
     def _get(self, name):
         if name not in self.stats:
-            raise KeyError(f"no normalisation statistics for {name!r}; have {sorted(self.stats)}")
+            raise ValueError(f"no normalisation statistics for {name!r}; have {sorted(self.stats)}")
         return self.stats[name]
 
     def to_arrays(self) -> dict[str, np.ndarray]:

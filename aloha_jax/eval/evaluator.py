@@ -169,20 +169,21 @@ def dataset_initial_states(path: str, env, episodes: int) -> np.ndarray:
     return init[:episodes]
 
 
-def evaluate_run(policy_dir: str, workdir: str, episodes=0, batch_size=0, seed=-1, decoder="", weights="", step=-1,
-                 init_from="", progress: bool = False) -> dict:
+def evaluate_run(policy_dir: str, workdir: str, episodes: int | None = None, batch_size: int | None = None,
+                 seed: int | None = None, decoder="", weights="", step: int | None = None, init_from="",
+                 progress: bool = False) -> dict:
     """Evaluates the run in `policy_dir` (reading nothing else; defaults from its config's `eval`
-    section) and writes workdir/eval.json atomically (workdir/eval_init_from.json when `init_from`
+    section, where an argument is None) and writes workdir/eval.json atomically (workdir/eval_init_from.json when `init_from`
     names a dataset whose episodes' initial states the rollouts start from, e.g. the training
     demos; progress: show a bar / progress lines; several processes: process 0 writes) -> the
     summary."""
     commit = io.git_commit()  # before the rollouts: the code that runs them, not HEAD at the end
     meta = runs.read_meta(policy_dir)
     cfg = meta["config"].eval
-    config, env, policy, params, step = runs.load(policy_dir, weights, None if step < 0 else step)
+    config, env, policy, params, step = runs.load(policy_dir, weights, step)
     dec_name = decoder or cfg.decoder
     dec = decoding.make(dec_name, policy)
-    episodes, seed = episodes or cfg.episodes, cfg.seed if seed < 0 else seed
+    episodes, seed = episodes or cfg.episodes, cfg.seed if seed is None else seed
     init = dataset_initial_states(init_from, env, episodes) if init_from else None
     steps = cfg.max_steps or int(env.config.episode_length)
     with Progress(episodes * steps, f"evaluate {dec_name}", unit="ep-step", enabled=progress) as bar:
