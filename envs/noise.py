@@ -38,7 +38,6 @@ initial pose moved, and Gaussian noise on what the policy observes.
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import jax
 import jax.numpy as jnp
@@ -66,8 +65,6 @@ def _draw_factor(rng, action_size):
 class ActionNoise:
     level: float = 0.0
     redraw_every: int = 5
-    low: float | None = None  # optional clip of the executed action (e.g. 0 and 512 for Push-T)
-    high: float | None = None
 
     uses_chunk = False  # apply() needs no plan view (see ChunkNoise)
 
@@ -99,8 +96,6 @@ class ActionNoise:
         delta = jnp.where(ns.started, action - ns.prev_action, 0.0)
         offset = jnp.where(replanned, 0.0, ns.offset) + factor * delta
         executed = action + level * offset
-        if self.low is not None or self.high is not None:
-            executed = jnp.clip(executed, self.low, self.high)
         new = ActionNoiseState(rng=rng, factor=factor, offset=offset, prev_action=action,
                                step=ns.step + 1, started=jnp.ones((), bool))
         return executed, new
@@ -118,20 +113,14 @@ class ChunkNoise:
     """The BID reference's action noise (see the module docstring): recomputed from each planned
     chunk, correlated across replans. State per episode: [view length - 1, action_size].
 
-    `align` places the noise along the chunk. "released" (the reference): the differences start
-    at the prediction's past step, so the action for step t gets factor * (a_t - a_{t-1}) and
-    each later one the sum up to its own step. "ahead" (this project's first version): the action
-    at step t gets the sum up to a_{t+1} - a_t, one step ahead. A chunk without past steps (ACT,
-    temporal ensembling) has no a_{t-1}; there both use "ahead"."""
+    As the reference places it along the chunk: the differences start at the prediction's past
+    step, so the action for step t gets factor * (a_t - a_{t-1}) and each later one the sum up
+    to its own step. A chunk without past steps (ACT, temporal ensembling) has no a_{t-1}: there
+    the action at step t gets the sum up to a_{t+1} - a_t, one step ahead."""
 
     level: float = 0.0
     correlation: float = 0.9
-    align: str = "released"
     uses_chunk = True  # the rollout passes `plan=decoder.chunk_view(dec_state)` to apply()
-
-    def __post_init__(self):
-        if self.align not in ("released", "ahead"):
-            raise ValueError(f"ChunkNoise align must be 'released' or 'ahead', got {self.align!r}")
 
     def init(self, rng: jax.Array, action_size: int, chunk_size: int | None = None) -> ChunkNoiseState:
         """chunk_size: the length of the decoder's `chunk_view` chunk (past steps included). A
@@ -148,8 +137,8 @@ class ChunkNoise:
         `Decoder.chunk_view` before `act`) -> (executed [A], new state). On a replan the
         per-position noise becomes factor * diff(chunk) [H - 1, A] (the first plan) or
         correlation * old + (1 - correlation) * that; with C[k] the sum of its first k rows, the
-        executed action gets level * C[index] ("released", start > 0) or level *
-        (C[index + 1] - C[start]) ("ahead"; positions past the end reuse the last)."""
+        executed action gets level * C[index] where the chunk has past steps (start > 0), else
+        level * (C[index + 1] - C[start]) (positions past the end reuse the last)."""
         if plan is None:
             raise ValueError("ChunkNoise.apply needs plan=(chunk, index, start) from the decoder's chunk_view")
         chunk, index, start = plan
@@ -160,19 +149,18 @@ class ChunkNoise:
         step_noise = jnp.where(replanned, blended, ns.step_noise)
         c = jnp.concatenate([jnp.zeros((1, step_noise.shape[1])), jnp.cumsum(step_noise, axis=0)])  # c[k]: first k rows
         ahead = c[jnp.minimum(index + 1, c.shape[0] - 1)] - c[start]
-        offset = jnp.where(start > 0, c[index], ahead) if self.align == "released" else ahead
+        offset = jnp.where(start > 0, c[index], ahead)
         executed = action + level * offset
         new = ChunkNoiseState(rng=jnp.where(replanned, rng, ns.rng), step_noise=step_noise,
                               started=ns.started | replanned)
         return executed, new
 
 
-NOISE_MODELS = {"chunk": ChunkNoise, "chunk_ahead": functools.partial(ChunkNoise, align="ahead"), "step": ActionNoise}
+NOISE_MODELS = {"chunk": ChunkNoise, "step": ActionNoise}
 
 
 def make_action_noise(name: str):
-    """'chunk' (the BID reference's, ChunkNoise), 'chunk_ahead' (ChunkNoise one step ahead,
-    this project's first version) or 'step' (ActionNoise) at level 0 (the
+    """'chunk' (the BID reference's, ChunkNoise) or 'step' (ActionNoise) at level 0 (the
     rollout passes the level); a one-line error names the valid models."""
     if name not in NOISE_MODELS:
         raise ValueError(f"unknown noise model {name!r}; valid: {sorted(NOISE_MODELS)}")

@@ -32,9 +32,9 @@ flags.DEFINE_list("decoders", ["open_loop", "closed_loop", "ema", "temporal_ense
                   "each a name (aloha_jax.decoding.make: open_loop@5, bid:rho=0.9, ...) or LABEL=NAME, whose cells "
                   "are labelled LABEL (e.g. bid_open_loop=bid_lerobot@5)")
 flags.DEFINE_list("noise", ["0", "1.0", "1.5"], "action-noise levels (numbers >= 0) of --noise_model")
-flags.DEFINE_enum("noise_model", "chunk", ["chunk", "chunk_ahead", "step"], "action noise: 'chunk' "
+flags.DEFINE_enum("noise_model", "chunk", ["chunk", "step"], "action noise: 'chunk' "
                   "(envs.noise.ChunkNoise, the BID reference code's: from each planned prediction, t-1 included, "
-                  "correlated across replans), 'chunk_ahead' (the same one step ahead, from t) or 'step' (ActionNoise: "
+                  "correlated across replans) or 'step' (ActionNoise: "
                   "differences of the executed actions, redrawn every 5 steps; much stronger)")
 flags.DEFINE_integer("episodes", 100, "episodes per cell and seed", lower_bound=1)
 flags.DEFINE_integer("seeds", 1, "episode-seed sets per cell", lower_bound=1)

@@ -218,22 +218,6 @@ def test_bid_lerobot_matches_a_transcription_of_vqbets_reference(started):
                                                          jnp.full((b,), True))) != expected) > 0.2
 
 
-def test_bid_first_version_stays_an_option():
-    """score_past=False, first_all=False: distances from step t on, and a first plan among the
-    first N // num_mode samples (this project's first version, which results/ was measured with)."""
-    rng = np.random.default_rng(2)
-    dec = decoding.BID(num_samples=15, num_mode=3, rho=0.5, past=1, score_past=False, first_all=False)
-    strong, weak, prior = _candidates(rng, 40), _candidates(rng, 40), _candidates(rng, 40, n=1)[:, 0]
-    for started in (True, False):
-        picks = np.asarray(jax.vmap(dec.select)(strong, weak, prior, jnp.full((40,), started)))
-        for i in range(40):
-            if started:
-                ref = _paper_selection(strong[i, :, 1:], weak[i, :, 1:], prior[i, 1:15], 15, 0.5, 3)
-            else:
-                ref = _paper_selection(strong[i, :5, 1:], weak[i, :5, 1:], None, 5, 0.5, 3)
-            assert picks[i] == ref
-
-
 def test_bid_rejects_incoherent_candidates_and_reads_the_past_step():
     dec = decoding.BID(num_samples=15, num_mode=3, rho=0.5)
     # A candidate far from the previous chunk never wins, however typical it is otherwise.
@@ -297,8 +281,8 @@ def test_make_checks_names_arguments_and_policy_kind():
     with pytest.raises(ValueError, match="unknown argument"):
         decoding.make("bid", FakeACT(), N=3)
     assert decoding.make("bid_released", FakeACT()).released and not decoding.make("bid", FakeACT()).released
-    first = decoding.make("bid:score_past=false:first_all=false", FakeACT())
-    assert (first.score_past, first.first_all, first.past) == (False, False, 0)
+    with pytest.raises(ValueError, match="unknown config key 'score_past'"):
+        decoding.make("bid:score_past=false", FakeACT())
     with pytest.raises(ValueError, match="needs a diffusion policy"):
         decoding.make("warmstart", FakeACT())
     with pytest.raises(ValueError, match="noise_scale needs a diffusion policy"):

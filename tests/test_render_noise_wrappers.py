@@ -96,22 +96,16 @@ def test_chunk_noise_matches_the_reference_noise_generator(start):
             factors.append(f)
             prev = f * d if prev is None else 0.9 * prev + 0.1 * f * d
         np.testing.assert_allclose(off, np.cumsum(prev, axis=0)[j], rtol=1e-3, atol=1e-2)
-        if start:  # this project's first alignment, one step ahead, stays an option
-            e_ahead, _ = ChunkNoise(align="ahead").apply(ns, action, level, False, plan=view)
-            np.testing.assert_allclose((np.asarray(e_ahead) - chunks[c, i]) / level,
-                                       np.cumsum(prev, axis=0)[i] - prev[0], rtol=1e-3, atol=1e-2)
     assert all(np.all((np.abs(f) >= 0.5 - 1e-3) & (np.abs(f) <= 1.5 + 1e-3)) for f in factors)
     assert not np.allclose(factors[0], factors[1])  # redrawn on each plan
     # positions past the last difference reuse it; no plan view is a clear error
     view = (jnp.asarray(chunks[2]), jnp.int32(h - 1), jnp.int32(0))
-    e_last, _ = ChunkNoise(align="ahead").apply(ns, jnp.zeros(a), 1.0, False, plan=view)
+    e_last, _ = ChunkNoise().apply(ns, jnp.zeros(a), 1.0, False, plan=view)
     np.testing.assert_allclose(np.asarray(e_last), np.cumsum(prev, axis=0)[-1], rtol=1e-3, atol=1e-2)
     with pytest.raises(ValueError, match="plan"):
         noise.apply(ns, jnp.zeros(a), 1.0, True)
-    with pytest.raises(ValueError, match="valid: \\['chunk', 'chunk_ahead', 'step'\\]"):
+    with pytest.raises(ValueError, match="valid: \\['chunk', 'step'\\]"):
         make_action_noise("gauss")
-    with pytest.raises(ValueError, match="align"):
-        ChunkNoise(align="late")
 
 
 def test_chunk_noise_on_a_one_action_chunk_adds_nothing():

@@ -75,7 +75,9 @@ def test_vqvae_reconstructs_toy_chunks():
     """Chunks [5, 2] from 16 smooth prototypes (each the sum of one of 4 coarse and one of 4
     fine shapes, as two residual layers can code them) plus small noise: after training, the
     VQ-VAE reconstructs held-out chunks with an L1 error far below their spread."""
-    from aloha_jax.policies.vqbet import vqvae
+    import optax
+
+    from aloha_jax.policies.vqbet import rvq, vqvae
 
     rng = np.random.default_rng(0)
     t = np.linspace(0, 1, 5)[:, None]
@@ -86,7 +88,16 @@ def test_vqvae_reconstructs_toy_chunks():
     model = vqvae.VQVAE(chunk=5, action_size=2)
     params, books = vqvae.init(model, jax.random.PRNGKey(0))
     tx = vqvae.optimizer()
-    opt, step = tx.init(params), jax.jit(vqvae.make_step(model, tx))
+
+    @jax.jit
+    def step(params, opt, books, chunks):  # the training's order: gradients, then the codebooks' EMA
+        (total, (codes, residuals, metrics)), grads = jax.value_and_grad(
+            lambda p: vqvae.loss(model, p, books, chunks), has_aux=True)(params)
+        updates, opt = tx.update(grads, opt, params)
+        books = rvq.ema_update(books, jax.lax.stop_gradient(residuals), codes)
+        return optax.apply_updates(params, updates), opt, books, metrics
+
+    opt = tx.init(params)
     for _ in range(1500):
         params, opt, books, m = step(params, opt, books, jnp.asarray(pick(256)))
     x = jnp.asarray(pick(512))

@@ -27,8 +27,8 @@ from aloha_jax.utils import overrides
 DIFFUSION_ONLY = ("warmstart", "lowvar")
 
 
-# BID's reference settings; score_past / first_all false is this project's first version
-_BID = {"num_samples": 15, "num_mode": 3, "rho": 0.5, "action_horizon": 1, "score_past": True, "first_all": True}
+# BID's reference settings
+_BID = {"num_samples": 15, "num_mode": 3, "rho": 0.5, "action_horizon": 1}
 
 # name -> policy -> (decoder class, reference defaults (overridable), fixed arguments)
 _REFERENCE = {

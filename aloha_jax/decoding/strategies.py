@@ -130,8 +130,6 @@ class BID(ChunkDecoder):
     the reference's empty prior, forward contrast alone. Without a weak policy the negative term
     is dropped. `released` (the `bid_released` decoder) is the reference code's selection exactly,
     its negative-term indexing included (see `_contrast`); the default is the paper's equation.
-    This project's first version is `score_past=False` (every distance from step t on) with
-    `first_all=False` (the first plan keeps the first N // num_mode samples of each set).
     VQ-BeT's reference (`bid_lerobot`) filters by backward coherence but scores the survivors by
     forward contrast alone (`score_back=False`), its positive neighbours counting the candidate
     (`pos_counts_self`).
@@ -141,8 +139,6 @@ class BID(ChunkDecoder):
     num_mode: int = 3
     rho: float = 0.5
     released: bool = False
-    score_past: bool = True
-    first_all: bool = True
     score_back: bool = True
     pos_counts_self: bool = False
 
@@ -154,13 +150,9 @@ class BID(ChunkDecoder):
     def select(self, strong, weak, prior, started):
         """strong, weak [N, H, A] (weak may be None), prior [H, A] (the previous prediction
         advanced by action_horizon), started (bool: prior exists) -> index into strong."""
-        if not self.score_past:
-            strong, prior = strong[:, self.past:], prior[self.past:]
-            weak = None if weak is None else weak[:, self.past:]
         overlap, keep = strong.shape[1] - self.action_horizon, self.num_samples // self.num_mode
-        first_n = self.num_samples if self.first_all else keep
         contrast = lambda c, w: _contrast(c, w, self.released, self.pos_counts_self)
-        first = contrast(strong[:first_n], None if weak is None else weak[:first_n])
+        first = contrast(strong, weak)
         if overlap == 0:  # nothing of the previous prediction is left to cohere with
             return jnp.argmin(first)
         w = self.rho ** jnp.arange(overlap)

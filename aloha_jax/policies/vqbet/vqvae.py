@@ -80,16 +80,3 @@ def init(model: VQVAE, rng: jax.Array, layers: int = 2, codes: int = 16):
     k_net, k_book = jax.random.split(rng)
     params = model.init(k_net, jnp.zeros((1, model.chunk, model.action_size)))
     return params, rvq.init(k_book, layers, codes, model.dim)
-
-
-def make_step(model: VQVAE, tx: optax.GradientTransformation):
-    """-> step(params, opt_state, codebooks, chunks [B, T, A]) -> (params, opt_state, codebooks,
-    metrics): one gradient step of the encoder and decoder, then the codebooks' EMA update on
-    the residuals of the same batch (the reference's order)."""
-    def step(params, opt_state, codebooks, chunks):
-        (total, (codes, residuals, metrics)), grads = jax.value_and_grad(
-            lambda p: loss(model, p, codebooks, chunks), has_aux=True)(params)
-        updates, opt_state = tx.update(grads, opt_state, params)
-        codebooks = rvq.ema_update(codebooks, jax.lax.stop_gradient(residuals), codes)
-        return optax.apply_updates(params, updates), opt_state, codebooks, dict(metrics, loss=total)
-    return step
