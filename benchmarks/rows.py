@@ -14,7 +14,7 @@ def merge_rows(path: str, rows: list[dict], key: tuple) -> None:
     old = io.read_json(path)["rows"] if os.path.exists(path) else []
     new_keys = {tuple(r.get(k) for k in key) for r in rows}
     kept = [r for r in old if tuple(r.get(k) for k in key) not in new_keys]
-    io.write_json(path, {"rows": kept + rows})
+    io.write_result(path, {"rows": kept + rows})
 
 
 def traced(call, trace_dir: str, what: str) -> None:

@@ -36,7 +36,7 @@ def main(argv):
         rows[folder] = demo_stats.pusht(demos.first_episodes(demos.load(folder), FLAGS.max_episodes))
         rows[folder].update(sha256=demos.digest(folder), card=meta.get("card"))
     if FLAGS.out:
-        io.write_json(FLAGS.out, {"max_episodes": FLAGS.max_episodes, "sets": rows})
+        io.write_result(FLAGS.out, {"max_episodes": FLAGS.max_episodes, "sets": rows})
     print("| demos | episodes | length mean +- sd | pauses | path px | pushes | contact bits | orbit-direction bits |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for folder, s in rows.items():

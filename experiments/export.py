@@ -39,7 +39,7 @@ def main(argv):
     os.makedirs(parent, exist_ok=True)
     tmp = tempfile.mkdtemp(prefix="." + os.path.basename(FLAGS.workdir) + ".", dir=parent)
     try:
-        exported = {"workdir": os.path.abspath(FLAGS.policy), "step": int(step), "weights": weights}
+        exported = {"workdir": io.portable(os.path.abspath(FLAGS.policy)), "step": int(step), "weights": weights}
         io.write_json(os.path.join(tmp, runs.CONFIG), dict(meta, config=meta["config"].to_dict(), exported_from=exported))
         shutil.copy(os.path.join(FLAGS.policy, runs.STATS), os.path.join(tmp, runs.STATS))
         with ocp.CheckpointManager(os.path.join(tmp, runs.CHECKPOINTS)) as mgr:

@@ -47,7 +47,7 @@ def main(argv):
     io.write_npz(os.path.join(FLAGS.workdir, "chunk_labels.npz"),
                  {"label": labels, "sizes": np.asarray(config.sizes, np.int32),
                   "config": np.asarray(json.dumps(config.to_dict(), sort_keys=True, default=list))})
-    io.write_json(os.path.join(FLAGS.workdir, "chunk_labels.json"),
+    io.write_result(os.path.join(FLAGS.workdir, "chunk_labels.json"),
                   {"demos": FLAGS.demos, "sizes": list(config.sizes), "config": config.to_dict(), "distribution": dist})
     sizes = list(config.sizes)
     print("| phase | steps | " + " | ".join(f"K={k}" for k in sizes) + " | mean K |")

@@ -252,9 +252,8 @@ def main(argv):
               "incomplete_sweeps": [f for f, s in zip(FLAGS.sweeps, sweeps) if not s.get("complete")]}
     cells = [{k: v for k, v in c.items() if k != "_outcomes"} for c in cells]
     # a merged table is what a page publishes: its paths are the repository's, not the machines'
-    cells, config = io.portable(cells), io.portable(config)
-    io.write_json(os.path.join(FLAGS.workdir, "results.json"), {"config": config, "git_commit": io.git_commit(),
-                                                                "cells": cells})
+    io.write_result(os.path.join(FLAGS.workdir, "results.json"),
+                    {"config": config, "git_commit": io.git_commit(), "cells": cells})
     if plot:
         report.plot_by_key(cells, plot, os.path.join(FLAGS.workdir, f"by_{'_'.join(plot)}.png"),
                            f"{config.get('env', '')} by {' / '.join(plot)}", band=band)

@@ -66,7 +66,7 @@ def main(argv):
     stages = report.chunk_sizes_by_stage(k, reward, np.asarray(res["steps_to_success"]), policy.sizes)
     report.plot_chunk_sizes(traces, policy.sizes, os.path.join(FLAGS.workdir, "chunk_sizes.png"),
                             f"{config.env}: K_t of {FLAGS.decoder}")
-    io.write_json(os.path.join(FLAGS.workdir, "chunk_sizes.json"), {
+    io.write_result(os.path.join(FLAGS.workdir, "chunk_sizes.json"), {
         "config": {"policy": FLAGS.policy, "policy_step": int(step), "env": config.env, "decoder": FLAGS.decoder,
                    "episodes": FLAGS.episodes, "seed": seed, "max_steps": steps, "sizes": list(policy.sizes)},
         "git_commit": commit, "card": io.card(), "success_rate": float(success.mean()),

@@ -110,7 +110,7 @@ def main(argv):
                    env_config=meta["env_config"], command=cli.command(), git_commit=io.git_commit(), card=io.card())
     print(json.dumps({k: v for k, v in summary.items() if k != "episodes_detail"}, indent=1))
     if FLAGS.out:
-        io.write_json(FLAGS.out, summary)
+        io.write_result(FLAGS.out, summary)
     return 0
 
 

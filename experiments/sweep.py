@@ -247,7 +247,7 @@ def resumed(workdir: str, sweep_config: dict, commit: str, card: str) -> dict:
     if not os.path.isfile(path):
         return {}
     old = io.read_json(path)
-    now = json.loads(json.dumps(sweep_config))
+    now = json.loads(json.dumps(io.portable(sweep_config)))  # as results.json holds it
     differ = sorted(k for k in set(now) | set(old.get("config", {}))
                     if k != "command" and now.get(k) != old.get("config", {}).get(k))
     for what, mine, theirs in (("commit", commit, old.get("git_commit")), ("device", card, old.get("card"))):

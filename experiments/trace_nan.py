@@ -47,10 +47,10 @@ def main(argv):
     joints = np.r_[0:6, 7:13]  # per arm 6 joint targets; the grippers' commands are 0..1 by construction
     trace = diagnose.nan_trace(res["action"], res["state"], np.asarray(res["nan"]) > 0, env.action_low,
                                env.action_high, joints, float(env.dt))
-    io.write_json(FLAGS.out, io.portable({
+    io.write_result(FLAGS.out, {
         "config": {"policy_run": FLAGS.policy, "policy_step": int(step), "env": config.env, "decoder": FLAGS.decoder,
                    "episodes": FLAGS.episodes, "seed": seed, "steps": steps, "command": cli.command()},
-        "git_commit": commit, "card": card, "nan_episodes": trace["nan"]["episodes"], **trace}))
+        "git_commit": commit, "card": card, "nan_episodes": trace["nan"]["episodes"], **trace})
     for kind in ("nan", "finite"):
         s = trace[kind]
         print(f"{kind}: {s['episodes']} episodes" + "".join(

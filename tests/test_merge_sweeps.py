@@ -88,6 +88,20 @@ def test_portable_rewrites_absolute_paths_only():
         "quoted": "open('<outside>/y.json') (z)"}
 
 
+def test_a_sweep_writes_repository_paths_however_they_were_typed(tmp_path):
+    from aloha_jax.eval import report
+    from aloha_jax.utils import io
+
+    run = os.path.join(ROOT, "experiments", "policies", "pusht_dp")
+    cell = {"decoder": "open_loop", "setting": "nominal", "noise": 0.0, "episodes": 2, "success_rate": 0.5,
+            "success_ci95": [0.1, 0.9], "mean_max_reward": 0.5, "wall_s": 1.0}
+    report.write_sweep(str(tmp_path), [cell], {"policy_run": run, "command": f"python -m x --workdir={tmp_path}"},
+                       "abc", True, "cpu")
+    written = io.read_json(str(tmp_path / "results.json"))
+    assert written["config"]["policy_run"] == "experiments/policies/pusht_dp"
+    assert written["config"]["command"] == f"python -m x --workdir=<outside>/{tmp_path.name}"
+
+
 def test_a_cell_two_sweeps_both_ran_is_kept_once_unless_its_outcome_differs():
     from experiments.merge_sweeps import drop_repeats
 

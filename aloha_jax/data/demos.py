@@ -154,8 +154,8 @@ def write(workdir: str, arrays: dict, meta: dict, summary_: dict) -> None:
         io.write_npz(path, arrays)
     elif os.path.exists(path):  # no success this time: leave no stale dataset beside the summary
         os.remove(path)
-    io.write_json(os.path.join(workdir, "meta.json"), {"git_commit": io.git_commit(), **meta, "card": io.card()})
-    io.write_json(os.path.join(workdir, "summary.json"), summary_)
+    io.write_result(os.path.join(workdir, "meta.json"), {"git_commit": io.git_commit(), **meta, "card": io.card()})
+    io.write_result(os.path.join(workdir, "summary.json"), summary_)
 
 
 def first_episodes(arrays: dict, n: int) -> dict:

@@ -195,7 +195,7 @@ def evaluate_run(policy_dir: str, workdir: str, episodes: int | None = None, bat
     else:  # episodes that start from a training demo's state (same episode seed), None if unknown
         summary["train_seed_overlap"] = train_seed_overlap(meta.get("train_episode_seeds"), [seed], episodes)
     if distributed.is_main():  # every process holds the summary; one writes it
-        io.write_json(os.path.join(workdir, "eval_init_from.json" if init_from else "eval.json"),
+        io.write_result(os.path.join(workdir, "eval_init_from.json" if init_from else "eval.json"),
                       {"config": config.to_dict(), "policy": policy_dir, "git_commit": commit, "card": io.card(),
                        "summary": summary})
     return summary

@@ -108,9 +108,8 @@ def write_sweep(workdir: str, cells: list, config: dict, commit: str, complete: 
     with io.atomic_path(os.path.join(workdir, "results.csv")) as tmp:
         with open(tmp, "w") as f:
             f.write(buf.getvalue())
-    io.write_json(os.path.join(workdir, "results.json"),
-                  {"config": config, "git_commit": commit, "card": card, "complete": complete,
-                   "cells": cells})
+    io.write_result(os.path.join(workdir, "results.json"),
+                    {"config": config, "git_commit": commit, "card": card, "complete": complete, "cells": cells})
 
 
 def read_outcomes(workdir: str, cells: list) -> list[dict]:

@@ -59,10 +59,18 @@ def read_json(path: str):
 
 
 def write_json(path: str, obj) -> None:
+    """Atomically, sorted keys; a file meant to be published goes through `write_result`."""
     with atomic_path(path) as tmp:
         with open(tmp, "w") as f:
             json.dump(obj, f, indent=2, sort_keys=True)
             f.write("\n")
+
+
+def write_result(path: str, obj) -> None:
+    """A results file (sweeps, evaluations, benchmarks, demo summaries): `write_json` of
+    `portable(obj)`, so that it names no folder of the machine it ran on, however its paths were
+    typed."""
+    write_json(path, portable(obj))
 
 
 # An absolute path inside a string: a '/' that starts the string or follows a space, '=', ',',
