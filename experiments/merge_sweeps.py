@@ -19,8 +19,9 @@ Writes OUT/merged/results.json ({"config" with each sweep's commit and card, "gi
 every absolute path made relative to the repository, or `<outside>/` and its last component when
 outside it) atomically (a cell two sweeps both ran, with the same episodes and outcome, is kept
 once; with --plot=NAME+NAME2 also OUT/merged/by_NAME_NAME2.png), and prints the table; reads
-nothing but the sweeps' results.json
-and episodes.npz.
+nothing but the sweeps' results.json and episodes.npz. A sweep that ran on a tree with
+uncommitted changes (its commit "-dirty-...") is refused unless --allow_dirty, as a script
+writing into results/ from such a tree is.
 """
 
 from __future__ import annotations
@@ -236,6 +237,9 @@ def main(argv):
         if not sweep.get("complete") and not FLAGS.partial:
             raise ValueError(f"--sweeps: {path} is a sweep that did not finish (complete: false); "
                              "--partial merges the cells it has")
+        if "-dirty" in str(sweep.get("git_commit")) and not FLAGS.allow_dirty:
+            raise ValueError(f"--sweeps: {path} ran on a tree with uncommitted changes ({sweep['git_commit']}); "
+                             "rerun it from a commit, or --allow_dirty merges it under that name")
         sweeps.append(sweep)
     outcomes = ([report.read_outcomes(folder, s["cells"]) for folder, s in zip(FLAGS.sweeps, sweeps)]
                 if FLAGS.compare else None)

@@ -8,7 +8,7 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _sweep(folder, horizon, rate, complete=True, policy=None, run=None):
+def _sweep(folder, horizon, rate, complete=True, policy=None, run=None, commit="abc"):
     os.makedirs(folder)
     cell = {"decoder": "open_loop", "noise": 0.0, "episodes": 10, "success_rate": rate, "success_ci95": [0.0, 1.0],
             "mean_max_reward": rate, "mean_max_reward_ci95": [rate / 2, rate]}
@@ -16,7 +16,7 @@ def _sweep(folder, horizon, rate, complete=True, policy=None, run=None):
         json.dump({"config": {"policy": "diffusion", "policy_run": run or f"runs/k{horizon}", "policy_step": 2000,
                               "command": str(folder),
                               "policy_config": {"policy": policy or {"horizon": horizon}}},
-                   "git_commit": "abc", "complete": complete, "cells": [cell]}, f)
+                   "git_commit": commit, "complete": complete, "cells": [cell]}, f)
 
 
 def test_merged_cells_carry_their_policy_and_keys(tmp_path):
@@ -58,6 +58,17 @@ def test_an_unfinished_sweep_or_missing_key_is_refused(tmp_path):
                               f"--workdir={tmp_path}/out"], cwd=ROOT, capture_output=True, text=True, timeout=120)
         assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr, res.stderr[-2000:]
         assert not (tmp_path / "out").exists()
+
+
+def test_a_sweep_of_a_dirty_tree_is_merged_only_when_forced(tmp_path):
+    _sweep(tmp_path / "k1", 1, 0.1, commit="abc-dirty-0123456789ab")
+    args = [sys.executable, "-m", "experiments.merge_sweeps", f"--sweeps={tmp_path}/k1", f"--workdir={tmp_path}/out"]
+    res = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "uncommitted changes (abc-dirty-0123456789ab)" in res.stderr, res.stderr[-2000:]
+    assert not (tmp_path / "out").exists()
+    res = subprocess.run(args + ["--allow_dirty"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert json.load(open(tmp_path / "out" / "results.json"))["config"]["sweep_commits"] == ["abc-dirty-0123456789ab"]
 
 
 def test_partial_merges_an_unfinished_sweep_and_the_table_names_no_machine_folder(tmp_path):
