@@ -164,3 +164,36 @@ def load(workdir: str, weights: str = "", step: int | None = None):
     if not isinstance(state, dict) or key not in state:
         raise ValueError(f"checkpoint step {step} in {ckpt_dir} holds no {key!r}")
     return config, env, policy, jax.tree.map(jax.numpy.asarray, state[key]), step
+
+
+def export(policy_dir: str, workdir: str, step: int | None = None) -> dict:
+    """Writes the evaluation weights (the run's eval.weights) of `policy_dir`'s checkpoint `step`
+    (default: the latest) as a self-contained run folder `workdir` (must not exist): config.json
+    (naming the run and step it came from), norm_stats.npz and checkpoints/<step>/, no optimizer
+    state; built in a temporary folder beside it and renamed at the end, so a failure leaves
+    nothing. -> {"step", "weights", "bytes"}."""
+    import shutil
+    import tempfile
+
+    if os.path.exists(workdir):
+        raise ValueError(f"{workdir} exists; choose a new folder")
+    meta = read_meta(policy_dir)
+    weights = meta["config"].eval.weights
+    _, _, _, params, step = load(policy_dir, weights, step)
+    parent = os.path.dirname(os.path.abspath(workdir))
+    os.makedirs(parent, exist_ok=True)
+    tmp = tempfile.mkdtemp(prefix="." + os.path.basename(workdir) + ".", dir=parent)
+    try:
+        exported = {"workdir": io.portable(os.path.abspath(policy_dir)), "step": int(step), "weights": weights}
+        io.write_json(os.path.join(tmp, CONFIG), dict(meta, config=meta["config"].to_dict(), exported_from=exported))
+        shutil.copy(os.path.join(policy_dir, STATS), os.path.join(tmp, STATS))
+        with ocp.CheckpointManager(os.path.join(tmp, CHECKPOINTS)) as mgr:
+            mgr.save(int(step), args=ocp.args.Composite(state=ocp.args.StandardSave({weights_key(weights): params})))
+            mgr.wait_until_finished()
+        os.chmod(tmp, 0o755)  # mkdtemp makes it private; a run folder is meant to be shared
+        os.replace(tmp, workdir)
+    finally:
+        if os.path.exists(tmp):
+            shutil.rmtree(tmp)
+    size = sum(os.path.getsize(os.path.join(r, f)) for r, _, fs in os.walk(workdir) for f in fs)
+    return {"step": int(step), "weights": weights, "bytes": size}

@@ -94,7 +94,7 @@ def time_reference(cams: tuple, size: tuple) -> float:
     import mujoco
 
     import envs
-    from envs.aloha.base import CAMERAS
+    from envs.aloha.constants import CAMERAS
 
     env = envs.load(FLAGS.env)
     m = env.mj_model
@@ -123,7 +123,7 @@ def time_train_batch(size: tuple, b: int) -> tuple[float, float]:
     import jax.numpy as jnp
 
     import envs
-    from envs.aloha.base import CAMERAS
+    from envs.aloha.constants import CAMERAS
     from envs.cameras import Cameras
 
     env = envs.load(FLAGS.env)

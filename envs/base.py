@@ -36,7 +36,8 @@ class State:
     reward:  scalar float32.
     done:    scalar float32 (1.0 once the episode has ended: success, failure or time limit).
     metrics: dict of per-step scalars (e.g. "success", "coverage", "nan").
-    info:    dict of per-episode bookkeeping (e.g. "rng", "step", task-specific carry).
+    info:    dict of per-episode bookkeeping ("rng", "init_state", task-specific carry such as
+             ALOHA's "max_stage"); the step count lives in the rollout, not here.
     """
 
     data: mjx.Data
@@ -157,6 +158,33 @@ class Env(abc.ABC):
     @property
     def unwrapped(self) -> "Env":
         return self
+
+    draw_camera: str | int = -1  # the camera `draw_states` films from by default (-1: MuJoCo's free camera)
+
+    def draw_states(self, states, size: int = 256, initial_state=None, camera: str | int | None = None) -> list:
+        """states [T, S] (`state_vector`s, qpos here) -> T uint8 frames [size, 4/3 size, 3] drawn by
+        `mujoco.Renderer` (OpenGL: MUJOCO_GL=egl on a GPU machine, osmesa on a CPU one) from
+        `camera` (default `draw_camera`); `initial_state` (optional) places the mocap bodies (e.g.
+        a goal region) as the episode had them. A task with its own renderer overrides it."""
+        import numpy as np
+
+        model = self.mj_model
+        data = mujoco.MjData(model)
+        if initial_state is not None:
+            first = jax.device_get(jax.jit(self.reset_to)(jax.random.PRNGKey(0), initial_state).data)
+            data.mocap_pos[:] = np.asarray(first.mocap_pos)
+            data.mocap_quat[:] = np.asarray(first.mocap_quat)
+        renderer = mujoco.Renderer(model, size, size * 4 // 3 // 2 * 2)
+        out = []
+        try:
+            for qpos in states:
+                data.qpos[:] = qpos
+                mujoco.mj_forward(model, data)
+                renderer.update_scene(data, camera=self.draw_camera if camera is None else camera)
+                out.append(renderer.render().copy())
+        finally:
+            renderer.close()
+        return out
 
 
 def contacts(data: mjx.Data) -> tuple[jax.Array, jax.Array, jax.Array]:

@@ -20,7 +20,7 @@ flags.DEFINE_string("workdir", None, "output folder for eval.json", required=Tru
 flags.DEFINE_integer("episodes", None, "episodes (absent: the run config's eval.episodes)", lower_bound=1)
 flags.DEFINE_integer("batch_size", None, "episodes per jitted rollout (absent: the config's eval.batch_size)",
                      lower_bound=1)
-flags.DEFINE_integer("seed", None, "first episode seed, the episode-seed set: episode i starts from data.demos.episode_seeds(seed, n)[i] (absent: the config's eval.seed)",
+flags.DEFINE_integer("seed", None, "first episode seed, the episode-seed set: episode i starts from utils.seeds.episode_seeds(seed, n)[i] (absent: the config's eval.seed)",
                      lower_bound=0)
 flags.DEFINE_string("decoder", "", "decoder (default: the config's eval.decoder)")
 flags.DEFINE_enum("weights", "", ["", "ema", "params"], "ema or params (default: the config's eval.weights)")

@@ -17,7 +17,7 @@ FLAGS = flags.FLAGS
 flags.DEFINE_string("env", "pusht", "environment name (see envs.ALL_ENVS)")
 flags.DEFINE_integer("episodes", 50, "episodes to attempt (kept: the successful ones)", lower_bound=1)
 flags.DEFINE_string("workdir", None, "output folder", required=True)
-flags.DEFINE_integer("seed", None, "first episode seed, the episode-seed set: episode i starts from data.demos.episode_seeds(seed, n)[i] (absent: 0)", lower_bound=0)
+flags.DEFINE_integer("seed", None, "first episode seed, the episode-seed set: episode i starts from utils.seeds.episode_seeds(seed, n)[i] (absent: 0)", lower_bound=0)
 flags.DEFINE_integer("batch_size", None, "episodes simulated at once (absent: up to 64)", lower_bound=1)
 flags.DEFINE_integer("max_steps", None, "steps per episode (absent: the task's episode_length)", lower_bound=1)
 flags.DEFINE_string("env_config", "", "env config overrides 'key=value;key=value' (e.g. 'n_substeps=5;timestep=0.004')")

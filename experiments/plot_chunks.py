@@ -26,7 +26,7 @@ flags.DEFINE_string("policy", None, "a run folder of an adaptive policy (policy.
 flags.DEFINE_string("decoder", "adaptive", "decoder whose chunk sizes are recorded (adaptive or frozenK)")
 flags.DEFINE_integer("episodes", 100, "episodes rolled out", lower_bound=1)
 flags.DEFINE_integer("seed", None, "first episode seed, the episode-seed set: episode i starts from "
-                     "data.demos.episode_seeds(seed, n)[i] (absent: the policy run's eval.seed, disjoint from the demos')",
+                     "utils.seeds.episode_seeds(seed, n)[i] (absent: the policy run's eval.seed, disjoint from the demos')",
                      lower_bound=0)
 flags.DEFINE_integer("max_steps", None, "steps per episode (absent: the task's episode_length)", lower_bound=1)
 flags.DEFINE_integer("traces", 3, "episodes whose K_t is drawn", lower_bound=1)

@@ -24,7 +24,7 @@ flags.DEFINE_string("demos", None, "a generate_demos folder to read the episode 
 flags.DEFINE_string("workdir", None, "output folder", required=True)
 flags.DEFINE_integer("episode", 0, "episode index (stored: kept-episode index; fresh: attempt index)", lower_bound=0)
 flags.DEFINE_integer("seed", None, "first episode seed of a fresh episode, the episode-seed set: attempt i starts from "
-                     "data.demos.episode_seeds(seed, n)[i] (absent: 0, generate_demos' own)", lower_bound=0)
+                     "utils.seeds.episode_seeds(seed, n)[i] (absent: 0, generate_demos' own)", lower_bound=0)
 flags.DEFINE_string("out", None, "output file (.gif or .mp4; absent: WORKDIR/episode_K.gif)")
 flags.DEFINE_string("camera", "angle", "MuJoCo camera (ALOHA)")
 flags.DEFINE_integer("size", 256, "frame height in pixels (ALOHA width is 4/3 of it)", lower_bound=8)
@@ -46,7 +46,9 @@ def _episode_states(env_name, env):
             raise ValueError(f"--episode={FLAGS.episode} out of range: {FLAGS.demos} has {n} episodes (0..{n - 1})")
         rows = data["episode_index"] == FLAGS.episode
         return data["state"][rows], data["initial_state"][FLAGS.episode]
-    seeds = demos.episode_seeds(FLAGS.seed or 0, FLAGS.episode + 1)[FLAGS.episode:]
+    from aloha_jax.utils.seeds import episode_seeds
+
+    seeds = episode_seeds(FLAGS.seed or 0, FLAGS.episode + 1)[FLAGS.episode:]
     rollout = demos.make_rollout(env, experts.make(env_name, env), int(env.config.episode_length))
     traj = jax.device_get(rollout(jnp.asarray(seeds)))
     length = int(traj["length"][0])

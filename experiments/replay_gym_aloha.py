@@ -36,7 +36,6 @@ FLAGS = flags.FLAGS
 TASKS = {"aloha_transfer_cube": ("bimanual_viperx_transfer_cube.xml", "TransferCubeTask", 1),
          "aloha_insertion": ("bimanual_viperx_insertion.xml", "InsertionTask", 2)}
 OBS_TYPES = ("state", "qpos_object")  # both start with the 14 normalised joint positions
-ARM, GRIPPERS = [*range(6), *range(7, 13)], [6, 13]  # of those 14 (per arm 6 joints, then the gripper 0..1)
 
 
 def load_demos(folder: str):
@@ -80,6 +79,10 @@ def main(argv):
     from gym_aloha.constants import ASSETS_DIR, DT
     from gym_aloha.tasks import sim
 
+    from envs.aloha.constants import ARM_INDEX, GRIPPER_INDEX
+
+    arm, grippers = list(ARM_INDEX), list(GRIPPER_INDEX)  # of the 14 joint positions
+
     meta, d = load_demos(FLAGS.demos)
     xml, task_name, n_obj = TASKS[meta["env"]]
     physics = mujoco.Physics.from_xml_path(str(ASSETS_DIR / xml))
@@ -98,8 +101,8 @@ def main(argv):
         ours_success = first_success(d["success"][sl], 1)
         rows.append({"episode": e, "steps": len(act), "ours_success_step": ours_success,
                      "gym_success_step": first_success(rewards, task.max_reward),
-                     "arm_joint_err_max_rad": float(np.max(err[:, ARM])), "arm_joint_err_mean_rad": float(np.mean(err[:, ARM])),
-                     "gripper_err_max": float(np.max(err[:, GRIPPERS])),
+                     "arm_joint_err_max_rad": float(np.max(err[:, arm])), "arm_joint_err_mean_rad": float(np.mean(err[:, arm])),
+                     "gripper_err_max": float(np.max(err[:, grippers])),
                      "object_err_max_m": float(np.max(np.linalg.norm(pos(objects) - pos(ours_objects), axis=-1))),
                      "object_err_final_m": float(np.max(np.linalg.norm(pos(objects)[-1] - pos(ours_objects)[-1], axis=-1)))})
         if FLAGS.progress:

@@ -41,7 +41,7 @@ flags.DEFINE_integer("seeds", 1, "episode-seed sets per cell", lower_bound=1)
 flags.DEFINE_integer("seed", None, "first episode seed (absent: the policy run's eval.seed, whose episodes are "
                      "disjoint from the demos of generate_demos --seed 0; the same seed as the demos' starts from "
                      "their initial states); the episode-seed set: episode i starts from "
-                     "data.demos.episode_seeds(seed, n)[i]", lower_bound=0)
+                     "utils.seeds.episode_seeds(seed, n)[i]", lower_bound=0)
 flags.DEFINE_integer("batch_size", None, "episodes per jitted rollout (absent: the policy run's eval.batch_size)",
                      lower_bound=1)
 flags.DEFINE_integer("max_steps", None, "steps per episode (absent: the task's episode_length)", lower_bound=1)

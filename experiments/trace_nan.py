@@ -19,7 +19,7 @@ flags.DEFINE_string("policy", None, "a run folder of an ALOHA policy", required=
 flags.DEFINE_string("decoder", "open_loop", "decoder to roll out (decoding.make's names)")
 flags.DEFINE_integer("episodes", 200, "episodes rolled out", lower_bound=1)
 flags.DEFINE_integer("seed", None, "first episode seed, the episode-seed set: episode i starts from "
-                     "data.demos.episode_seeds(seed, n)[i] (absent: the policy run's eval.seed, disjoint from the demos')",
+                     "utils.seeds.episode_seeds(seed, n)[i] (absent: the policy run's eval.seed, disjoint from the demos')",
                      lower_bound=0)
 flags.DEFINE_string("out", None, "JSON file to write", required=True)
 flags.DEFINE_bool("progress", True, "show progress (a bar on a terminal, lines otherwise)")
@@ -44,7 +44,9 @@ def main(argv):
     with cli.rollout_progress(FLAGS.episodes, steps, f"trace {FLAGS.decoder}", FLAGS.progress) as hook:
         res = jax.device_get(jax.jit(make_rollout(env, policy, dec, steps, record=True, **hook))(
             params, episode_keys(seed, FLAGS.episodes)))
-    joints = np.r_[0:6, 7:13]  # per arm 6 joint targets; the grippers' commands are 0..1 by construction
+    from envs.aloha.constants import ARM_INDEX
+
+    joints = np.asarray(ARM_INDEX)  # the joint targets; the grippers' commands are 0..1 by construction
     trace = diagnose.nan_trace(res["action"], res["state"], np.asarray(res["nan"]) > 0, env.action_low,
                                env.action_high, joints, float(env.dt))
     io.write_result(FLAGS.out, {

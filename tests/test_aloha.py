@@ -15,7 +15,7 @@ import pytest
 from mujoco import mjx
 
 from envs.aloha import START_ARM_POSE
-from envs.aloha.base import ARM_JOINTS, SIDES
+from envs.aloha.constants import ARM_JOINTS, SIDES
 
 REFERENCE = "pip install --no-deps gym-aloha==0.1.5"
 

@@ -41,13 +41,13 @@ def _act(expert):
 
 
 def test_insertion_expert_solves_two_episodes(insertion):
-    from aloha_jax.data import demos
+    from aloha_jax.utils.seeds import episode_seeds
     from aloha_jax.experts import InsertionExpert
     from conftest import expert_episodes
 
     env, reset, step = insertion
     expert = InsertionExpert(env)
-    episodes = expert_episodes(reset, step, _act(expert), jax.jit(expert.init), demos.episode_seeds(0, 2), 400)
+    episodes = expert_episodes(reset, step, _act(expert), jax.jit(expert.init), episode_seeds(0, 2), 400)
     # 200/200 on 200 resets (benchmarks/RESULTS.md); both of two is the floor here.
     assert all(e["success"] for e in episodes)
     for e in episodes:  # every phase, in order
@@ -99,13 +99,13 @@ def test_transport_place_stages_and_goal_observation(transport):
 
 
 def test_transport_place_expert_solves_two_episodes(transport):
-    from aloha_jax.data import demos
+    from aloha_jax.utils.seeds import episode_seeds
     from aloha_jax.experts import TransportPlaceExpert
     from conftest import expert_episodes
 
     env, reset, step = transport
     expert = TransportPlaceExpert(env)
-    seeds = demos.episode_seeds(0, 2)
+    seeds = episode_seeds(0, 2)
     episodes = expert_episodes(reset, step, _act(expert), jax.jit(expert.init), seeds, 400)
     assert all(e["success"] for e in episodes)
     for e in episodes:  # the bar carried at least 25 cm from where it started
@@ -175,7 +175,7 @@ def test_flip_handover_expert_turns_and_places_the_cuboid():
     the marker facing -y and the cuboid in the goal region at the table's centre."""
     import envs
     from aloha_jax import experts
-    from aloha_jax.data import demos
+    from aloha_jax.utils.seeds import episode_seeds
 
     env = envs.load("aloha_flip_handover", obs_type="qpos_object")
     expert = experts.make("aloha_flip_handover", env)
@@ -193,7 +193,7 @@ def test_flip_handover_expert_turns_and_places_the_cuboid():
         (state, _, solved), _ = jax.lax.scan(step, (state, es, False), None, length=600)
         return solved & (state.metrics["nan"] == 0), env.marker_normal(state.data), env.object_state(state.data)[:2]
 
-    seeds = jnp.asarray(demos.episode_seeds(0, 10))
+    seeds = jnp.asarray(episode_seeds(0, 10))
     solved, normal, xy = (np.asarray(x) for x in jax.jit(jax.vmap(episode))(seeds))
     assert solved.sum() >= 9, solved
     assert np.all(normal[solved, 1] < -0.94), normal[solved]  # within 20 degrees of -y

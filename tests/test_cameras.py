@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import envs
-from envs.aloha.base import CAMERAS
+from envs.aloha.constants import CAMERAS
 from envs.cameras import Cameras
 
 MODEL_CAMERAS = tuple(CAMERAS.values())

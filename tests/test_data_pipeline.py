@@ -146,7 +146,7 @@ def test_train_seed_overlap_counts_evaluation_episodes_that_start_from_training_
     """generate_demos --seed S and an evaluation at seed S start from the same states: the demo's
     reset key split(PRNGKey(s))[0] is the rollout's fold_in(PRNGKey(s), 0). The sweep warns with
     this count; its default seed (the run's eval.seed) gives none."""
-    from aloha_jax.data.demos import episode_seeds
+    from aloha_jax.utils.seeds import episode_seeds
     from aloha_jax.eval.evaluator import train_seed_overlap
 
     s = int(episode_seeds(0, 1)[0])

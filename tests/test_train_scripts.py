@@ -68,7 +68,7 @@ def test_evaluate_script_reports_the_run(trained_run, tmp_path, pusht_demo_dir):
     assert ev["episodes"] == 4 and ev["weights"] == "params" and ev["checkpoint_step"] == 20
     assert "pusht [open_loop, step 20]: success" in res.stdout and "mean_max_coverage" in res.stdout
     # --seed=3 is the fixture demos' seed: the episodes whose seeds a kept demo has start from its state
-    from aloha_jax.data.demos import episode_seeds
+    from aloha_jax.utils.seeds import episode_seeds
 
     kept = set(np.load(os.path.join(pusht_demo_dir, "demos.npz"))["episode_seed"].tolist())
     overlap = len(kept.intersection(episode_seeds(3, 4).tolist()))

@@ -2,8 +2,8 @@
 
 Dataset layout (one folder, documented in WORKSPACE.md):
     demos.npz   per-step arrays, episodes concatenated in order:
-                  obs (or obs.<key> for dict observations) [N, ...], state [N, 5] (the env's
-                  low-dimensional state, to re-render or replay), action [N, A], reward [N],
+                  obs (or obs.<key> for dict observations) [N, ...], state [N, S] (the env's
+                  `state_vector`: Push-T's 5 numbers, ALOHA's qpos; to re-render or replay), action [N, A], reward [N],
                   success [N] (after the step), strategy [N] (int, index into strategy_names),
                   phase [N] (int, index into phase_names; experts with phases, e.g. ALOHA),
                   episode_index [N], step_index [N];
@@ -26,14 +26,10 @@ import numpy as np
 
 from aloha_jax.data import normalize
 from aloha_jax.utils import io, stats
+from aloha_jax.utils.seeds import episode_seeds
 
 REQUIRED_KEYS = ("action", "reward", "success", "strategy", "episode_index", "step_index",
                  "episode_ends", "episode_seed", "initial_state", "episode_strategy", "episode_length")
-
-
-def episode_seeds(seed: int, num_episodes: int) -> np.ndarray:
-    """Distinct per-episode seeds derived from one run seed: [num_episodes] uint32."""
-    return np.random.SeedSequence(seed).generate_state(num_episodes).astype(np.uint32)
 
 
 def make_rollout(env, expert, max_steps: int) -> Callable:

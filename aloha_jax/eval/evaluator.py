@@ -18,6 +18,7 @@ from aloha_jax.data import demos
 from aloha_jax.eval import report, rollout
 from aloha_jax.utils import distributed, io
 from aloha_jax.utils.progress import Progress
+from aloha_jax.utils.seeds import episode_seeds
 
 
 def episode_keys(seed: int, episodes: int) -> jax.Array:
@@ -25,7 +26,7 @@ def episode_keys(seed: int, episodes: int) -> jax.Array:
     from the state of `generate_demos --seed S`'s episode i (the same per-episode seed)."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    return jax.vmap(jax.random.PRNGKey)(jnp.asarray(demos.episode_seeds(seed, episodes)))
+    return jax.vmap(jax.random.PRNGKey)(jnp.asarray(episode_seeds(seed, episodes)))
 
 
 def train_seed_overlap(train_seeds, seeds, episodes: int) -> int | None:
@@ -35,7 +36,7 @@ def train_seed_overlap(train_seeds, seeds, episodes: int) -> int | None:
     if train_seeds is None:
         return None
     train = {int(s) for s in train_seeds}
-    return int(sum(len(train.intersection(demos.episode_seeds(s, episodes).tolist())) for s in seeds))
+    return int(sum(len(train.intersection(episode_seeds(s, episodes).tolist())) for s in seeds))
 
 
 def _same(a, b) -> bool:

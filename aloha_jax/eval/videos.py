@@ -1,53 +1,24 @@
 """Videos of episodes: a trajectory of env states drawn frame by frame, and the same episode under
 several decoders side by side (e.g. vanilla closed loop beside BID under action noise).
 
-Push-T frames come from its JAX rasteriser (`envs.pusht.render`), ALOHA frames from
-`mujoco.Renderer` (OpenGL: MUJOCO_GL=egl on a GPU machine, osmesa on a CPU one)."""
+Each env draws its own states (`Env.draw_states`): Push-T from its JAX rasteriser, ALOHA
+through `mujoco.Renderer` (OpenGL: MUJOCO_GL=egl on a GPU machine, osmesa on a CPU one)."""
 
 from __future__ import annotations
 
 import os
 
-import jax
 import numpy as np
 
 from aloha_jax.utils import video
 
 
-def frames(env, states: np.ndarray, size: int = 256, initial_state=None, camera: str = "angle") -> list:
-    """states [T, S] (the env's `state_vector`s) -> T uint8 frames: Push-T [size, size, 3],
-    ALOHA [size, 4/3 size, 3] from `camera`; `initial_state` (ALOHA, optional) places the
+def frames(env, states: np.ndarray, size: int = 256, initial_state=None, camera: str | None = None) -> list:
+    """states [T, S] (the env's `state_vector`s) -> T uint8 frames, as the env draws them
+    (`Env.draw_states`: Push-T [size, size, 3] from its rasteriser, ALOHA [size, 4/3 size, 3]
+    from `camera`, default its `draw_camera`); `initial_state` (ALOHA, optional) places the
     mocap bodies (e.g. a goal region) as the episode had them."""
-    from envs.pusht.env import PushT
-
-    if isinstance(env, PushT):
-        from envs.pusht import render
-
-        draw = jax.jit(jax.vmap(lambda s: render.render(s[:2], s[2:5], size, 2)))
-        return list(np.asarray(draw(np.asarray(states, np.float32))))
-    return _mujoco_frames(env, states, size, initial_state, camera)
-
-
-def _mujoco_frames(env, states, size, initial_state, camera) -> list:
-    import mujoco
-
-    model = env.mj_model
-    data = mujoco.MjData(model)
-    if initial_state is not None:
-        first = jax.device_get(jax.jit(env.reset_to)(jax.random.PRNGKey(0), initial_state).data)
-        data.mocap_pos[:] = np.asarray(first.mocap_pos)
-        data.mocap_quat[:] = np.asarray(first.mocap_quat)
-    renderer = mujoco.Renderer(model, size, size * 4 // 3 // 2 * 2)
-    out = []
-    try:
-        for qpos in states:
-            data.qpos[:] = qpos
-            mujoco.mj_forward(model, data)
-            renderer.update_scene(data, camera=camera)
-            out.append(renderer.render().copy())
-    finally:
-        renderer.close()
-    return out
+    return env.draw_states(states, size, initial_state, camera)
 
 
 def pick_episode(first: dict, last: dict) -> int:

@@ -1,6 +1,7 @@
 """Bimanual ALOHA tasks (ACT's simulation benchmark) in MJX."""
 
-from envs.aloha.base import START_ARM_POSE, AlohaEnv
+from envs.aloha.base import AlohaEnv
+from envs.aloha.constants import START_ARM_POSE
 from envs.aloha.flip_handover import FlipHandover
 from envs.aloha.insertion import Insertion
 from envs.aloha.transfer_cube import TransferCube

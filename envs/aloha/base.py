@@ -26,27 +26,10 @@ import numpy as np
 from brax import math as brax_math
 from mujoco import mjx
 
+from envs.aloha.constants import (ARM_JOINTS, CAMERAS, GRIPPER_CLOSED, GRIPPER_OPEN, PIXEL_OBS, SIDES, START_ARM_POSE,
+                                  XML_DIR, normalize_gripper, unnormalize_gripper)
 from envs.base import Env, State, apply_overrides, contacts, nan_guard
 from envs.cameras import Cameras
-
-XML_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "xmls")
-ARM_JOINTS = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
-SIDES = ("left", "right")
-GRIPPER_CLOSED, GRIPPER_OPEN = 0.01844, 0.05800  # ACT's PUPPET_GRIPPER_POSITION_{CLOSE,OPEN}
-# ACT's START_ARM_POSE: per arm 6 joints, then the two finger positions.
-START_ARM_POSE = np.array([0, -0.96, 1.16, 0, -0.3, 0, 0.02239, -0.02239] * 2, np.float32)
-# Observation camera name -> camera of the model: ACT's top and angle views, gym-aloha's wrists.
-CAMERAS = {"top": "top", "angle": "angle", "left_wrist": "left/wrist", "right_wrist": "right/wrist"}
-PIXEL_OBS = ("pixels", "pixels_agent_pos")
-
-
-def normalize_gripper(finger_pos):
-    return (finger_pos - GRIPPER_CLOSED) / (GRIPPER_OPEN - GRIPPER_CLOSED)
-
-
-def unnormalize_gripper(command):
-    return GRIPPER_CLOSED + command * (GRIPPER_OPEN - GRIPPER_CLOSED)
-
 
 def footprint_inside(pos: jax.Array, quat: jax.Array, half, center: jax.Array, region_half) -> jax.Array:
     """Whether all eight corners of a box (centre pos [3], orientation quat [4] (w, x, y, z), half
@@ -97,6 +80,7 @@ class AlohaEnv(Env):
     xml: str = ""
     object_joints: tuple[str, ...] = ()
     obs_types = ("state", "qpos_object") + PIXEL_OBS
+    draw_camera = "angle"  # ACT's angle view, for videos
     max_reward: int = 4
     success_within = (300,)  # gym-aloha registers its ALOHA tasks with 300 steps; ACT runs 400
     # (timestep s, substeps) per 20 ms control step: ACT's 2 ms x 10 by default. A task may set

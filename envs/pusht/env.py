@@ -104,6 +104,14 @@ class PushT(Env):
     def agent_pos(self, data: mjx.Data) -> jax.Array:
         return data.qpos[AGENT]
 
+    def draw_states(self, states, size: int = 256, initial_state=None, camera=None) -> list:
+        """states [T, 5] (agent xy, block pose) -> T uint8 frames [size, size, 3] from the JAX
+        rasteriser (`envs.pusht.render`, gym-pusht's look); no camera or initial state applies."""
+        import numpy as np
+
+        draw = jax.jit(jax.vmap(lambda s: render.render(s[:2], s[2:5], size, 2)))
+        return list(np.asarray(draw(np.asarray(states, np.float32))))
+
     def state_vector(self, data: mjx.Data) -> jax.Array:
         """[5]: agent x, y and the T's x, y, angle (unwrapped): enough to re-render or replay."""
         return jnp.concatenate([self.agent_pos(data), self.block_pose(data)])

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from envs.aloha.base import ARM_JOINTS
+from envs.aloha.constants import ARM_JOINTS
 
 TOOL_OFFSET = np.array([0.1317, 0.0, 0.0], np.float32)  # site "tool": between the finger pads
 
