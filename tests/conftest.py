@@ -90,6 +90,15 @@ def pusht_demo_dir(pusht_demo_run):
     return pusht_demo_run[0]
 
 
+def fake_policy(**declared):
+    """A stand-in carrying only what decoding.make reads of a policy: the capabilities
+    aloha_jax.policies.base.Policy declares (defaults: ACT-like, no past steps, no head)."""
+    import types
+
+    base = dict(action_horizon=5, past_steps=0, stochastic=True, fixed_noise=False, sizes=())
+    return types.SimpleNamespace(**{**base, **declared})
+
+
 def expert_episodes(reset, step, act, init, seeds, num_steps: int) -> list[dict]:
     """The episodes `demos.make_rollout` collects for these episode seeds (the same keys), stepped
     on the host with the session's jitted reset / step and a jitted `act`, so a test of an expert

@@ -9,6 +9,7 @@ import pytest
 
 from aloha_jax import decoding, policies, train
 from aloha_jax.data import chunk_labels, dataset, normalize
+from conftest import fake_policy
 
 SIZES = (5, 10, 15, 20, 25, 30)
 
@@ -116,7 +117,7 @@ def test_gate_executes_exactly_k_actions_before_replanning():
             return jnp.asarray(chunks[len(calls)])[None].repeat(n, 0), jnp.asarray(ks[len(calls)])
         return sample
 
-    dec = decoding.make("adaptive", type("P", (), {"sizes": (1, 3, 4)})())
+    dec = decoding.make("adaptive", fake_policy(sizes=(1, 3, 4)))
     s = dec.init(1, 5)
     out = []
     for t in range(8):
@@ -127,12 +128,12 @@ def test_gate_executes_exactly_k_actions_before_replanning():
         out.append(int(a[0]))
     assert calls == [0, 3, 4]  # plans after exactly 3, then 1, then 4 actions
     assert out == [0, 1, 2, 100, 200, 201, 202, 203]
-    frozen = decoding.make("frozen25", None)
+    frozen = decoding.make("frozen25", fake_policy())
     assert isinstance(frozen, decoding.OpenLoop) and frozen.action_horizon == 25  # K fixed: 25 open loop
     with pytest.raises(ValueError, match="exceeds"):
         frozen.init(1, 20)
     with pytest.raises(ValueError, match="chunk-size head"):
-        decoding.make("adaptive", object())
+        decoding.make("adaptive", fake_policy())
 
 
 class _Staged:
@@ -155,7 +156,7 @@ class _Staged:
 
 
 class _ChunkPolicy:
-    chunk_size, obs_horizon, past_steps, sizes = 6, 1, 0, ()
+    chunk_size, obs_horizon, past_steps, sizes, stochastic, fixed_noise = 6, 1, 0, (), False, False
 
     def sample_chunk(self, params, hist, rng, n, **kw):  # chunk planned at step t: 100 t + i
         return jnp.broadcast_to(100.0 * hist[-1, 0] + jnp.arange(6.0)[:, None], (n, 6, 1))
@@ -175,13 +176,13 @@ def test_stage_schedule_executes_the_stages_chunk_length_read_at_each_plan():
     np.testing.assert_array_equal(out["action"][0, :, 0], 100 * np.array(planned) + np.array(offset))
     np.testing.assert_array_equal(out["chunk_size"][0], [4] * 8 + [2] * 4 + [1] * 8)
     # the stages past the schedule's last take its last length; the lengths are checked
-    assert decoding.make("stage_schedule:lengths=(3,)", None).lengths == (3,)
+    assert decoding.make("stage_schedule:lengths=(3,)", fake_policy()).lengths == (3,)
     for bad, match in [("stage_schedule", "one chunk length"), ("stage_schedule:2-0", "one chunk length"),
                        ("stage_schedule:2-x", "bad value")]:
         with pytest.raises(ValueError, match=match):
-            decoding.make(bad, None)
+            decoding.make(bad, fake_policy())
     with pytest.raises(ValueError, match="exceeds"):
-        decoding.make("stage_schedule:7", None).init(1, 6)
+        decoding.make("stage_schedule:7", fake_policy()).init(1, 6)
     with pytest.raises(ValueError, match="stage metric"):
         dec.observe(dec.init(1, 6), {"success": jnp.zeros(())})
 

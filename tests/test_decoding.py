@@ -53,12 +53,12 @@ def test_temporal_ensemble_weights_the_oldest_most():
     assert acts[0] == pytest.approx(0.0)
     # Step 3: only the three newest chunks (planned at 1, 2, 3) still cover it.
     assert acts[3] == pytest.approx(float(np.dot(w, [12, 21, 30]) / w.sum()), rel=1e-5)
-    # noise_scale reaches the sampler only when set (ACT's sample_chunk takes no such argument).
+    # noise_scale reaches the sampler, as every policy's sample_chunk takes it (1.0 from any).
     seen = []
     record = lambda rng, n, **kw: seen.append(kw) or jnp.zeros((n, 3, 1))
     decoding.TemporalEnsemble().plan(dec.init(1, 3), record, jax.random.PRNGKey(0))
     decoding.TemporalEnsemble(noise_scale=0.0).plan(dec.init(1, 3), record, jax.random.PRNGKey(0))
-    assert seen == [{}, {"noise_scale": 0.0}]
+    assert seen == [{"noise_scale": 1.0}, {"noise_scale": 0.0}]
 
 
 def test_ema_blends_the_overlap_recursively():
@@ -203,8 +203,8 @@ def test_bid_lerobot_matches_a_transcription_of_vqbets_reference(started):
     strong, weak = _candidates(rng, b, n=n, h=h), _candidates(rng, b, n=n, h=h)
     prior = _candidates(rng, b, n=1, h=h)[:, 0, 1:]
     prior_full = np.concatenate([prior, prior[:, -1:]], axis=1)
-    class Fake:
-        action_horizon, past_steps = 5, 0
+    class Fake:  # what the decoders read of a policy (policies.base.Policy declares it)
+        action_horizon, past_steps, stochastic, fixed_noise, sizes = 5, 0, True, False, ()
     dec = decoding.make("bid_lerobot", Fake(), action_horizon=1)
     assert (dec.num_samples, dec.num_mode, dec.rho) == (20, 2, 0.9)
     picks = np.asarray(jax.jit(jax.vmap(dec.select))(jnp.asarray(strong), jnp.asarray(weak), jnp.asarray(prior_full),
@@ -256,7 +256,7 @@ def test_bid_rejects_incoherent_candidates_and_reads_the_past_step():
 
 def test_chunk_decoders_execute_after_the_past_steps():
     class Fake:
-        action_horizon, past_steps = 2, 1
+        action_horizon, past_steps, stochastic, fixed_noise, sizes = 2, 1, True, False, ()
     dec = decoding.make("open_loop", Fake())
     assert dec.past == 1
     chunk = jnp.arange(5.0)[:, None]  # the whole prediction: [a_{t-1}, a_t, ..., a_{t+3}]
@@ -273,7 +273,7 @@ def test_chunk_decoders_execute_after_the_past_steps():
 
 def test_make_checks_names_arguments_and_policy_kind():
     class FakeACT:
-        action_horizon = 5
+        action_horizon, past_steps, stochastic, fixed_noise, sizes = 5, 0, True, False, ()
     assert decoding.make("open_loop", FakeACT()).replan_every == 5
     assert decoding.make("closed_loop", FakeACT()).replan_every == 1
     with pytest.raises(ValueError, match="unknown decoder"):

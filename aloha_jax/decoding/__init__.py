@@ -37,7 +37,7 @@ _REFERENCE = {
     "temporal_ensemble": lambda p: (TemporalEnsemble, {"m": 0.01, "noise_scale": 1.0}, {}),
     "ema": lambda p: (EMA, {"beta": 0.5, "action_horizon": 1}, {}),
     "warmstart": lambda p: (Sampled, {"action_horizon": 1, "noise_scale": 1.0},
-                            {"warmstart": True, "to_init": getattr(p, "init_noise_from", None)}),
+                            {"warmstart": True, "to_init": p.init_noise_from if p.fixed_noise else None}),
     "lowvar": lambda p: (Sampled, {"action_horizon": 1, "noise_scale": 0.5}, {}),
     "bid": lambda p: (BID, _BID, {}),
     # the reference code's selection exactly, its negative-term indexing included (see BID)
@@ -106,18 +106,21 @@ def make(name: str, policy, defaults: dict | None = None, **kw) -> Decoder:
         if "action_horizon" in kw:
             raise ValueError(f"decoder {base}@{horizon}: the action horizon is given twice")
         kw = {**kw, "action_horizon": horizon}
-    if base == "adaptive" and not getattr(policy, "sizes", ()):
+    if base == "adaptive" and not policy.sizes:
         raise ValueError(f"decoder {base!r} needs a policy with a chunk-size head (adaptive, or ACT with "
                          f"chunk_sizes); got {type(policy).__name__}")
     cls, reference, fixed = _REFERENCE[base](policy)
     if issubclass(cls, ChunkDecoder):  # chunks carry the prediction's past steps (see ChunkDecoder)
-        fixed = {**fixed, "past": getattr(policy, "past_steps", 0)}
+        fixed = {**fixed, "past": policy.past_steps}
     args = _arguments(base, reference, defaults, kw, suffix)
     # warm starts and scaled initial noise act on a diffusion sampler's noise (ACT's prior
     # draws have no such knob): one rule for the decoders built on them and any noise_scale
-    if (base in DIFFUSION_ONLY or args.get("noise_scale", 1.0) != 1.0) and not hasattr(policy, "init_noise_from"):
+    if (base in DIFFUSION_ONLY or args.get("noise_scale", 1.0) != 1.0) and not policy.fixed_noise:
         what = f"decoder {base!r}" if base in DIFFUSION_ONLY else f"{base} noise_scale"
         raise ValueError(f"{what} needs a diffusion policy; got {type(policy).__name__}")
+    if issubclass(cls, BID) and not policy.stochastic:
+        raise ValueError(f"decoder {base!r} picks among sampled candidates; {type(policy).__name__} gives one "
+                         "prediction per observation")
     return cls(**args, **fixed)
 
 

@@ -39,8 +39,7 @@ class TemporalEnsemble(Decoder):
                 "valid": jnp.zeros((chunk_size,), bool)}
 
     def plan(self, s, sample_fn, rng, weak_fn=None):
-        kw = {} if self.noise_scale == 1.0 else {"noise_scale": self.noise_scale}
-        buf = jnp.roll(s["buf"], 1, axis=0).at[0].set(sample_fn(rng, 1, **kw)[0])
+        buf = jnp.roll(s["buf"], 1, axis=0).at[0].set(sample_fn(rng, 1, noise_scale=self.noise_scale)[0])
         return {"buf": buf, "valid": jnp.roll(s["valid"], 1).at[0].set(True)}
 
     def act(self, s):

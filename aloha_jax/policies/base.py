@@ -3,7 +3,24 @@ observation pytree to network inputs.
 
     policy.init(rng, batch) -> params
     policy.loss(params, batch, rng, train=True, step=None) -> (scalar, metrics)
-    policy.sample_chunk(params, obs_history, rng, num_samples) -> [num_samples, chunk_size, A]
+    policy.sample_chunk(params, obs_history, rng, num_samples, *, init_noise=None, noise_scale=1.0,
+                        with_past=False, return_chunk_size=False) -> [num_samples, chunk_size, A]
+
+Every policy takes that one signature; what it can do is declared, so that decoders read it
+instead of probing (`decoding.make`):
+
+    stochastic    several samples differ (a sampler, not one prediction): BID's candidates
+    fixed_noise   `init_noise` / `noise_scale` set the sampler's initial noise, and
+                  `init_noise_from(chunk, rng, noise_scale)` warm-starts it (warmstart, lowvar)
+    sizes         the chunk-size head's K values; non-empty: `return_chunk_size=True` also gives K_t
+    past_steps    steps before the current one that `with_past=True` prepends (0: it changes nothing)
+
+A keyword a policy cannot honour is refused the same way by every policy (`check_sample_kw`): a
+one-line ValueError naming it. The four policies: ACT (`policies.act`: stochastic through its
+prior's z, a chunk-size head with `chunk_sizes`), Diffusion Policy (`policies.diffusion`:
+stochastic, fixed noise, past steps obs_horizon - 1, a chunk-size head with `chunk_sizes`),
+VQ-BeT (`policies.vqbet`: stochastic through its code sampling), the adaptive policy
+(`policies.adaptive`: one deterministic prediction and K_t).
 
 and, for the trainer, two hooks whose defaults do nothing: `policy.optimizer(train_config)` ->
 (optax transformation, lr(step)) or None (the trainer's AdamW), and `policy.after_update(old,
@@ -58,7 +75,10 @@ def split_obs(normalizer: Normalizer, obs: Any) -> tuple[dict, jax.Array | None]
 
 
 class Policy:
-    """Base of ACT, Diffusion and Adaptive policies (see module docstring)."""
+    """Base of the ACT, Diffusion, VQ-BeT and adaptive policies (see module docstring)."""
+
+    stochastic: bool = True
+    fixed_noise: bool = False
 
     def __init__(self, config: ml_collections.ConfigDict, normalizer: Normalizer, action_size: int):
         self.config = config
@@ -81,6 +101,22 @@ class Policy:
     def after_update(self, old, new, batch, step):
         """Parameters after one optimiser step (old -> new from the gradient), given the step's batch."""
         return new
+
+    def sample_chunk(self, params, obs_history, rng, num_samples: int, *, init_noise=None, noise_scale=1.0,
+                     with_past: bool = False, return_chunk_size: bool = False):
+        """obs_history leaves [obs_horizon, ...] -> actions [num_samples, chunk_size, A] in env
+        units ([num_samples, past_steps + chunk_size, A] with `with_past`; with
+        `return_chunk_size`, also K_t, an int32 scalar)."""
+        raise NotImplementedError
+
+    def check_sample_kw(self, init_noise=None, noise_scale=1.0, return_chunk_size: bool = False) -> None:
+        """Raises ValueError where `sample_chunk` is asked what this policy cannot do."""
+        scaled = not isinstance(noise_scale, (int, float)) or noise_scale != 1.0
+        if not self.fixed_noise and (init_noise is not None or scaled):
+            raise ValueError(f"{type(self).__name__} has no sampler noise to set (init_noise / noise_scale are a "
+                             "diffusion policy's)")
+        if return_chunk_size:
+            self.check_chunk_size_head()
 
     def check_chunk_size_head(self) -> None:
         """Raises ValueError where K_t is asked of a policy without a chunk-size head."""

@@ -137,10 +137,12 @@ class ACTPolicy(Policy):
         kl = jnp.mean(jnp.sum(-0.5 * (1 + logvar - mu ** 2 - jnp.exp(logvar)), axis=-1))
         return self.finish_loss(l1 + self.config.kl_weight * kl, {"l1": l1, "kl": kl}, logits, batch)
 
-    def sample_chunk(self, params, obs_history, rng, num_samples: int, return_chunk_size: bool = False):
+    def sample_chunk(self, params, obs_history, rng, num_samples: int, *, init_noise=None, noise_scale=1.0,
+                     with_past: bool = False, return_chunk_size: bool = False):
         """obs_history leaves [1, ...] -> actions [num_samples, chunk_size, A]; z = 0 for one sample,
         z ~ N(0, I) for several. return_chunk_size (the adaptive variant): also K_t, int32 scalar,
-        from the z = 0 pass."""
+        from the z = 0 pass. No past steps, so `with_past` changes nothing."""
+        self.check_sample_kw(init_noise, noise_scale, return_chunk_size)
         images, state = self._inputs(self._add_batch(obs_history))
         z = jnp.zeros((num_samples, self.config.latent_dim))
         if num_samples > 1:
@@ -151,7 +153,6 @@ class ACTPolicy(Policy):
         chunk = self.normalizer.unnormalize("action", pred)
         if not return_chunk_size:
             return chunk
-        self.check_chunk_size_head()
         if num_samples > 1:  # K_t from the mean latent, as the single-sample prediction
             _, logits = self.net.apply(params, jnp.zeros_like(z[:1]), {k: v[:1] for k, v in images.items()},
                                        state[:1], False)

@@ -64,6 +64,8 @@ class _Net(nn.Module):
 
 
 class AdaptivePolicy(Policy):
+    stochastic = False  # one prediction per observation
+
     def __init__(self, config, normalizer, action_size):
         validate(config)
         super().__init__(config, normalizer, action_size)
@@ -91,10 +93,12 @@ class AdaptivePolicy(Policy):
         mse = jnp.sum(jnp.square(pred - actions) * valid) / jnp.maximum(jnp.sum(valid) * self.action_size, 1)
         return self.finish_loss(mse, {"mse": mse}, logits, batch)
 
-    def sample_chunk(self, params, obs_history, rng, num_samples: int, return_chunk_size: bool = False):
+    def sample_chunk(self, params, obs_history, rng, num_samples: int, *, init_noise=None, noise_scale=1.0,
+                     with_past: bool = False, return_chunk_size: bool = False):
         """obs_history leaves [1, ...] -> actions [num_samples, K_max, A] (and K_t, int32 scalar,
-        with return_chunk_size)."""
+        with return_chunk_size): one deterministic prediction, repeated; no past steps."""
         del rng
+        self.check_sample_kw(init_noise, noise_scale, return_chunk_size)
         images, state = self._inputs(self._add_batch(obs_history))
         pred, logits = self.net.apply(params, images, state, False)
         chunk = jnp.broadcast_to(self.normalizer.unnormalize("action", pred), (num_samples,) + pred.shape[1:])

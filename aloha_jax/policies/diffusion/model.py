@@ -75,6 +75,8 @@ class _Net(nn.Module):
 
 
 class DiffusionPolicy(Policy):
+    fixed_noise = True  # the sampler starts from init_noise / noise_scale; init_noise_from warm-starts it
+
     def __init__(self, config, normalizer, action_size):
         validate(config)
         super().__init__(config, normalizer, action_size)
@@ -121,8 +123,8 @@ class DiffusionPolicy(Policy):
         noise = noise_scale * jax.random.normal(rng, x.shape)
         return schedule.add_noise(self.ac, x[None], noise[None], self.timesteps()[:1])[0], noise
 
-    def sample_chunk(self, params, obs_history, rng, num_samples: int, init_noise=None, noise_scale=1.0,
-                     return_chunk_size: bool = False, with_past: bool = False):
+    def sample_chunk(self, params, obs_history, rng, num_samples: int, *, init_noise=None, noise_scale=1.0,
+                     with_past: bool = False, return_chunk_size: bool = False):
         """obs_history leaves [obs_horizon, ...] -> actions [num_samples, chunk_size, A], or with
         `with_past` the whole prediction [num_samples, horizon, A], whose first obs_horizon - 1
         steps are in the past (the reference's `action_pred`, which its BID and noise read).
@@ -131,8 +133,7 @@ class DiffusionPolicy(Policy):
         (default: noise_scale * N(0, I)); noise_scale also scales the DDPM step noise.
         return_chunk_size (policies with a chunk-size head): also K_t, int32 scalar.
         """
-        if return_chunk_size:
-            self.check_chunk_size_head()
+        self.check_sample_kw(init_noise, noise_scale, return_chunk_size)
         images, state = split_obs(self.normalizer, self._add_batch(obs_history))
         cond = self.net.apply(params, images, state, method=_Net.encode)
         k_t = (chunk_head.chosen_size(self.net.apply(params, cond, method=_Net.size_logits)[0], self.sizes)

@@ -215,10 +215,13 @@ class VQBeTPolicy(Policy):
 
     # ---- sampling ----
 
-    def sample_chunk(self, params, obs_history, rng, num_samples: int):
+    def sample_chunk(self, params, obs_history, rng, num_samples: int, *, init_noise=None, noise_scale=1.0,
+                     with_past: bool = False, return_chunk_size: bool = False):
         """obs_history leaves [obs_horizon, ...] -> actions [num_samples, chunk_size, A]: the
         current query's codes drawn num_samples times at `temperature` (the GPT runs once; with
-        dropout off it gives every sample the same features, as the reference's repeated batch)."""
+        dropout off it gives every sample the same features, as the reference's repeated batch).
+        No past steps (`with_past` changes nothing); a chunk-size head is not ported."""
+        self.check_sample_kw(init_noise, noise_scale, return_chunk_size)
         state = self._state(self._add_batch(obs_history))
         x = self.net.apply({"params": params["params"]}, state, self.queries, method=_Net.features)
         logits, offsets = self.net.apply({"params": params["params"]}, x[:, self.obs_horizon - 1], method=_Net.heads)
