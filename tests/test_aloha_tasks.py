@@ -132,20 +132,22 @@ def test_transport_place_bar_yaw_turns_the_bar_and_nothing_else():
     np.testing.assert_allclose(q[:, 1:3], 0.0)
 
 
-def test_transport_place_goal_half_is_the_placement_tolerance():
+def test_transport_place_goal_half_is_the_placement_tolerance(transport):
     """A bar set down 2 cm off the goal's centre line is inside the default region (its edge 3.5
     cm off, the region's 4 cm) but not inside one of half width 2.5 cm; the drawn region is the
-    tolerance."""
+    tolerance. (One reset serves both: the region's size changes the model's geometry and the
+    check, not the state.)"""
     import envs
 
-    default, tight = envs.load("aloha_transport_place"), envs.load("aloha_transport_place", goal_half=(0.12, 0.025))
+    default, reset, _ = transport
+    tight = envs.load("aloha_transport_place", goal_half=(0.12, 0.025))
     np.testing.assert_allclose(tight.mj_model.geom("goal_region").size[:2], [0.12, 0.025])
     np.testing.assert_allclose(default.mj_model.geom("goal_region").size[:2], [0.15, 0.04])
+    state = reset(jax.random.PRNGKey(0))
+    goal = np.asarray(default.goal_xy(state.data))
+    i = default._object_qpos
     inside = {}
     for name, env in (("default", default), ("tight", tight)):
-        state = env.reset(jax.random.PRNGKey(0))
-        goal = np.asarray(env.goal_xy(state.data))
-        i = env._object_qpos
         for dy in (0.0, 0.02):
             qpos = state.data.qpos.at[i[:2]].set(jnp.asarray(goal + [0.0, dy])).at[i[2]].set(0.015)
             inside[name, dy] = bool(env.footprint_inside(state.data.replace(qpos=qpos)))
