@@ -7,6 +7,7 @@ main); the train script's each in its own, as its config flag registers override
 
 from __future__ import annotations
 
+import concurrent.futures
 import json
 import os
 import shutil
@@ -188,15 +189,20 @@ def outcomes(bad, tmp_path_factory):
         # one process per script; the train script's config flag cannot be parsed twice
         by_script.setdefault(script if script != "train" else f"train{i}", []).append((i, args, workdir))
     env = dict(os.environ, JAX_PLATFORMS="cpu")
-    found = {}
-    for cases in by_script.values():
+
+    def run(cases):
         script = CASES[cases[0][0]][0]
-        res = subprocess.run([sys.executable, "-c", DRIVER, script, json.dumps([a for _, a, _ in cases])], cwd=ROOT,
-                             env=env, capture_output=True, text=True, timeout=600)
-        assert res.returncode == 0, res.stderr[-3000:]
-        results = json.loads(res.stdout.strip().splitlines()[-1])
-        for (i, _, workdir), r in zip(cases, results):
-            found[i] = (r["status"], r["stderr"], workdir)
+        return cases, subprocess.run([sys.executable, "-c", DRIVER, script, json.dumps([a for _, a, _ in cases])],
+                                     cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+
+    found = {}
+    # two interpreters at a time: most of each one's time is its imports, which leave a core idle
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        for cases, res in pool.map(run, by_script.values()):
+            assert res.returncode == 0, res.stderr[-3000:]
+            results = json.loads(res.stdout.strip().splitlines()[-1])
+            for (i, _, workdir), r in zip(cases, results):
+                found[i] = (r["status"], r["stderr"], workdir)
     return found
 
 

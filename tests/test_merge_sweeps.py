@@ -65,24 +65,23 @@ def test_a_sweep_of_a_dirty_tree_is_merged_only_when_forced(tmp_path):
     args = [sys.executable, "-m", "experiments.merge_sweeps", f"--sweeps={tmp_path}/k1", f"--workdir={tmp_path}/out"]
     res = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "uncommitted changes (abc-dirty-0123456789ab)" in res.stderr, res.stderr[-2000:]
-    assert not (tmp_path / "out").exists()
-    res = subprocess.run(args + ["--allow_dirty"], cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr[-2000:]
-    assert json.load(open(tmp_path / "out" / "results.json"))["config"]["sweep_commits"] == ["abc-dirty-0123456789ab"]
+    assert not (tmp_path / "out").exists()  # --allow_dirty merges it: test_partial_merges_...
 
 
 def test_partial_merges_an_unfinished_sweep_and_the_table_names_no_machine_folder(tmp_path):
     """--partial takes a sweep that stopped early and lists it; the merged file's paths are
     relative to the repository (inside it) or a folder's own name (outside it), never absolute."""
-    _sweep(tmp_path / "k1", 1, 0.1, complete=False, run=f"{tmp_path}/runs/k1")
+    _sweep(tmp_path / "k1", 1, 0.1, complete=False, run=f"{tmp_path}/runs/k1", commit="abc-dirty-0123456789ab")
     _sweep(tmp_path / "k10", 10, 0.4, run=os.path.join(ROOT, "workdir", "runs", "k10"))
     out = tmp_path / "merged"
     res = subprocess.run([sys.executable, "-m", "experiments.merge_sweeps", f"--sweeps={tmp_path}/k1,{tmp_path}/k10",
-                          "--partial", f"--workdir={out}"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+                          "--partial", "--allow_dirty", f"--workdir={out}"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
     merged = json.load(open(out / "results.json"))
     assert [c["checkpoint"] for c in merged["cells"]] == ["<outside>/k1@2000", "workdir/runs/k10@2000"]
     assert merged["config"]["incomplete_sweeps"] == ["<outside>/k1"]
+    assert merged["config"]["sweep_commits"] == ["abc-dirty-0123456789ab", "abc"]  # forced, and named
     text = (out / "results.json").read_text()
     assert str(tmp_path) not in text and ROOT not in text
 

@@ -66,17 +66,17 @@ def setup(request):
 
 def test_init_loss_and_one_update(setup):
     _, _, policy, batch, params = setup
-    loss, metrics = jax.jit(lambda p: policy.loss(p, batch, jax.random.PRNGKey(1)))(params)
-    assert loss.shape == () and np.isfinite(float(loss)) and "loss" in metrics
     tx = (policy.optimizer(train.default_config()) or (optax.adamw(1e-3), None))[0]
 
     @jax.jit
     def update(p):
-        grads = jax.grad(lambda q: policy.loss(q, batch, jax.random.PRNGKey(1))[0])(p)
+        (loss, metrics), grads = jax.value_and_grad(lambda q: policy.loss(q, batch, jax.random.PRNGKey(1)),
+                                                    has_aux=True)(p)
         updates, _ = tx.update(grads, tx.init(p), p)
-        return policy.after_update(p, optax.apply_updates(p, updates), batch, jnp.asarray(0))
+        return loss, metrics, policy.after_update(p, optax.apply_updates(p, updates), batch, jnp.asarray(0))
 
-    new = update(params)
+    loss, metrics, new = update(params)
+    assert loss.shape == () and np.isfinite(float(loss)) and "loss" in metrics
     assert jax.tree.structure(new) == jax.tree.structure(params)
     moved = [float(jnp.max(jnp.abs(a - b))) for a, b in zip(jax.tree.leaves(new), jax.tree.leaves(params))]
     assert max(moved) > 0 and all(np.isfinite(moved))
