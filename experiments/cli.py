@@ -16,7 +16,6 @@ as one process of several (`--coordinator`, `--num_processes`, `--process_id`): 
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import os
 import subprocess
@@ -151,16 +150,20 @@ def parse_flags(argv):
     sys.exit(1)
 
 
-@contextlib.contextmanager
-def rollout_progress(episodes: int, steps: int, desc: str, enabled: bool):
-    """A progress bar over one compiled rollout of `episodes` x `steps`, reported from inside it:
-    yields the keyword arguments (`on_step`, `every`) for `aloha_jax.eval.make_rollout`, none
-    when not `enabled`."""
-    from aloha_jax.eval import progress_interval
+def recorded_rollout(env, policy, decoder, params, steps: int, episodes: int, seed: int, desc: str,
+                     progress: bool) -> dict:
+    """`episodes` episodes (seeds from `seed`) of `steps` steps in one compiled rollout with every
+    step recorded (`aloha_jax.eval.make_rollout(record=True)`), progress reported from inside it
+    when `progress` -> its outputs on the host ([E] and [E, T, ...] arrays)."""
+    import jax
+
+    from aloha_jax.eval import episode_keys, make_rollout, progress_interval
     from aloha_jax.utils.progress import Progress
 
-    with Progress(episodes * steps, desc, unit="ep-step", enabled=enabled) as bar:
-        yield {"on_step": lambda t: bar.update_to(episodes * int(t)), "every": progress_interval(steps)} if enabled else {}
+    with Progress(episodes * steps, desc, unit="ep-step", enabled=progress) as bar:
+        hook = {"on_step": lambda t: bar.update_to(episodes * int(t)), "every": progress_interval(steps)}
+        run = jax.jit(make_rollout(env, policy, decoder, steps, record=True, **(hook if progress else {})))
+        return jax.device_get(run(params, episode_keys(seed, episodes)))
 
 
 def nonnegative_numbers(values) -> bool:

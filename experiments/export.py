@@ -9,8 +9,6 @@ weights named by the run's eval.weights), written to a temporary folder and rena
 
 from __future__ import annotations
 
-import os
-
 from absl import flags
 
 from experiments import cli
@@ -25,8 +23,6 @@ def main(argv):
     del argv
     from aloha_jax import runs
 
-    if os.path.exists(FLAGS.workdir):
-        raise ValueError(f"--workdir={FLAGS.workdir} exists; choose a new folder")
     out = runs.export(FLAGS.policy, FLAGS.workdir, FLAGS.step)
     print(f"exported {FLAGS.policy} step {out['step']} ({out['weights']} weights) -> {FLAGS.workdir} "
           f"({out['bytes'] / 1e6:.1f} MB)")

@@ -36,11 +36,10 @@ flags.DEFINE_bool("progress", True, "show progress (a bar on a terminal, lines o
 
 def main(argv):
     del argv
-    import jax
     import numpy as np
 
     from aloha_jax import decoding, runs
-    from aloha_jax.eval import episode_keys, make_rollout, report
+    from aloha_jax.eval import report
     from aloha_jax.utils import io
 
     config, env, policy, params, step = runs.load(FLAGS.policy)
@@ -52,9 +51,7 @@ def main(argv):
     commit = io.git_commit()  # before the rollouts: the code that runs them, not HEAD at the end
     steps = FLAGS.max_steps or int(env.config.episode_length)
     seed = config.eval.seed if FLAGS.seed is None else FLAGS.seed
-    with cli.rollout_progress(FLAGS.episodes, steps, f"{FLAGS.decoder}", FLAGS.progress) as hook:
-        res = jax.device_get(jax.jit(make_rollout(env, policy, dec, steps, record=True, **hook))(
-            params, episode_keys(seed, FLAGS.episodes)))
+    res = cli.recorded_rollout(env, policy, dec, params, steps, FLAGS.episodes, seed, FLAGS.decoder, FLAGS.progress)
     k, reward, success = np.asarray(res["chunk_size"]), np.asarray(res["reward"]), np.asarray(res["success"]) > 0.5
     order = np.r_[np.flatnonzero(success), np.flatnonzero(~success)]  # solved ones first
     traces = []

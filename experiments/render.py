@@ -20,7 +20,7 @@ from experiments import cli
 
 FLAGS = flags.FLAGS
 flags.DEFINE_string("env", "pusht", "environment name (envs.ALL_ENVS)")
-flags.DEFINE_string("demos", None, "a generate_demos folder to read the episode from (empty: a fresh expert episode)")
+flags.DEFINE_string("demos", None, "a generate_demos folder to read the episode from (absent: a fresh expert episode)")
 flags.DEFINE_string("workdir", None, "output folder", required=True)
 flags.DEFINE_integer("episode", 0, "episode index (stored: kept-episode index; fresh: attempt index)", lower_bound=0)
 flags.DEFINE_integer("seed", None, "first episode seed of a fresh episode, the episode-seed set: attempt i starts from "

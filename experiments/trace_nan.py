@@ -27,12 +27,12 @@ flags.DEFINE_bool("progress", True, "show progress (a bar on a terminal, lines o
 
 def main(argv):
     del argv
-    import jax
     import numpy as np
 
     from aloha_jax import decoding, runs
-    from aloha_jax.eval import diagnose, episode_keys, make_rollout
+    from aloha_jax.eval import diagnose
     from aloha_jax.utils import io
+    from envs.aloha.constants import ARM_INDEX
 
     commit, card = io.git_commit(), io.card()  # before the rollouts: the code that runs them
     config, env, policy, params, step = runs.load(FLAGS.policy)
@@ -41,11 +41,8 @@ def main(argv):
     dec = decoding.make(FLAGS.decoder, policy)
     steps = int(env.config.episode_length)
     seed = config.eval.seed if FLAGS.seed is None else FLAGS.seed
-    with cli.rollout_progress(FLAGS.episodes, steps, f"trace {FLAGS.decoder}", FLAGS.progress) as hook:
-        res = jax.device_get(jax.jit(make_rollout(env, policy, dec, steps, record=True, **hook))(
-            params, episode_keys(seed, FLAGS.episodes)))
-    from envs.aloha.constants import ARM_INDEX
-
+    res = cli.recorded_rollout(env, policy, dec, params, steps, FLAGS.episodes, seed, f"trace {FLAGS.decoder}",
+                               FLAGS.progress)
     joints = np.asarray(ARM_INDEX)  # the joint targets; the grippers' commands are 0..1 by construction
     trace = diagnose.nan_trace(res["action"], res["state"], np.asarray(res["nan"]) > 0, env.action_low,
                                env.action_high, joints, float(env.dt))

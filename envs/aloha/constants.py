@@ -26,6 +26,7 @@ def normalize_gripper(finger_pos):
 def unnormalize_gripper(command):
     return GRIPPER_CLOSED + command * (GRIPPER_OPEN - GRIPPER_CLOSED)
 
+
 # the 14-number action and joint observation, per arm 6 joints then the gripper: which are which
 ARM_INDEX = (*range(6), *range(7, 13))
 GRIPPER_INDEX = (6, 13)
