@@ -158,7 +158,7 @@ def row_programs(env, policy, params, row: dict, shared: dict) -> dict:
         return jax.lax.scan(lambda s, _: (jax.vmap(env.step)(s, act), None), s, None, length=steps)[0].reward
 
     fns = {
-        "fused": (rollout.make_rollout(env, policy, dec, steps, weak_policy=weak, stack_weak=stack),
+        "fused": (rollout.make_rollout(env, policy, dec, rollout.RolloutSpec(num_steps=steps, weak_policy=weak, stack_weak=stack)),
                   (params, keys, jnp.float32(0.0), params if weak else None)),
         # the parts alone: one planning call's sampling on the same batch (x calls), and physics
         "sample": (jax.vmap(lambda h, k: policy.sample_chunk(params, h, k, n)), (obs, keys)),

@@ -150,7 +150,7 @@ def time_policy(path: str, name: str, e: int) -> dict:
     from aloha_jax.eval import episode_keys, rollout
 
     _, env, policy, params, _ = runs.load(path)
-    run = rollout.make_rollout(env, policy, decoding.make(name, policy), FLAGS.steps)
+    run = rollout.make_rollout(env, policy, decoding.make(name, policy), rollout.RolloutSpec(num_steps=FLAGS.steps))
     keys = episode_keys(0, e)
     fn = jax.jit(run).lower(params, keys).compile()
     jax.block_until_ready(fn(params, keys))

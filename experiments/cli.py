@@ -132,6 +132,25 @@ def join_processes() -> None:
         raise ValueError(f"{given}: cannot join the run: {reason}") from None
 
 
+def define_config_dict(name: str, config, help_text: str) -> None:
+    """`config_flags.DEFINE_config_dict`, with its error on one line: ml_collections reads the
+    `--<name>.<entry>` overrides off sys.argv as it defines them, so an entry the config lacks
+    fails here, before parsing, as a flag error (exit 1)."""
+    from ml_collections import config_flags
+
+    try:
+        config_flags.DEFINE_config_dict(name, config, help_text, lock_config=True)
+    except (AttributeError, KeyError) as e:
+        names = [a.split("=")[0] for a in sys.argv[1:] if a.startswith(f"--{name}.")]
+        _flag_error(f"a config override names a field the config does not have ({e}); overrides given: {names}")
+
+
+def _flag_error(message: str) -> None:
+    print(f"FATAL Flags parsing error: {message}", file=sys.stderr)
+    print("Pass --helpshort or --helpfull to see help on flags.", file=sys.stderr)
+    sys.exit(1)
+
+
 def parse_flags(argv):
     """absl's flag parsing, with its error on one line: a config file's error (ml_collections
     quotes the whole traceback of `get_config`) is cut to the flag and the exception."""
@@ -145,24 +164,23 @@ def parse_flags(argv):
         if not names:
             raise
         message = f"a config override names a field the config does not have ({e}); overrides given: {names}"
-    print(f"FATAL Flags parsing error: {message}", file=sys.stderr)
-    print("Pass --helpshort or --helpfull to see help on flags.", file=sys.stderr)
-    sys.exit(1)
+    _flag_error(message)
 
 
 def recorded_rollout(env, policy, decoder, params, steps: int, episodes: int, seed: int, desc: str,
                      progress: bool) -> dict:
     """`episodes` episodes (seeds from `seed`) of `steps` steps in one compiled rollout with every
-    step recorded (`aloha_jax.eval.make_rollout(record=True)`), progress reported from inside it
+    step recorded (`aloha_jax.eval.make_rollout`, recorded), progress reported from inside it
     when `progress` -> its outputs on the host ([E] and [E, T, ...] arrays)."""
     import jax
 
-    from aloha_jax.eval import episode_keys, make_rollout, progress_interval
+    from aloha_jax.eval import RolloutSpec, episode_keys, make_rollout, progress_interval
     from aloha_jax.utils.progress import Progress
 
     with Progress(episodes * steps, desc, unit="ep-step", enabled=progress) as bar:
         hook = {"on_step": lambda t: bar.update_to(episodes * int(t)), "every": progress_interval(steps)}
-        run = jax.jit(make_rollout(env, policy, decoder, steps, record=True, **(hook if progress else {})))
+        spec = RolloutSpec(num_steps=steps, record=True, **(hook if progress else {}))
+        run = jax.jit(make_rollout(env, policy, decoder, spec))
         return jax.device_get(run(params, episode_keys(seed, episodes)))
 
 

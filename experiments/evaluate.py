@@ -35,8 +35,9 @@ def main(argv):
     from aloha_jax import eval as evaluation
     from aloha_jax import runs
 
-    s = evaluation.evaluate_run(FLAGS.policy, FLAGS.workdir, FLAGS.episodes, FLAGS.batch_size, FLAGS.seed,
-                                FLAGS.decoder, FLAGS.weights, FLAGS.step, FLAGS.init_from, FLAGS.progress)
+    overrides = {k: getattr(FLAGS, k) for k in ("episodes", "batch_size", "seed", "decoder", "weights")}
+    s = evaluation.evaluate_run(FLAGS.policy, FLAGS.workdir, overrides, step=FLAGS.step, init_from=FLAGS.init_from,
+                                progress=FLAGS.progress)
     print(evaluation.format_summary(runs.read_config(FLAGS.policy).env, s))
     return 0
 

@@ -85,7 +85,7 @@ def merge(sweeps: list[dict], names: list[str], keys: dict[str, str], outcomes=N
 
 def regime(setting: str, env_config: str) -> str:
     """A cell's setting as the merged table names it: a sweep run in a changed scene
-    (`sweep --env_config`) names the change, so that cells of two scenes are never taken for
+    (`sweep --config.env_config`) names the change, so that cells of two scenes are never taken for
     one condition: ("nominal", "goal_move=0.06") -> "goal_move=0.06", ("obs", ...) ->
     "goal_move=0.06+obs"."""
     if not env_config:

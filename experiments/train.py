@@ -54,7 +54,7 @@ def main(argv):
     print(f"trained {int(state.step)} steps -> {FLAGS.workdir}")
     if config.eval.episodes > 0:
         # The same progress flag on every process: it is part of the compiled rollout.
-        summary = evaluation.evaluate_run(FLAGS.workdir, FLAGS.workdir, config.eval.episodes, progress=FLAGS.progress)
+        summary = evaluation.evaluate_run(FLAGS.workdir, FLAGS.workdir, progress=FLAGS.progress)
         if writes:
             train.log_eval(FLAGS.workdir, int(state.step), summary)
             print(evaluation.format_summary(config.env, summary))

@@ -168,7 +168,7 @@ def test_stage_schedule_executes_the_stages_chunk_length_read_at_each_plan():
     dec = decoding.make("stage_schedule:4-2-1", _ChunkPolicy())
     assert isinstance(dec, decoding.StageSchedule) and dec.lengths == (4, 2, 1)
     assert dec.static_form() == decoding.make("stage_schedule:5-5-5", _ChunkPolicy()).static_form()
-    run = rollout.make_rollout(_Staged(), _ChunkPolicy(), dec.static_form(), 20, record=True)
+    run = rollout.make_rollout(_Staged(), _ChunkPolicy(), dec.static_form(), rollout.RolloutSpec(num_steps=20, record=True))
     out = jax.jit(run)(None, jax.random.split(jax.random.PRNGKey(0), 2), dec_args=dec.traced())
     # plans at 0 and 4 (stage 0: 4 actions), 8 and 10 (stage 1: 2), then every step from 12 (stage 2: 1)
     planned = [0, 0, 0, 0, 4, 4, 4, 4, 8, 8, 10, 10, 12, 13, 14, 15, 16, 17, 18, 19]
@@ -220,13 +220,13 @@ def test_robustness_perturbations_move_objects_and_blur_observations():
 
     keys = jax.random.split(jax.random.PRNGKey(3), 2)
     # One rollout built with both models serves every setting: their magnitudes are traced.
-    shared = jax.jit(rollout.make_rollout(env, Echo(), decoding.OpenLoop(1), 2, record=True,
-                                          obs_noise=ObsNoise(), init_perturbation=InitPerturbation()))
+    shared = jax.jit(rollout.make_rollout(env, Echo(), decoding.OpenLoop(1), rollout.RolloutSpec(
+        num_steps=2, record=True, obs_noise=ObsNoise(), init_perturbation=InitPerturbation())))
     both = {"obs_noise": {"std": 20.0}, "init_perturbation": {"max_shift": 30.0, "max_yaw_deg": 0.0}}
     pert = np.asarray(shared(None, keys, robust=both)["state"])
     # At magnitude 0 it runs the episodes exactly as the rollout built without the models.
     zero = {"obs_noise": {"std": 0.0}, "init_perturbation": {"max_shift": 0.0, "max_yaw_deg": 0.0}}
-    plain = jax.jit(rollout.make_rollout(env, Echo(), decoding.OpenLoop(1), 2, record=True))
+    plain = jax.jit(rollout.make_rollout(env, Echo(), decoding.OpenLoop(1), rollout.RolloutSpec(num_steps=2, record=True)))
     plain_states = np.asarray(plain(None, keys)["state"])
     np.testing.assert_array_equal(np.asarray(shared(None, keys, robust=zero)["state"]), plain_states)
     with pytest.raises(ValueError, match="built without it"):
@@ -252,7 +252,7 @@ def test_robustness_settings_from_flags():
     assert robustness_settings([], 0.0, 0.0, 0.0) == {"nominal": {}}
     with pytest.raises(ValueError, match="valid: nominal, pose, obs"):
         robustness_settings(["wind"], 0.05, 10.0, 0.0)
-    with pytest.raises(ValueError, match="--obs_noise"):
+    with pytest.raises(ValueError, match="config.obs_noise"):
         robustness_settings(["obs"], 0.05, 10.0, 0.0)
 
 

@@ -23,7 +23,8 @@ ALLOWED = {
     "aloha_jax.runs": {"aloha_jax.policies", "aloha_jax.data", "aloha_jax.utils", "envs"},
     "aloha_jax.train": {"aloha_jax.runs", "aloha_jax.policies", "aloha_jax.data", "aloha_jax.utils"},
     "aloha_jax.decoding": {"aloha_jax.utils"},
-    "aloha_jax.eval": {"aloha_jax.runs", "aloha_jax.decoding", "aloha_jax.data", "aloha_jax.utils", "envs"},
+    "aloha_jax.eval": {"aloha_jax.runs", "aloha_jax.policies", "aloha_jax.decoding", "aloha_jax.data", "aloha_jax.utils",
+                       "envs"},
     "aloha_jax.gym": {"envs"},
 }
 PROJECT = ("envs", "aloha_jax", "experiments", "benchmarks", "tests")
@@ -80,3 +81,34 @@ def test_importing_envs_loads_nothing_of_aloha_jax():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip() == "[]"
+
+
+MAX_PARAMETERS = 8
+
+
+def _long_signatures(source: str) -> list[str]:
+    """Functions of `source` taking more than MAX_PARAMETERS parameters (self / cls aside, *args
+    and **kwargs one each)."""
+    long = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            a = node.args
+            names = [x.arg for x in a.posonlyargs + a.args + a.kwonlyargs if x.arg not in ("self", "cls")]
+            if len(names) + (a.vararg is not None) + (a.kwarg is not None) > MAX_PARAMETERS:
+                long.append(f"{node.name} (line {node.lineno})")
+    return long
+
+
+def test_no_library_function_takes_more_than_eight_parameters():
+    """A longer signature is a spec dataclass with keyword-only fields (`eval.Grid`,
+    `eval.RolloutSpec`, `eval.Episodes`)."""
+    found = {}
+    for base, _, files in os.walk(os.path.join(ROOT, "aloha_jax")):
+        for name in files:
+            if name.endswith(".py"):
+                path = os.path.join(base, name)
+                long = _long_signatures(open(path).read())
+                if long:
+                    found[os.path.relpath(path, ROOT)] = long
+    assert not found, found
+    assert _long_signatures("def f(a, b, c, d, e, f, g, h, *, i): pass") == ["f (line 1)"]  # the check can fail

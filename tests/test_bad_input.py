@@ -71,29 +71,31 @@ def bad(tmp_path_factory):
 
 
 P = f"--policy={SHIPPED}"
+PS = f"--config.policy={SHIPPED}"  # the sweep's
 # (script, flags ({name} placeholders are `bad` paths), exit status, what the message says)
 CASES = [
-    ("sweep", [P, "--max_steps=-3"], 1, "flag --max_steps=-3"),
-    ("sweep", [P, "--episodes=-5"], 1, "flag --episodes=-5"),
-    ("sweep", [P, "--noise=-1"], 1, "--noise must be a list of numbers >= 0"),
-    ("sweep", [P, "--noise=0,loud"], 1, "--noise must be a list of numbers >= 0"),
-    ("sweep", [P, "--noise="], 1, "--noise must be a list of numbers >= 0"),
-    ("sweep", [P, "--decoders="], 1, "--decoders must name at least one decoder"),
-    ("sweep", [P, "--seed=-1"], 1, "flag --seed=-1"),
-    ("sweep", [P, "--noise_model=gauss"], 1, "flag --noise_model=gauss"),
-    ("sweep", [P, "--env_config=goal_half=(0.1,0.03)"], 2,
-     "--env_config=goal_half=(0.1,0.03): unknown config key 'goal_half' for pusht"),
-    ("sweep", [P, "--env_config=obs_type=pixels_agent_pos"], 2, "the observation is the config's obs_type"),
-    ("sweep", [P, "--decoders=open_loop,bogus"], 2, "unknown decoder 'bogus'"),
-    ("sweep", [P, "--decoders=a=open_loop,a=closed_loop"], 2, "the label 'a' is given twice"),
-    ("sweep", [P, "--decoders=stage_schedule:5-0"], 2, "stage_schedule needs one chunk length >= 1 per stage"),
-    ("sweep", [P, "--decoders=stage_schedule:5", "--noise=0"], 2, "stage_schedule needs a task with a stage metric"),
-    ("sweep", [P, "--temperature=0.5"], 2, "--temperature applies to VQ-BeT policies; this one is diffusion"),
-    ("sweep", [P, "--settings=nominal,wind"], 2, "unknown robustness setting 'wind'"),
-    ("sweep", [P, "--settings=pose"], 2, "give --init_shift and/or --init_yaw_deg > 0"),
-    ("sweep", [P, "--weak_step=5"], 2, "no checkpoint at step 5"),
-    ("sweep", ["--policy={ckpt_truncated}"], 2, "cannot restore checkpoint step 40000"),
-    ("sweep", ["--policy={no_run}"], 2, "no trained run at"),
+    ("sweep", [PS, "--config.max_steps=-3"], 2, "config.max_steps=-3: must be >= 1"),
+    ("sweep", [PS, "--config.episodes=-5"], 2, "config.episodes=-5: must be >= 1"),
+    ("sweep", [PS, "--config.noise=-1"], 2, "config.noise='-1': must be a list of numbers >= 0"),
+    ("sweep", [PS, "--config.noise=0,loud"], 2, "config.noise='0,loud': must be a list of numbers >= 0"),
+    ("sweep", [PS, "--config.noise="], 2, "config.noise='': must be a list of numbers >= 0"),
+    ("sweep", [PS, "--config.decoders="], 2, "config.decoders: name at least one decoder"),
+    ("sweep", [PS, "--config.seed=-1"], 2, "config.seed=-1: must be >= 0"),
+    ("sweep", [PS, "--config.noise_model=gauss"], 2, "config.noise_model='gauss': valid: chunk, step"),
+    ("sweep", [PS, "--config.env_config=goal_half=(0.1,0.03)"], 2,
+     "config.env_config=goal_half=(0.1,0.03): unknown config key 'goal_half' for pusht"),
+    ("sweep", [PS, "--config.env_config=obs_type=pixels_agent_pos"], 2, "the observation is the config's obs_type"),
+    ("sweep", [PS, "--config.decoders=open_loop,bogus"], 2, "unknown decoder 'bogus'"),
+    ("sweep", [PS, "--config.decoders=a=open_loop,a=closed_loop"], 2, "the label 'a' is given twice"),
+    ("sweep", [PS, "--config.decoders=stage_schedule:5-0"], 2, "stage_schedule needs one chunk length >= 1 per stage"),
+    ("sweep", [PS, "--config.decoders=stage_schedule:5", "--config.noise=0"], 2, "stage_schedule needs a task with a stage metric"),
+    ("sweep", [PS, "--config.policy_overrides=temperature=0.5"], 2, "unknown config key 'temperature' for config.policy_overrides (diffusion policy)"),
+    ("sweep", [PS, "--config.settings=nominal,wind"], 2, "unknown robustness setting 'wind'"),
+    ("sweep", [PS, "--config.settings=pose"], 2, "give config.init_shift and/or config.init_yaw_deg > 0"),
+    ("sweep", [PS, "--config.weak_step=5"], 2, "no checkpoint at step 5"),
+    ("sweep", ["--config.policy={ckpt_truncated}"], 2, "cannot restore checkpoint step 40000"),
+    ("sweep", ["--config.policy={no_run}"], 2, "no trained run at"),
+    ("sweep", [], 2, "config.policy: required"),
     ("evaluate", ["--policy={norm_garbage}"], 2, "norm_stats.npz: not a file of plain numeric arrays"),
     ("evaluate", ["--policy={norm_objects}"], 2, "norm_stats.npz: not a file of plain numeric arrays"),
     ("evaluate", ["--policy={config_truncated}"], 2, "cannot read run config"),
@@ -135,15 +137,15 @@ CASES = [
     ("render", ["--demos={demos_truncated}"], 2, "cannot read dataset"),
     ("render", ["--demos={demos_ok}", "--episode=5"], 2, "--episode=5 out of range"),
     ("render", ["--env=aloha_transfer_cube", "--demos={demos_ok}"], 2, "holds pusht episodes"),
-    ("sweep", [P, "--decoders=closed_loop", "--video_decoders=bid"], 2, "--video_decoders ['bid'] are not in --decoders"),
-    ("sweep", [P, "--num_processes=2"], 2, "2 processes need a coordinator"),
-    ("sweep", [P, "--coordinator=localhost:1234", "--num_processes=2", "--process_id=2"], 2,
+    ("sweep", [PS, "--config.decoders=closed_loop", "--config.video_decoders=bid"], 2, "config.video_decoders ['bid'] are not in config.decoders"),
+    ("sweep", [PS, "--num_processes=2"], 2, "2 processes need a coordinator"),
+    ("sweep", [PS, "--coordinator=localhost:1234", "--num_processes=2", "--process_id=2"], 2,
      "process_id must be in [0, num_processes = 2), got 2"),
-    ("sweep", [P, "--process_id=-1"], 1, "flag --process_id=-1"),
+    ("sweep", [PS, "--process_id=-1"], 1, "flag --process_id=-1"),
     ("train", ["--config=experiments/configs/pusht_diffusion.py:runlocal", "--coordinator=host0", "--num_processes=2"],
      2, "coordinator must be HOST:PORT"),
-    ("sweep", [P, "--noise=0,1.0", "--decoders=bid", "--video_decoders=bid", "--video_noise=1.5"], 2,
-     "--video_noise=1.5 is not one of --noise"),
+    ("sweep", [PS, "--config.noise=0,1.0", "--config.decoders=bid", "--config.video_decoders=bid", "--config.video_noise=1.5"], 2,
+     "config.video_noise=1.5 is not one of config.noise"),
     ("export_lerobot", ["--demos={no_run}", "--workdir={exists}"], 2, "no dataset at"),
     ("export_lerobot", ["--demos={demos_ok}", "--workdir={demos_ok}"], 2, "exists and is not an empty folder"),
     ("import_lerobot", ["--root={demos_ok}"], 2, "meta/info.json is missing (not a LeRobot dataset?)"),
@@ -159,14 +161,19 @@ from absl import flags
 from experiments import cli
 cli.setup()
 script, cases = sys.argv[1], json.loads(sys.argv[2])
-sys.argv = [script, *cases[0]]  # ml_collections reads the config file's path off sys.argv at import
+# ml_collections reads the config file's path, and which overrides to define, off sys.argv at import
+sys.argv = [script, *cases[0], *[a for case in cases[1:] for a in case if a.startswith("--config.")]]
 module = importlib.import_module(f"experiments.{script}")
+config = flags.FLAGS["config"].value if "config" in flags.FLAGS else None
+fresh = config.to_dict() if config is not None else None  # a config dict flag's defaults
 results = []
 for args in cases:
     err = io.StringIO()
     with contextlib.redirect_stderr(err):
         if flags.FLAGS.is_parsed():  # the last case's values back to the defaults
             flags.FLAGS.unparse_flags()
+            if fresh is not None:  # overrides set the config in place
+                config.update(fresh)
         try:
             argv = cli.parse_flags([script, *args])
             status = cli.guard(module.main)(argv)
@@ -221,12 +228,13 @@ def test_bad_input_gets_one_clear_line(outcomes, case):
 
 
 @pytest.mark.parametrize("args, status, message", [
-    (["--episodes=-5"], 1, "flag --episodes=-5"),
-    (["--decoders=bogus"], 2, "unknown decoder 'bogus'"),
+    (["--config.episodes=x"], 1, "flag --config.episodes=x"),
+    (["--config.decoders=bogus"], 2, "unknown decoder 'bogus'"),
+    (["--config.dtype=bfloat16"], 1, "a config override names a field the config does not have"),
 ])
 def test_the_same_through_python_m(tmp_path, args, status, message):
     """Two of the cases as a user runs the script, through absl's app.run (`experiments.cli.run`)."""
-    res = subprocess.run([sys.executable, "-m", "experiments.sweep", P, *args, f"--workdir={tmp_path}/out"],
+    res = subprocess.run([sys.executable, "-m", "experiments.sweep", PS, *args, f"--workdir={tmp_path}/out"],
                          cwd=ROOT, env=dict(os.environ, JAX_PLATFORMS="cpu"), capture_output=True, text=True,
                          timeout=300)
     err = [line for line in res.stderr.splitlines() if line.strip()]

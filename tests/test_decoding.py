@@ -291,7 +291,7 @@ def test_make_checks_names_arguments_and_policy_kind():
     # `:key=value` suffixes: the sweep's way to pass arguments
     bid = decoding.make("bid:rho=0.9:num_samples=8", FakeACT())
     assert (bid.rho, bid.num_samples, bid.num_mode) == (0.9, 8, 3)
-    # `defaults` (the sweep's --bid_samples) sits under the suffixes, and other decoders ignore it
+    # `defaults` (the sweep's --config.bid_samples) sits under the suffixes, and other decoders ignore it
     assert decoding.make("bid", FakeACT(), defaults={"num_samples": 6}).num_samples == 6
     assert decoding.make("bid:num_samples=8", FakeACT(), defaults={"num_samples": 6}).num_samples == 8
     assert decoding.make("closed_loop", FakeACT(), defaults={"num_samples": 6}).replan_every == 1

@@ -24,29 +24,31 @@ DECODERS, NOISE = "closed_loop,open_loop", "0,1.5"
 
 # experiments.sweep as `python -m` runs it (cli: the distributed flags, joining the processes,
 # the guarded main), which also saves what this process holds of each cell's episodes
-# (`on_episodes`) and its process and device counts to argv[1], beside the script's own files.
+# (`Hooks.on_episodes`) and its process and device counts to argv[1], beside the script's own files.
 HARNESS = r"""
+import dataclasses
 import sys
 import numpy as np
 from experiments import cli
 from experiments import sweep as script
-from aloha_jax import eval as evaluation
+from aloha_jax.eval import sweep_job
 
 side, sys.argv = sys.argv[1], ["experiments.sweep", *sys.argv[2:]]
-held, inner = {}, evaluation.sweep
+held, inner = {}, sweep_job.sweep
 
 
-def sweep(*args, on_episodes, **kwargs):
+def sweep(*args, hooks, **kwargs):
     def keep(name, setting, level, result):
         held.update({f"{name}/{level:g}/{k}": v for k, v in result.items()})
-        on_episodes(name, setting, level, result)
-    return inner(*args, on_episodes=keep, **kwargs)
+        if hooks.on_episodes is not None:
+            hooks.on_episodes(name, setting, level, result)
+    return inner(*args, hooks=dataclasses.replace(hooks, on_episodes=keep), **kwargs)
 
 
 def main(argv):
     import jax
 
-    evaluation.sweep = sweep
+    sweep_job.sweep = sweep
     status = script.main(argv)
     np.savez(side, processes=jax.process_count(), devices=len(jax.devices()), **held)
     return status
@@ -88,8 +90,9 @@ def sweeps(run_folder, tmp_path_factory):
     """The sweep as 2 processes and as 1, all three started at once -> {name: (its --workdir,
     its side file's arrays)} for "p0", "p1" (the two processes of one run) and "single"."""
     root = tmp_path_factory.mktemp("sweeps")
-    flags = [f"--policy={run_folder}", f"--decoders={DECODERS}", f"--noise={NOISE}", f"--episodes={EPISODES}",
-             f"--batch_size={EPISODES}", f"--max_steps={STEPS}", "--progress=false"]
+    flags = [f"--config.policy={run_folder}", f"--config.decoders={DECODERS}", f"--config.noise={NOISE}",
+             f"--config.episodes={EPISODES}", f"--config.batch_size={EPISODES}", f"--config.max_steps={STEPS}",
+             "--progress=false"]
     port = free_port()
     runs = {"p0": ["--coordinator=localhost:%d" % port, "--num_processes=2", "--process_id=0"],
             "p1": ["--coordinator=localhost:%d" % port, "--num_processes=2", "--process_id=1"], "single": []}

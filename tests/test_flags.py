@@ -69,7 +69,27 @@ ALL = {p.relative_to(ROOT).as_posix(): _defines(p) for p in SCRIPTS}
 
 def test_the_scripts_are_read():
     assert len(ALL) >= 15 and sum(len(f) for f in ALL.values()) >= 100
-    assert ALL["experiments/sweep.py"]["episodes"][0] == "integer"
+    assert ALL["experiments/generate_demos.py"]["episodes"][0] == "integer"
+
+
+def test_the_sweep_config_speaks_the_same_vocabulary():
+    """The sweep's entries (experiments/configs/sweep.py, set with --config.<entry>) that share a
+    name with a flag have its type and default; its removed flags that copied policy fields
+    are overrides of the policy's config now."""
+    from ml_collections import config_dict
+
+    from experiments.configs import sweep
+
+    config = sweep.get_config()
+    kinds = {"integer": int, "string": str, "bool": bool}
+    for name, (kind, default) in SHARED.items():
+        if name not in config or name == "policy":  # the run folder: required, checked by the sweep
+            continue
+        field = config.get_ref(name)
+        assert field.get_type() is kinds[kind] and config[name] == default, (name, field.get_type(), config[name])
+    assert config[EPISODES] >= 1 and isinstance(config[EPISODES], int)
+    assert not {"dtype", "sampler", "inference_steps", "timestep_spacing", "temperature"} & set(config)
+    assert isinstance(config.get_ref("seed"), config_dict.FieldReference)
 
 
 @pytest.mark.parametrize("script", sorted(ALL))

@@ -14,7 +14,7 @@ import pytest
 
 from aloha_jax import decoding, policies, runs, train
 from aloha_jax.data import dataset, normalize
-from aloha_jax.eval import episode_keys, make_rollout
+from aloha_jax.eval import RolloutSpec, episode_keys, make_rollout
 
 SIZES = (2, 4, 6, 8)
 TINY = {  # Push-T-sized (state [5], action [2]) and small enough to trace in a second
@@ -152,7 +152,7 @@ def test_each_decoder_plans_and_acts_or_is_refused_as_declared(setup):
         assert jax.eval_shape(plan_and_act, params, jax.random.PRNGKey(0)).shape == (2,), base
         tried.append(base)
     assert {"open_loop", "closed_loop", "ema", "temporal_ensemble"} <= set(tried)
-    run = make_rollout(envs.load("pusht", obs_type="state"), policy, decoding.make("closed_loop", policy), 3)
+    run = make_rollout(envs.load("pusht", obs_type="state"), policy, decoding.make("closed_loop", policy), RolloutSpec(num_steps=3))
     assert jax.eval_shape(run, params, episode_keys(0, 2))["success"].shape == (2,)
 
 

@@ -48,7 +48,7 @@ def open_loop_rollout():
     env, reset, step = jitted("pusht")  # Push-T, state: compiled once per session
     policy, params = tiny_pusht_policy(env)
     form = decoding.make("open_loop", policy).static_form()
-    fn = jax.jit(rollout.make_rollout(env, policy, form, STEPS, record=True))
+    fn = jax.jit(rollout.make_rollout(env, policy, form, rollout.RolloutSpec(num_steps=STEPS, record=True)))
     return env, reset, step, policy, params, fn, jax.jit(policy.sample_chunk, static_argnums=3)
 
 
@@ -102,7 +102,7 @@ def test_open_loop_horizons_share_one_compiled_rollout(open_loop_rollout):
         np.testing.assert_array_equal(out["chunk_size"], dec.action_horizon)
         sizes.append(fn._cache_size())
     assert sizes[2] == sizes[1] <= sizes[0] + 1  # at most one program for both horizons
-    ev = evaluate.Evaluator(env, policy, ol3, steps, batch_size=EPISODES)
+    ev = evaluate.Evaluator(env, policy, ol3, evaluate.RolloutSpec(num_steps=steps), batch_size=EPISODES)
     assert ev.serves(decoding.make("frozen@5", policy)) and ev.serves(decoding.make("closed_loop", policy))
     assert not ev.serves(decoding.make("ema", policy))
     with pytest.raises(ValueError, match="exceeds"):
@@ -121,7 +121,7 @@ def test_progress_from_inside_the_rollout_changes_no_number(open_loop_rollout):
     env, reset, step, policy, params, fn, sample = open_loop_rollout
     dec, keys = decoding.make("open_loop", policy), episode_keys(5, EPISODES)
     heard = []
-    ev = evaluate.Evaluator(env, policy, dec, STEPS, batch_size=EPISODES, progress_every=3, record=True)
+    ev = evaluate.Evaluator(env, policy, dec, evaluate.RolloutSpec(num_steps=STEPS, every=3, record=True), batch_size=EPISODES)
     out, _ = ev.episodes(params, keys, progress=heard.append)
     assert sorted(set(heard)) == [3 * EPISODES, 6 * EPISODES, 9 * EPISODES, STEPS * EPISODES]  # episode-steps
     silent = jax.device_get(fn(params, keys, 0.0, None, None, dec.traced()))
@@ -158,7 +158,7 @@ import jax, numpy as np
 assert len(jax.devices()) == 8, jax.devices()
 import envs
 from aloha_jax import decoding
-from aloha_jax.eval import episode_keys, make_rollout
+from aloha_jax.eval import RolloutSpec, episode_keys, make_rollout
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 from tests.test_policies_train import _tiny_trainer
 from tests.test_rollout_sharding import EPISODES, STEPS, tiny_pusht_policy
@@ -174,7 +174,7 @@ out.update({f"param{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(sta
 env = envs.load("pusht")
 policy, params = tiny_pusht_policy(env)
 dec = decoding.make("open_loop", policy)
-fn = jax.jit(make_rollout(env, policy, dec.static_form(), STEPS, record=True))
+fn = jax.jit(make_rollout(env, policy, dec.static_form(), RolloutSpec(num_steps=STEPS, record=True)))
 keys = jax.device_put(episode_keys(1, EPISODES), NamedSharding(Mesh(np.asarray(jax.devices()), ("batch",)), P("batch")))
 res = fn(params, keys, 0.0, None, None, dec.traced())
 assert len(res["action"].sharding.device_set) == 8
@@ -264,4 +264,4 @@ def test_stacked_weak_candidates_equal_two_sampler_calls(open_loop_rollout):
     cfg.num_inference_steps = 3
     other = policies.make(cfg, policy.normalizer, env.action_size)
     with pytest.raises(ValueError, match="stack_weak needs a weak policy"):
-        rollout.make_rollout(env, policy, dec, STEPS, weak_policy=other, stack_weak=True)
+        rollout.make_rollout(env, policy, dec, rollout.RolloutSpec(num_steps=STEPS, weak_policy=other, stack_weak=True))

@@ -34,7 +34,7 @@ def test_shipped_policy_plays_as_its_card_says(name, tmp_path):
     episodes, metric, (lo, hi), slack = SHIPPED[name]
     card = open(os.path.join(FOLDER, name, "README.md")).read()
     assert "Measured success" in card and "python -m experiments." in card
-    s = evaluation.evaluate_run(os.path.join(FOLDER, name), str(tmp_path), episodes, episodes)
+    s = evaluation.evaluate_run(os.path.join(FOLDER, name), str(tmp_path), {"episodes": episodes, "batch_size": episodes})
     assert s["episodes"] == episodes and s["seed"] == 100_000 and s["train_seed_overlap"] == 0
     assert s["nan_episodes"] == 0 and lo - slack <= s[metric] <= hi + slack, (metric, s[metric])
     assert os.listdir(tmp_path) == ["eval.json"]  # nothing written into the shipped folder

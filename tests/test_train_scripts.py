@@ -88,11 +88,11 @@ def test_sweep_script_writes_table_files(tmp_path):
         "from aloha_jax.utils import io\n_calls = []\n"
         "def git_commit():\n    _calls.append(1)\n    return f'commit-{len(_calls)}'\n"
         "io.git_commit = git_commit\n")
-    res = _run("experiments.sweep", "--policy=experiments/policies/pusht_dp",
-               "--weak_policy=experiments/policies/pusht_dp_weak", "--decoders=open_loop@4",
-               "--noise=0,1.5", "--episodes=3", "--batch_size=3", "--max_steps=6",
-               "--inference_steps=1", "--settings=nominal,pose", "--init_shift=20", "--video_decoders=open_loop@4",
-               "--dtype=bfloat16", f"--workdir={out}",
+    res = _run("experiments.sweep", "--config.policy=experiments/policies/pusht_dp",
+               "--config.weak_policy=experiments/policies/pusht_dp_weak", "--config.decoders=open_loop@4",
+               "--config.noise=0,1.5", "--config.episodes=3", "--config.batch_size=3", "--config.max_steps=6",
+               "--config.policy_overrides=num_inference_steps=1;dtype=bfloat16", "--config.settings=nominal,pose",
+               "--config.init_shift=20", "--config.video_decoders=open_loop@4", f"--workdir={out}",
                extra_env={"PYTHONPATH": os.pathsep.join(filter(None, [str(hook), os.environ.get("PYTHONPATH")]))})
     assert res.returncode == 0, res.stderr[-3000:]
     r = json.load(open(out / "results.json"))
@@ -137,8 +137,9 @@ def test_a_stopped_sweep_resumes_where_it_stopped(tmp_path):
     of an uninterrupted sweep; another config's results are refused."""
     from aloha_jax.eval import report
 
-    args = ["--policy=experiments/policies/pusht_dp", "--decoders=open_loop@4,open_loop@8", "--noise=0,1.5",
-            "--episodes=3", "--batch_size=3", "--max_steps=6", "--inference_steps=1", "--progress=false"]
+    args = ["--config.policy=experiments/policies/pusht_dp", "--config.decoders=open_loop@4,open_loop@8",
+            "--config.noise=0,1.5", "--config.episodes=3", "--config.batch_size=3", "--config.max_steps=6",
+            "--config.policy_overrides=num_inference_steps=1", "--progress=false"]
     hook = tmp_path / "hook"  # the process dies as soon as the first cell is saved
     hook.mkdir()
     (hook / "sitecustomize.py").write_text(
@@ -163,8 +164,8 @@ def test_a_stopped_sweep_resumes_where_it_stopped(tmp_path):
     for x, y in zip(report.read_outcomes(str(tmp_path / "s"), a["cells"]),
                     report.read_outcomes(str(tmp_path / "w"), b["cells"])):
         assert x.keys() == y.keys() and all(np.array_equal(x[k], y[k]) for k in x)
-    other = _run("experiments.sweep", *args, "--episodes=4", "--resume", f"--workdir={tmp_path}/s")
-    assert other.returncode == 2 and "--resume:" in other.stderr and "differs in episodes" in other.stderr, \
+    other = _run("experiments.sweep", *args, "--config.episodes=4", "--resume", f"--workdir={tmp_path}/s")
+    assert other.returncode == 2 and "resume:" in other.stderr and "differs in episodes" in other.stderr, \
         other.stderr[-2000:]
 
 

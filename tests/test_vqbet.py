@@ -266,8 +266,9 @@ def test_vqbet_runs_in_the_fused_rollout_with_every_decoder_it_takes(pusht):
     weak = jax.jit(policy.init)(jax.random.PRNGKey(1), batch)
     names = ["open_loop", "closed_loop", "temporal_ensemble", "ema", "bid"]
     decoders = {n: decoding.make(n, policy, defaults={"num_samples": 6}) for n in names}
-    cells = evaluation.sweep(env, policy, params, decoders, [0.0, 1.0], 2, 1, 0, 2, 12, weak_policy=policy,
-                             weak_params=weak)
+    cells = evaluation.sweep(env, policy, params, decoders,
+                             evaluation.Grid(noise_levels=(0.0, 1.0), episodes=2, batch_size=2, max_steps=12),
+                             weak=(policy, weak))
     assert sorted({c["decoder"] for c in cells}) == sorted(names) and len(cells) == 2 * len(names)
     for c in cells:
         assert c["episodes"] == 2 and c["nan_episodes"] == 0, c

@@ -99,7 +99,7 @@ def make(name: str, policy, defaults: dict | None = None, **kw) -> Decoder:
     `frozenK` the frozen gate's K (`frozen25`, the same as `frozen@25`), and `:key=value` suffixes any other argument
     (`temporal_ensemble:noise_scale=0`, `bid:rho=0.9:num_samples=8`), so that a sweep's decoder
     list can name them. `defaults` replaces reference defaults of whichever decoder takes those
-    keys (the sweep's `--bid_samples`), below `kw` and the suffixes; keys the decoder does not
+    keys (the sweep's `--config.bid_samples`), below `kw` and the suffixes; keys the decoder does not
     take are ignored there. Unknown names or arguments raise."""
     base, horizon, suffix = parse_name(name)
     if horizon is not None:

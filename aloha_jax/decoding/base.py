@@ -14,7 +14,7 @@ SampleFn = Callable[[jax.Array, int], jax.Array]
 @dataclasses.dataclass(frozen=True)
 class PairedWeak:
     """BID's weak sampler when the rollout can draw the strong and the weak candidates in one
-    call (`rollout.make_rollout(stack_weak=True)`: the two parameter sets stacked and the sampler
+    call (`rollout.RolloutSpec(stack_weak=True)`: the two parameter sets stacked and the sampler
     vmapped over them, one network pass over both sets instead of two). Called, it is the weak
     sampler; `both(rng_strong, rng_weak, n, **kw) -> (strong, weak)` returns what the strong and
     the weak sampler return for those keys, each [n, ...]."""

@@ -5,8 +5,10 @@ compiled rollout is reused for every batch, noise level, seed and robustness set
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -57,29 +59,22 @@ class Evaluator:
     batch, noise level and seed, and for every decoder with the same `static_form()` (open loop
     at any action horizon); episodes sharded over `devices` (default: `jax.devices()`, every process's)."""
 
-    def __init__(self, env, policy, decoder, max_steps: int = 0, noise=None, weak_policy=None,
-                 devices=None, batch_size: int = 1000, progress_every: int = 0, record: bool = False,
-                 stack_weak: bool = False, **perturb):
-        """max_steps: steps per episode (0: the task's episode_length); progress_every: report
-        progress to `episodes(progress=...)` from inside the rollout every this many steps (0: only
-        after each batch); record: also return each episode's trajectory (`rollout.make_rollout`);
-        stack_weak: BID's two candidate sets in one sampler call (`rollout.make_rollout`); perturb:
-        `init_perturbation` / `obs_noise` of `rollout.make_rollout`."""
-        if max_steps < 0:
-            raise ValueError(f"max_steps must be >= 0 (0: the task's episode_length), got {max_steps}")
+    def __init__(self, env, policy, decoder, spec: rollout.RolloutSpec, *, devices=None, batch_size: int = 1000):
+        """spec: the rollout's (`rollout.RolloutSpec`); its `every` > 0 reports progress to
+        `episodes(progress=...)` from inside the rollout every this many steps (0: only after each
+        batch; its `on_step` is this evaluator's own)."""
         self.mesh = Mesh(np.asarray(devices if devices is not None else jax.devices()), ("batch",))
         self.batch_size = batch_size - batch_size % self.mesh.size
         if self.batch_size < 1:
             raise ValueError(f"need at least {self.mesh.size} episodes per batch (one per device), got {batch_size}")
-        self.steps = max_steps or int(env.config.episode_length)
+        self.steps = spec.num_steps
         self.action_size, self.chunk_size = env.action_size, policy.chunk_size
-        self.decoder, self.record = decoder, record
+        self.decoder, self.record = decoder, spec.record
         self.check(decoder)
         self._tick = None  # the running batch's progress hook, read by the rollout's callback
-        on_step = (lambda t: self._tick and self._tick(int(t))) if progress_every > 0 else None
-        self.run = jax.jit(rollout.make_rollout(env, policy, decoder.static_form(), self.steps, noise, record,
-                                                weak_policy=weak_policy, on_step=on_step, every=progress_every,
-                                                stack_weak=stack_weak, **perturb))
+        on_step = (lambda t: self._tick and self._tick(int(t))) if spec.every > 0 else None
+        self.run = jax.jit(rollout.make_rollout(env, policy, decoder.static_form(),
+                                                dataclasses.replace(spec, on_step=on_step)))
         self.sharding = NamedSharding(self.mesh, P("batch"))
         self.replicated = NamedSharding(self.mesh, P())
 
@@ -135,26 +130,44 @@ def progress_interval(steps: int) -> int:
     return max(1, steps // 20)
 
 
-def run_episodes(env, policy, params, decoder, episodes: int, batch_size: int, seed: int,
-                 max_steps: int = 0, noise=None, noise_level: float = 0.0, devices=None,
-                 progress=None, init=None) -> tuple[dict, float]:
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Episodes:
+    """Which episodes `run_episodes` runs and how: `episodes` of seed `seed` (`episode_keys`),
+    `batch_size` a compiled call, `max_steps` steps each (0: the task's episode_length), under
+    action noise `noise` (an `envs.noise` model, optional) at `noise_level`, sharded over
+    `devices` (default: every device)."""
+
+    episodes: int
+    seed: int = 0
+    batch_size: int = 1000
+    max_steps: int = 0
+    noise: Any = None
+    noise_level: float = 0.0
+    devices: Any = None
+
+    def __post_init__(self):
+        if self.max_steps < 0:
+            raise ValueError(f"max_steps must be >= 0 (0: the task's episode_length), got {self.max_steps}")
+
+
+def run_episodes(env, policy, params, decoder, spec: Episodes, *, progress=None, init=None) -> tuple[dict, float]:
     """init (optional): [episodes, init_state_size] initial object states; progress (optional):
     called with the episode-steps done, of episodes * steps, from inside the rollout too.
     -> (per-episode result arrays [episodes] (numpy), wall seconds)."""
-    keys = episode_keys(seed, episodes)
-    every = progress_interval(max_steps or int(env.config.episode_length)) if progress is not None else 0
-    ev = Evaluator(env, policy, decoder, max_steps, noise, devices=devices, batch_size=min(batch_size, episodes),
-                   progress_every=every)
-    return ev.episodes(params, keys, noise_level, progress=progress, init=init)
+    keys = episode_keys(spec.seed, spec.episodes)
+    steps = spec.max_steps or int(env.config.episode_length)
+    every = progress_interval(steps) if progress is not None else 0
+    ev = Evaluator(env, policy, decoder, rollout.RolloutSpec(num_steps=steps, noise=spec.noise, every=every),
+                   devices=spec.devices, batch_size=min(spec.batch_size, spec.episodes))
+    return ev.episodes(params, keys, spec.noise_level, progress=progress, init=init)
 
 
-def evaluate(env, policy, params, decoder, episodes: int, batch_size: int, seed: int,
-             max_steps: int = 0, **kwargs) -> dict:
-    """-> `report.summarize` of the episodes, with their wall time and rate."""
-    result, wall = run_episodes(env, policy, params, decoder, episodes, batch_size, seed, max_steps, **kwargs)
+def evaluate(env, policy, params, decoder, spec: Episodes, **kwargs) -> dict:
+    """-> `report.summarize` of the episodes (`run_episodes`' `kwargs`), with their wall time and rate."""
+    result, wall = run_episodes(env, policy, params, decoder, spec, **kwargs)
     summary = report.summarize(result, env.unwrapped.success_within, env.unwrapped.dt)
     summary["wall_s"] = round(wall, 2)
-    summary["episodes_per_s"] = round(episodes / wall, 2)
+    summary["episodes_per_s"] = round(spec.episodes / wall, 2)
     return summary
 
 
@@ -170,33 +183,44 @@ def dataset_initial_states(path: str, env, episodes: int) -> np.ndarray:
     return init[:episodes]
 
 
-def evaluate_run(policy_dir: str, workdir: str, episodes: int | None = None, batch_size: int | None = None,
-                 seed: int | None = None, decoder="", weights="", step: int | None = None, init_from="",
-                 progress: bool = False) -> dict:
-    """Evaluates the run in `policy_dir` (reading nothing else; defaults from its config's `eval`
-    section, where an argument is None) and writes workdir/eval.json atomically (workdir/eval_init_from.json when `init_from`
-    names a dataset whose episodes' initial states the rollouts start from, e.g. the training
-    demos; progress: show a bar / progress lines; several processes: process 0 writes) -> the
-    summary."""
+def evaluate_run(policy_dir: str, workdir: str, overrides: dict | None = None, *, step: int | None = None,
+                 init_from: str = "", progress: bool = False) -> dict:
+    """Evaluates the run in `policy_dir` (reading nothing else) as its config's `eval` section
+    says, with `overrides` of that section's entries (episodes, batch_size, seed, decoder,
+    weights; a None value keeps the run's), at checkpoint `step` (None: the latest), and writes
+    workdir/eval.json atomically (workdir/eval_init_from.json when `init_from` names a dataset
+    whose episodes' initial states the rollouts start from, e.g. the training demos; progress:
+    show a bar / progress lines; several processes: process 0 writes) -> the summary."""
     commit = io.git_commit()  # before the rollouts: the code that runs them, not HEAD at the end
     meta = runs.read_meta(policy_dir)
-    cfg = meta["config"].eval
-    config, env, policy, params, step = runs.load(policy_dir, weights, step)
-    dec_name = decoder or cfg.decoder
-    dec = decoding.make(dec_name, policy)
-    episodes, seed = episodes or cfg.episodes, cfg.seed if seed is None else seed
-    init = dataset_initial_states(init_from, env, episodes) if init_from else None
+    cfg = eval_config(meta["config"].eval, overrides or {})
+    config, env, policy, params, step = runs.load(policy_dir, cfg.weights, step)
+    dec = decoding.make(cfg.decoder, policy)
+    init = dataset_initial_states(init_from, env, cfg.episodes) if init_from else None
     steps = cfg.max_steps or int(env.config.episode_length)
-    with Progress(episodes * steps, f"evaluate {dec_name}", unit="ep-step", enabled=progress) as bar:
-        summary = evaluate(env, policy, params, dec, episodes, batch_size or cfg.batch_size, seed, cfg.max_steps,
-                           init=init, progress=bar.update_to if progress else None)
-    summary.update(checkpoint_step=int(step), decoder=dec_name, weights=weights or cfg.weights, seed=seed)
+    spec = Episodes(episodes=cfg.episodes, seed=cfg.seed, batch_size=cfg.batch_size, max_steps=cfg.max_steps)
+    with Progress(cfg.episodes * steps, f"evaluate {cfg.decoder}", unit="ep-step", enabled=progress) as bar:
+        summary = evaluate(env, policy, params, dec, spec, init=init, progress=bar.update_to if progress else None)
+    summary.update(checkpoint_step=int(step), decoder=cfg.decoder, weights=cfg.weights, seed=cfg.seed)
     if init_from:
         summary["init_from"] = init_from
     else:  # episodes that start from a training demo's state (same episode seed), None if unknown
-        summary["train_seed_overlap"] = train_seed_overlap(meta.get("train_episode_seeds"), [seed], episodes)
+        summary["train_seed_overlap"] = train_seed_overlap(meta.get("train_episode_seeds"), [cfg.seed], cfg.episodes)
     if distributed.is_main():  # every process holds the summary; one writes it
         io.write_result(os.path.join(workdir, "eval_init_from.json" if init_from else "eval.json"),
-                      {"config": config.to_dict(), "policy": policy_dir, "git_commit": commit, "card": io.card(),
-                       "summary": summary})
+                        {"config": config.to_dict(), "policy": policy_dir, "git_commit": commit, "card": io.card(),
+                         "summary": summary})
     return summary
+
+
+def eval_config(section, overrides: dict):
+    """A run's `eval` config section with `overrides` ({entry: value}; None keeps the run's)
+    applied; a ValueError names an entry the section lacks."""
+    given = {k: v for k, v in overrides.items() if v is not None and v != ""}
+    unknown = sorted(set(given) - set(section.keys()))
+    if unknown:
+        raise ValueError(f"unknown eval config entries {unknown}; valid: {sorted(section.keys())}")
+    cfg = section.copy_and_resolve_references()
+    with cfg.unlocked():
+        cfg.update(given)
+    return cfg

@@ -20,7 +20,8 @@ step [T].
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+import functools
+from typing import Any, Callable
 
 import chex
 import jax
@@ -148,10 +149,112 @@ def make_planner(policy, decoder, weak_policy=None, stack_weak: bool = False) ->
     return plan
 
 
-def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool = False,
-                 weak_policy=None, init_perturbation=None, obs_noise=None,
-                 on_step: Callable[[jax.Array], None] | None = None, every: int = 0,
-                 stack_weak: bool = False) -> Callable:
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class RolloutSpec:
+    """What one compiled rollout is built for, beside its env, policy and decoder.
+
+    num_steps: control steps per episode; noise: optional `envs.noise.ChunkNoise` / `ActionNoise`
+    (its level is the traced `noise_level` argument of `run`, so one compiled rollout serves a
+    whole noise sweep; ChunkNoise reads the decoder's `chunk_view`); record: also return each
+    episode's trajectory; weak_policy: BID's weak policy; init_perturbation: optional
+    `envs.noise.InitPerturbation` (objects moved after the task's own randomisation); obs_noise:
+    optional `envs.noise.ObsNoise` on what the policy sees; on_step: optional host function called
+    with the number of steps done every `every` steps (`jax.debug.callback`: progress from inside
+    the jit; it changes no value, and with several devices it may be called once per device);
+    stack_weak: draw BID's strong and weak candidates in one sampler call over the two parameter
+    sets stacked (`decoding.PairedWeak`; the weak policy must be `stackable`), the same draws as
+    two calls."""
+
+    num_steps: int
+    noise: Any = None
+    record: bool = False
+    weak_policy: Any = None
+    init_perturbation: Any = None
+    obs_noise: Any = None
+    on_step: Callable[[jax.Array], None] | None = None
+    every: int = 0
+    stack_weak: bool = False
+
+    def __post_init__(self):
+        if self.num_steps < 1:
+            raise ValueError(f"num_steps must be >= 1, got {self.num_steps}")
+
+
+@dataclasses.dataclass(frozen=True)
+class _Loop:
+    """What every step of one call of a rollout reads: the parts it was built from and the
+    call's arguments (traced ones included)."""
+
+    env: Any
+    policy: Any
+    decoder: Any
+    spec: RolloutSpec
+    plan: Callable  # (dec [E, ...], hist, step keys [E, 2]) -> dec, the call's parameters bound
+    keys: jax.Array  # [E, 2] the episodes' keys
+    noise_level: jax.Array
+    obs_noise: Any  # the call's ObsNoise (traced magnitudes) or None
+
+
+def _observe(loop: _Loop, obs, t):
+    """What the policy sees after step t (t = -1: the reset): `obs` [E, ...] with the
+    observation noise of each episode's stream."""
+    if loop.obs_noise is None:
+        return obs
+    return jax.vmap(loop.obs_noise.apply)(_fold(_fold(loop.keys, _OBS), t + 1), obs)
+
+
+def _step(loop: _Loop, carry: tuple, t: jax.Array) -> tuple:
+    """One control step of every episode: observe the task's metrics, plan where asked, act,
+    add the action noise, step the env (finished episodes stay as they are), extend the
+    observation history and the outcome. -> (carry, the step's record or None)."""
+    env, decoder, spec = loop.env, loop.decoder, loop.spec
+    state, hist, dec, ns, acc = carry
+    step_keys = _fold(_fold(loop.keys, _LOOP), t)
+    dec = jax.vmap(decoder.observe)(dec, state.metrics)  # e.g. the task's stage, for stage_schedule
+    # Episodes that need a plan get one; the sampler runs only on steps where any does.
+    need = jax.vmap(lambda d: decoder.needs_plan(d, t))(dec)
+    dec = jax.lax.cond(jnp.any(need), lambda d: _where(need, loop.plan(d, hist, step_keys), d), lambda d: d, dec)
+    view = jax.vmap(decoder.chunk_view)(dec) if _uses_chunk(spec.noise) else None
+    action, dec = jax.vmap(decoder.act)(dec)
+    executed = action
+    if spec.noise is not None:
+        executed, ns = jax.vmap(lambda s, a, r, v: spec.noise.apply(s, a, loop.noise_level, r, plan=v))(
+            ns, action, need, view)
+    state = _where(state.done < 0.5, jax.vmap(env.step)(state, executed), state)  # finished ones stay
+    hist = jax.tree.map(lambda h, o: jnp.concatenate([h[:, 1:], o[:, None]], axis=1), hist,
+                        _observe(loop, state.obs, t))
+    acc = update_outcome(acc, state, t)
+    if spec.on_step is not None and spec.every > 0:
+        jax.lax.cond((t + 1) % spec.every == 0, lambda: jax.debug.callback(spec.on_step, t + 1), lambda: None)
+    out = None
+    if spec.record:
+        out = {"action": executed, "state": jax.vmap(env.state_vector)(state.data), "reward": state.reward}
+        if isinstance(dec, dict) and "k" in dec:
+            out["chunk_size"] = dec["k"]
+    return (state, hist, dec, ns, acc), out
+
+
+def _uses_chunk(noise) -> bool:
+    return getattr(noise, "uses_chunk", False)
+
+
+def _start(loop: _Loop, init, init_perturbation, dec_args) -> tuple:
+    """The carry before the first step: reset states, observation histories (the first
+    observation repeated), decoder and noise states, the empty outcome."""
+    e, spec = loop.keys.shape[0], loop.spec
+    if init is not None:
+        chex.assert_shape(init, (e, None))
+    state = reset_episodes(loop.env, loop.keys, init, init_perturbation)
+    hist = jax.tree.map(lambda o: jnp.repeat(o[:, None], loop.policy.obs_horizon, axis=1), _observe(loop, state.obs, -1))
+    dec = init_decoder(loop.decoder, e, loop.env.action_size, loop.policy.chunk_size, dec_args)
+    view_len = (jax.vmap(loop.decoder.chunk_view)(dec)[0].shape[1] if _uses_chunk(spec.noise)
+                else loop.policy.chunk_size)
+    ns = None if spec.noise is None else jax.vmap(lambda k: spec.noise.init(k, loop.env.action_size, view_len))(
+        _fold(loop.keys, _NOISE))
+    return state, hist, dec, ns, init_outcome(state.metrics, e, spec.num_steps)
+
+
+def make_rollout(env, policy, decoder, spec: RolloutSpec) -> Callable:
     """Returns `run(params, keys [E, 2], noise_level, weak_params, init, dec_args, robust) -> dict
     of [E] (and [E, T, ...]) arrays`; `init` [E, env.init_state_size] (optional) starts episode e
     from that initial object state (e.g. a dataset's `initial_state`, to compare train and fresh
@@ -159,80 +262,27 @@ def make_rollout(env, policy, decoder, num_steps: int, noise=None, record: bool 
     decoder whose `static_form()` is this one's) replaces those entries of every episode's
     decoder state, traced, so one compiled rollout serves e.g. every open-loop action horizon;
     `robust` (optional, {"init_perturbation": {field: value}, "obs_noise": {...}}) replaces the
-    magnitudes of the robustness models given here, traced, so one compiled rollout serves every
+    magnitudes of the robustness models of `spec`, traced, so one compiled rollout serves every
     robustness setting (magnitude 0 leaves the episode as without the model).
 
     env: an `envs` task (unbatched contract); policy: `aloha_jax.policies` Policy; decoder: an
-    `aloha_jax.decoding` Decoder; noise: optional `envs.noise.ChunkNoise` / `ActionNoise` (its
-    level is the traced `noise_level` argument, so one compiled rollout serves a whole noise
-    sweep; ChunkNoise reads the decoder's `chunk_view`);
-    init_perturbation: optional `envs.noise.InitPerturbation` (objects moved after the task's own
-    randomisation); obs_noise: optional `envs.noise.ObsNoise` on what the policy sees;
-    on_step: optional host function called with the number of steps done every `every` steps
-    (`jax.debug.callback`: progress from inside the jit; it changes no value, and with several
-    devices it may be called once per device);
-    stack_weak: draw BID's strong and weak candidates in one sampler call over the two parameter
-    sets stacked (`decoding.PairedWeak`; the weak policy must be `stackable`), the same draws as
-    two calls.
+    `aloha_jax.decoding` Decoder; spec: `RolloutSpec`.
     """
-    if stack_weak and (weak_policy is None or not stackable(policy, weak_policy)):
+    if spec.stack_weak and (spec.weak_policy is None or not stackable(policy, spec.weak_policy)):
         raise ValueError("stack_weak needs a weak policy with the strong one's class, config and normaliser "
                          "(an earlier checkpoint of the same run)")
-    models = {"init_perturbation": init_perturbation, "obs_noise": obs_noise}
-    planner = make_planner(policy, decoder, weak_policy, stack_weak)
-    a_size, chunk = env.action_size, policy.chunk_size
+    models = {"init_perturbation": spec.init_perturbation, "obs_noise": spec.obs_noise}
+    planner = make_planner(policy, decoder, spec.weak_policy, spec.stack_weak)
 
     def run(params, keys, noise_level=0.0, weak_params=None, init=None, dec_args=None, robust=None):
         chex.assert_shape(keys, (None, 2))
-        e = keys.shape[0]
         traced = with_magnitudes(models, robust or {})
-        obs_pert = traced["obs_noise"]
-
-        def observe(obs, t):  # what the policy sees after step t (t = -1: the reset)
-            if obs_pert is None:
-                return obs
-            return jax.vmap(obs_pert.apply)(_fold(_fold(keys, _OBS), t + 1), obs)
-
         plan = lambda dec, hist, step_keys: planner(params, weak_params, dec, hist, step_keys)
-
-        def body(carry, t):
-            state, hist, dec, ns, acc = carry
-            step_keys = _fold(k_loop, t)
-            dec = jax.vmap(decoder.observe)(dec, state.metrics)  # e.g. the task's stage, for stage_schedule
-            # Episodes that need a plan get one; the sampler runs only on steps where any does.
-            need = jax.vmap(lambda d: decoder.needs_plan(d, t))(dec)
-            dec = jax.lax.cond(jnp.any(need), lambda d: _where(need, plan(d, hist, step_keys), d), lambda d: d, dec)
-            view = jax.vmap(decoder.chunk_view)(dec) if getattr(noise, "uses_chunk", False) else None
-            action, dec = jax.vmap(decoder.act)(dec)
-            executed = action
-            if noise is not None:
-                executed, ns = jax.vmap(lambda s, a, r, v: noise.apply(s, a, noise_level, r, plan=v))(
-                    ns, action, need, view)
-            state = _where(state.done < 0.5, jax.vmap(env.step)(state, executed), state)  # finished ones stay
-            hist = jax.tree.map(lambda h, o: jnp.concatenate([h[:, 1:], o[:, None]], axis=1), hist,
-                                observe(state.obs, t))
-            acc = update_outcome(acc, state, t)
-            if on_step is not None and every > 0:
-                jax.lax.cond((t + 1) % every == 0, lambda: jax.debug.callback(on_step, t + 1), lambda: None)
-            out = None
-            if record:
-                out = {"action": executed, "state": jax.vmap(env.state_vector)(state.data), "reward": state.reward}
-                if isinstance(dec, dict) and "k" in dec:
-                    out["chunk_size"] = dec["k"]
-            return (state, hist, dec, ns, acc), out
-
-        if init is not None:
-            chex.assert_shape(init, (e, None))
-        state = reset_episodes(env, keys, init, traced["init_perturbation"])
-        hist = jax.tree.map(lambda o: jnp.repeat(o[:, None], policy.obs_horizon, axis=1), observe(state.obs, -1))
-        dec = init_decoder(decoder, e, a_size, chunk, dec_args)
-        view_len = jax.vmap(decoder.chunk_view)(dec)[0].shape[1] if getattr(noise, "uses_chunk", False) else chunk
-        ns = None if noise is None else jax.vmap(lambda k: noise.init(k, a_size, view_len))(_fold(keys, _NOISE))
-        k_loop = _fold(keys, _LOOP)
-        carry = (state, hist, dec, ns, init_outcome(state.metrics, e, num_steps))
-        (_, _, _, _, acc), traj = jax.lax.scan(body, carry, jnp.arange(num_steps))
+        loop = _Loop(env, policy, decoder, spec, plan, keys, noise_level, traced["obs_noise"])
+        carry = _start(loop, init, traced["init_perturbation"], dec_args)
+        (_, _, _, _, acc), traj = jax.lax.scan(functools.partial(_step, loop), carry, jnp.arange(spec.num_steps))
         result = finish_outcome(acc)
-        if record:
+        if spec.record:
             result.update({k: jnp.swapaxes(v, 0, 1) for k, v in traj.items()})
         return result
 

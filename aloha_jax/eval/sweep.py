@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+from typing import Any, Callable
 
 import jax
 import numpy as np
@@ -14,6 +15,7 @@ import numpy as np
 from aloha_jax import decoding
 from aloha_jax.eval import report
 from aloha_jax.eval.evaluator import Evaluator, episode_keys, progress_interval
+from aloha_jax.eval.rollout import RolloutSpec
 from envs.noise import InitPerturbation, ObsNoise, make_action_noise
 
 
@@ -65,70 +67,109 @@ def make_cell(name: str, setting: str, level: float, results: list[dict], wall: 
     return cell
 
 
-def sweep(env, policy, params, decoders: dict, noise_levels, episodes: int, seeds: int, seed: int = 0,
-          batch_size: int = 1000, max_steps: int = 0, weak_policy=None, weak_params=None, devices=None,
-          log=print, on_cell=None, noise_model: str = "chunk", settings: dict | None = None,
-          progress=None, record=(), on_episodes=None, stack_weak: bool = False, done=None) -> list[dict]:
-    """Every decoder x robustness setting x noise level, `episodes` per seed for `seeds` seeds
-    (episode seeds of seed `seed + s`, so the same episodes meet every decoder). decoders: {name:
-    Decoder}. Action noise: `noise_model` ('chunk': envs.noise.ChunkNoise, the BID reference's;
-    'step': ActionNoise) with the level traced. settings: {name: {"init_perturbation":
-    InitPerturbation, "obs_noise": ObsNoise}} (default {"nominal": {}}), the robustness models of
-    `rollout.make_rollout`; their magnitudes are traced too (a model a setting lacks runs at
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Grid:
+    """A sweep's grid and episodes: every decoder x robustness setting x noise level, `episodes`
+    per seed for `seeds` seeds (episode seeds of seed `seed + s`, so the same episodes meet every
+    decoder), `batch_size` a compiled call, `max_steps` steps each (0: the task's episode_length).
+    Action noise: `noise_model` ('chunk': envs.noise.ChunkNoise, the BID reference's; 'step':
+    ActionNoise) at each of `noise_levels`, traced. settings: {name: {"init_perturbation":
+    InitPerturbation, "obs_noise": ObsNoise}} (None: {"nominal": {}}), the robustness models of
+    `rollout.RolloutSpec`; their magnitudes are traced too (a model a setting lacks runs at
     magnitude 0), so one compile per decoder static form serves every setting and level.
-    `on_cell(cells)` is called after each finished cell (e.g. to save partial results);
-    `progress(label, total)` (optional, e.g. `utils.progress.Progress`) makes each cell's progress
-    object, whose `update_to(n)` hears the episode-steps done from inside the rollout;
-    `on_episodes(name, setting, level, result)` (optional) hears each cell's per-episode arrays
-    (first seed), with the trajectories (`rollout.make_rollout`'s `record`) of the decoders named
-    in `record`; `stack_weak`: BID draws the strong and weak candidates in one sampler call
-    (`rollout.make_rollout`; the same episodes). `done` {(name, setting, level): cell}: cells a
-    stopped sweep finished, taken as they are instead of run again (a decoder with none left to
-    run is not compiled).
+    record: the decoder names whose trajectories `Hooks.on_episodes` hears; stack_weak: BID draws
+    the strong and weak candidates in one sampler call (`rollout.RolloutSpec`; the same
+    episodes); devices: the episodes' devices (None: every device)."""
+
+    noise_levels: tuple[float, ...] = (0.0,)
+    episodes: int
+    seeds: int = 1
+    seed: int = 0
+    batch_size: int = 1000
+    max_steps: int = 0
+    noise_model: str = "chunk"
+    settings: dict | None = None
+    record: frozenset = frozenset()
+    stack_weak: bool = False
+    devices: Any = None
+
+    def __post_init__(self):
+        bad = [float(x) for x in self.noise_levels if not float(x) >= 0]
+        if bad:
+            raise ValueError(f"noise levels must be >= 0, got {bad}")
+        for what in ("episodes", "seeds", "batch_size"):
+            if getattr(self, what) < 1:
+                raise ValueError(f"{what} must be >= 1, got {getattr(self, what)}")
+        if self.max_steps < 0:
+            raise ValueError(f"max_steps must be >= 0 (0: the task's episode_length), got {self.max_steps}")
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Hooks:
+    """What a sweep tells its caller. log: each cell's line; on_cell(cells): after each finished
+    cell (e.g. to save partial results); progress(label, total) (optional, e.g.
+    `utils.progress.Progress`): each cell's progress object, whose `update_to(n)` hears the
+    episode-steps done from inside the rollout; on_episodes(name, setting, level, result)
+    (optional): each cell's per-episode arrays (first seed), with the trajectories of the
+    decoders in `Grid.record`."""
+
+    log: Callable = print
+    on_cell: Callable | None = None
+    progress: Callable | None = None
+    on_episodes: Callable | None = None
+
+
+def sweep(env, policy, params, decoders: dict, grid: Grid, *, weak: tuple | None = None,
+          hooks: Hooks = Hooks(), done: dict | None = None) -> list[dict]:
+    """Every cell of `grid` (`Grid`) for decoders {name: Decoder}; weak: (BID's weak policy, its
+    params); hooks: `Hooks`; done {(name, setting, level): cell}: cells a stopped sweep finished,
+    taken as they are instead of run again (a decoder with none left to run is not compiled).
     -> cells [{"decoder", "setting", "noise", "episodes", "success_rate", "success_ci95",
     "mean_max_reward", "seed_success_rates", ..., "wall_s", "episode_set", "outcomes"}]
     (`make_cell`'s)."""
-    bad = [float(x) for x in noise_levels if not float(x) >= 0]
-    if bad:
-        raise ValueError(f"noise levels must be >= 0, got {bad}")
-    if seeds < 1:
-        raise ValueError(f"seeds must be >= 1, got {seeds}")
     for name, dec in decoders.items():  # every decoder fits the policy before the first cell runs
         check_fits(dec, env, policy, name)
-    settings = settings or {"nominal": {}}
-    kinds, magnitudes = robust_magnitudes(settings)
-    noise = make_action_noise(noise_model)
-    keys = [episode_keys(seed + s, episodes) for s in range(seeds)]
+    settings = grid.settings or {"nominal": {}}
+    _, magnitudes = robust_magnitudes(settings)
+    keys = [episode_keys(grid.seed + s, grid.episodes) for s in range(grid.seeds)]
     done = done or {}
     cells, compiled = [], []  # one Evaluator per static form: e.g. every open-loop horizon shares one
     for name, dec in decoders.items():
         bid = isinstance(dec, decoding.BID)  # the one decoder that samples the weak policy too
-        pending = any((name, st, float(lv)) not in done for st in magnitudes for lv in noise_levels)
-        ev = next((ev for ev in compiled if ev.serves(dec) and ev.record == (name in record)), None)
+        pending = any((name, st, float(lv)) not in done for st in magnitudes for lv in grid.noise_levels)
+        ev = next((ev for ev in compiled if ev.serves(dec) and ev.record == (name in grid.record)), None)
         if ev is None and pending:
-            steps = max_steps or int(env.config.episode_length)
-            ev = Evaluator(env, policy, dec, max_steps, noise, weak_policy if bid else None, devices,
-                           min(batch_size, episodes), progress_interval(steps) if progress else 0,
-                           name in record, stack_weak and bid and weak_policy is not None, **kinds)
+            ev = _evaluator(env, policy, dec, grid, weak[0] if bid and weak else None, name in grid.record,
+                            hooks.progress is not None)
             compiled.append(ev)
         for setting, robust in magnitudes.items():
-            for level in noise_levels:
+            for level in grid.noise_levels:
                 label = name if len(settings) == 1 else f"{name} [{setting}]"
                 if (name, setting, float(level)) in done:
                     cells.append(done[(name, setting, float(level))])
-                    log(_cell_line(cells[-1], label) + "  (resumed)")
+                    hooks.log(_cell_line(cells[-1], label) + "  (resumed)")
                     continue
-                runs = _cell_runs(ev, params, keys, level, weak_params if bid else None, dec, robust,
-                                  progress and progress(f"{label} noise {level:.2f}", len(keys) * episodes * ev.steps))
-                episodes_of = episode_set(env, seed, seeds, episodes, ev.steps, noise_model, robust)
+                bar = hooks.progress and hooks.progress(f"{label} noise {level:.2f}", len(keys) * grid.episodes * ev.steps)
+                runs = _cell_runs(ev, params, keys, level, weak[1] if bid and weak else None, dec, robust, bar)
+                episodes_of = episode_set(env, grid.seed, grid.seeds, grid.episodes, ev.steps, grid.noise_model, robust)
                 cells.append(make_cell(name, setting, level, [r for r, _ in runs], sum(w for _, w in runs),
                                        env.unwrapped.success_within, env.unwrapped.dt, episodes_of))
-                if on_episodes is not None:
-                    on_episodes(name, setting, level, runs[0][0])
-                if on_cell is not None:
-                    on_cell(cells)
-                log(_cell_line(cells[-1], label))
+                if hooks.on_episodes is not None:
+                    hooks.on_episodes(name, setting, level, runs[0][0])
+                if hooks.on_cell is not None:
+                    hooks.on_cell(cells)
+                hooks.log(_cell_line(cells[-1], label))
     return cells
+
+
+def _evaluator(env, policy, dec, grid: Grid, weak_policy, record: bool, progress: bool) -> Evaluator:
+    """The compiled rollout of one decoder static form for `grid`'s cells."""
+    kinds, _ = robust_magnitudes(grid.settings or {"nominal": {}})
+    steps = grid.max_steps or int(env.config.episode_length)
+    spec = RolloutSpec(num_steps=steps, noise=make_action_noise(grid.noise_model), record=record,
+                       weak_policy=weak_policy, every=progress_interval(steps) if progress else 0,
+                       stack_weak=grid.stack_weak and weak_policy is not None, **kinds)
+    return Evaluator(env, policy, dec, spec, devices=grid.devices, batch_size=min(grid.batch_size, grid.episodes))
 
 
 def _cell_runs(ev, params, keys, level, weak_params, dec, robust, bar) -> list:
@@ -159,7 +200,7 @@ def _cell_line(cell: dict, label: str) -> str:
 
 
 def robustness_settings(names, init_shift: float, init_yaw_deg: float, obs_noise: float) -> dict:
-    """Setting names (experiments.sweep --settings) -> {name: robustness models} for `sweep`; no
+    """Setting names (experiments.sweep --config.settings) -> {name: robustness models} for `sweep`; no
     names: the one setting the magnitudes give (nominal, pose, obs or pose+obs). A ValueError
     names an unknown setting, one whose magnitudes are all 0, or a negative magnitude."""
     for what, v in (("init_shift", init_shift), ("init_yaw_deg", init_yaw_deg), ("obs_noise", obs_noise)):
@@ -177,11 +218,11 @@ def robustness_settings(names, init_shift: float, init_yaw_deg: float, obs_noise
         models = {}
         if "pose" in parts:
             if not pose:
-                raise ValueError(f"setting '{name}' moves the objects: give --init_shift and/or --init_yaw_deg > 0")
+                raise ValueError(f"setting '{name}' moves the objects: give config.init_shift and/or config.init_yaw_deg > 0")
             models["init_perturbation"] = InitPerturbation(init_shift, init_yaw_deg)
         if "obs" in parts:
             if not obs:
-                raise ValueError(f"setting '{name}' adds observation noise: give --obs_noise > 0")
+                raise ValueError(f"setting '{name}' adds observation noise: give config.obs_noise > 0")
             models["obs_noise"] = ObsNoise(obs_noise)
         out[name] = models
     return out

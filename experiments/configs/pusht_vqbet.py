@@ -10,7 +10,7 @@ input feature (see aloha_jax.policies.vqbet.model).
     --config=experiments/configs/pusht_vqbet.py:small     a 2-core CPU size: GPT 4 x 4 x 128,
                                  VQ-VAE stage 5,000 steps, 30,000 steps in all (about an hour)
     --config=experiments/configs/pusht_vqbet.py:runlocal  a minute on a 2-core CPU
-Evaluation samples codes at temperature 0.1 (BID: 0.5, experiments.sweep --temperature=0.5) and
+Evaluation samples codes at temperature 0.1 (BID: 0.5, experiments.sweep --config.policy_overrides=temperature=0.5) and
 executes the whole chunk of 5 open loop. Override anything with --config.key=value.
 """
 
