@@ -51,11 +51,14 @@ flags.DEFINE_list("num_samples", ["15"], "BID rows: candidates N per policy")
 flags.DEFINE_float("peak_gbps", 3350.0, "the card's memory bandwidth, GB/s (H100 SXM 3350, H200 4800)")
 flags.DEFINE_string("trace_dir", "", "write a jax.profiler trace of the first row's fused rollout here")
 flags.DEFINE_string("out", os.path.join("benchmarks", "results", "eval_throughput.json"), "rows file (merged)")
+flags.DEFINE_list("devices", [], "device counts each row runs on, its E episodes sharded over the first n devices "
+                  "(e.g. 1,2,4,8; empty: all of them); E is the total, so E = 1024 on 1 and 8 devices is the same "
+                  "work spread thinner, and E = 1024 x n keeps 1024 per card")
 flags.DEFINE_integer("compile_threads", 8, "programs compiled side by side before the first row is timed")
 
 
 PRECISIONS = {"fp32": "float32", "bf16": "bfloat16"}
-KEY = ("card", "policy", "decoder", "samples", "denoise", "E", "precision", "conv", "weak_call")
+KEY = ("card", "policy", "decoder", "samples", "denoise", "E", "precision", "conv", "weak_call", "devices")
 WEAK_CALLS = ("separate", "stacked")
 
 
@@ -142,15 +145,16 @@ def row_programs(env, policy, params, row: dict, shared: dict) -> dict:
 
     e, steps = row["e"], row["steps"]
     dec = decoding.make(row["decoder"], policy, defaults={"num_samples": row["n"]})
-    keys = episode_keys(0, e)
+    place, params = placement(row["devices"], params)
+    keys = place(episode_keys(0, e))
     bid = isinstance(dec, decoding.BID)
     weak = policy if bid else None
     stack = bid and row["weak_call"] == "stacked"
     n = 2 * dec.num_samples if bid else 1  # samples per episode and planning call
-    obs = jnp.zeros((e, policy.obs_horizon, 5)) + 256.0
+    obs = place(jnp.zeros((e, policy.obs_horizon, 5)) + 256.0)
     state = jax.jit(jax.vmap(env.reset))(keys)
-    act = jnp.full((e, 2), 256.0)
-    ds = jax.vmap(lambda _: dec.init(2, policy.chunk_size))(jnp.arange(e))
+    act = place(jnp.full((e, 2), 256.0))
+    ds = place(jax.vmap(lambda _: dec.init(2, policy.chunk_size))(jnp.arange(e)))
     plan = rollout.make_planner(policy, dec, weak, stack)
     calls = -(-steps // dec.replan_every)
 
@@ -170,10 +174,11 @@ def row_programs(env, policy, params, row: dict, shared: dict) -> dict:
         "step": (jax.vmap(env.step), (state, act)),
     }
     if bid:  # the selection on random candidates [E, N, horizon, A] (x calls)
-        cand = jax.random.normal(jax.random.PRNGKey(1), (e, dec.num_samples, policy.horizon, 2))
-        fns["select"] = (jax.vmap(dec.select), (cand, cand[:, ::-1], cand[:, 0], jnp.ones((e,), bool)))
+        cand = place(jax.random.normal(jax.random.PRNGKey(1), (e, dec.num_samples, policy.horizon, 2)))
+        fns["select"] = (jax.vmap(dec.select), (cand, place(cand[:, ::-1]), place(cand[:, 0]), place(jnp.ones((e,), bool))))
     flops, nbytes = policy_cost(policy, params, e * n, calls)
-    common = {"physics": (e, steps), "step": (e,), "sample": (id(policy), e, n)}
+    d = row["devices"]
+    common = {"physics": (e, steps, d), "step": (e, d), "sample": (id(policy), e, n, d)}
 
     def lowered_once(k, f, a):
         if k not in common:
@@ -185,7 +190,19 @@ def row_programs(env, policy, params, row: dict, shared: dict) -> dict:
 
     return {"lowered": {k: lowered_once(k, f, a) for k, (f, a) in fns.items()},
             "args": {k: a for k, (f, a) in fns.items()}, "samples": n, "calls": calls,
-            "flops": flops, "bytes": nbytes, "keys": keys, "obs": obs, "state": state, "ds": ds}
+            "flops": flops, "bytes": nbytes, "keys": keys, "obs": obs, "state": state, "ds": ds, "place": place}
+
+
+def placement(devices: int, params):
+    """-> (place: an [E, ...] array (or pytree) sharded over the first `devices` devices along its
+    episode axis, params replicated on them), as the evaluator places a sweep's episodes."""
+    import jax
+    import numpy as np
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+    mesh = Mesh(np.asarray(jax.devices()[:devices]), ("batch",))
+    place = lambda x: jax.device_put(x, NamedSharding(mesh, P("batch")))
+    return place, jax.device_put(params, NamedSharding(mesh, P()))
 
 
 def time_row(p: dict, row: dict, trace: bool = False) -> dict:
@@ -206,12 +223,15 @@ def time_row(p: dict, row: dict, trace: bool = False) -> dict:
     push = jax.jit(lambda h, o: jnp.concatenate([h[:, 1:], o[:, None]], axis=1))
     carry = [p["state"], p["obs"], p["ds"]]
 
+    first = list(carry)  # each output goes back where the programs were compiled to take it
+    like = lambda new, ref: jax.tree.map(lambda x, r: jax.device_put(x, r.sharding), new, ref)
+
     def host_step(t):  # actions to the host and back, one dispatch per call, as the reference
         s, h, ds = carry
         act, ds = c["plan_act"](ds, h, fold(p["keys"], t))
-        s = c["step"](s, jnp.asarray(np.asarray(act)))
+        s = c["step"](s, p["place"](jnp.asarray(np.asarray(act))))
         h = push(h, jnp.asarray(np.asarray(s.obs)))
-        carry[:] = [s, h, ds]
+        carry[:] = [like(x, r) for x, r in zip((s, h, ds), first)]
 
     host_steps = max(1, round(FLAGS.host_steps * steps / FLAGS.steps))
     host_step(0)  # the small helpers' compile
@@ -231,7 +251,7 @@ def regimes(rows: list[dict]) -> list[str]:
     whichever of the peak FLOP rate or the peak bandwidth the largest run comes closer to."""
     out = []
     group = lambda r, *drop: tuple(v for k, v in sorted(r.items()) if k in
-                                   {"decoder", "sampler", "precision", "conv", "weak_call", "n", "e"} - set(drop))
+                                   {"decoder", "sampler", "precision", "conv", "weak_call", "n", "e", "devices"} - set(drop))
     for axis, work in (("e", lambda r: r["e"]), ("n", lambda r: r["n"]), ("sampler", lambda r: int(r["sampler"][4:]))):
         groups = {}
         for r in rows:
@@ -255,6 +275,19 @@ def regimes(rows: list[dict]) -> list[str]:
     return out
 
 
+def scaling(rows: list[dict]) -> list[str]:
+    """Lines giving each multi-device row's speed-up over the same row (same E) on one device of
+    this run, and its efficiency (speed-up / devices)."""
+    same = lambda r: tuple(r[k] for k in ("decoder", "sampler", "precision", "conv", "weak_call", "n", "e"))
+    one = {same(r): r["fused"] for r in rows if r["devices"] == 1}
+    out = []
+    for r in rows:
+        if r["devices"] > 1 and same(r) in one:
+            up = r["fused"] / one[same(r)]
+            out.append(f"{label(r)}: {up:.2f}x one device's rate, efficiency {up / r['devices']:.2f}")
+    return out
+
+
 def write_rows(rows: list[dict]) -> None:
     """The timed rows as `--out`'s rows (merged by KEY with the file's other rows)."""
     from aloha_jax.policies.nets.unet1d import resolve_conv_impl
@@ -264,7 +297,7 @@ def write_rows(rows: list[dict]) -> None:
     num = lambda x: x if x == x else None  # NaN (no count) -> null
     out = [{"card": name, "commit": commit, "policy": policy_name(), "decoder": r["decoder"], "samples": r["samples"],
             "denoise": r["sampler"], "E": r["e"], "precision": r["precision"], "conv": resolve_conv_impl(r["conv"]),
-            "weak_call": r["weak_call"], "episode_steps_per_s": r["fused"],
+            "weak_call": r["weak_call"], "devices": r["devices"], "episode_steps_per_s": r["fused"],
             "min_per_cell": 1000 * 300 / r["fused"] / 60, "frac_peak": num(r["tflops"] / FLAGS.peak_tflops),
             "tflops": num(r["tflops"]), "gb_per_s": num(r["gbps"]), "policy_share": r["pol"],
             "physics_share": r["phys"], "select_share": r["sel"], "host_loop_steps_per_s": r["host"]} for r in rows]
@@ -291,6 +324,7 @@ def wanted_rows() -> list[dict]:
     bad = [s for _, s, _ in base if not (s[:4] in ("ddim", "ddpm") and s[4:].isdigit())]
     if bad:
         raise app.UsageError(f"--samplers / --rows: {bad} are not ddimK or ddpmK")
+    counts = device_counts()
     rows = []
     for prec in FLAGS.precisions:
         for conv in FLAGS.conv_impls:
@@ -298,9 +332,27 @@ def wanted_rows() -> list[dict]:
                 bid = d.startswith("bid")
                 for weak_call in (FLAGS.weak_calls if bid else [None]):
                     for n in (ns if bid else [None]):
-                        rows.append(dict(decoder=d, sampler=s, e=e, precision=prec, conv=conv, weak_call=weak_call,
-                                         n=n, steps=steps_for(s)))
+                        rows += [dict(decoder=d, sampler=s, e=e, precision=prec, conv=conv, weak_call=weak_call,
+                                      n=n, steps=steps_for(s), devices=k) for k in counts]
+    bad = [(r["e"], r["devices"]) for r in rows if r["e"] % r["devices"]]
+    if bad:
+        raise app.UsageError(f"--batches / --rows: E must divide by the device count, got (E, devices) {bad}")
     return rows
+
+
+def device_counts() -> list[int]:
+    """--devices as counts, each between 1 and the devices there are (empty: all of them)."""
+    import jax
+
+    there = len(jax.devices())
+    try:
+        counts = [int(x) for x in FLAGS.devices] or [there]
+    except ValueError:
+        raise app.UsageError(f"--devices must be device counts, got {FLAGS.devices}") from None
+    bad = [k for k in counts if not 1 <= k <= there]
+    if bad:
+        raise app.UsageError(f"--devices: {bad} out of range; this machine has {there} devices")
+    return counts
 
 
 def compile_all(specs) -> None:
@@ -320,7 +372,7 @@ def compile_all(specs) -> None:
 
 def label(r: dict) -> str:
     extra = f" N={r['n']} {r['weak_call']}" if r["n"] else ""
-    return f"{r['decoder']} {r['sampler']} {r['precision']} {r['conv']} E={r['e']}{extra}"
+    return f"{r['decoder']} {r['sampler']} {r['precision']} {r['conv']} E={r['e']}{extra} on {r['devices']}"
 
 
 def main(argv):
@@ -346,7 +398,7 @@ def main(argv):
         try:
             rows.append(dict(row, samples=p["samples"], **time_row(p, row, trace=bool(FLAGS.trace_dir) and i == 0)))
         except Exception as err:  # e.g. out of device memory at the largest E: the other rows still run
-            print(f"  ... {label(row)}: failed: {str(err).splitlines()[0][:200]}", flush=True)
+            print(f"  ... {label(row)}: failed: {' '.join(str(err).split())[:400]}", flush=True)
             continue
         finally:
             del p["compiled"]  # the row's executables and buffers go before the next row runs
@@ -356,17 +408,17 @@ def main(argv):
               f"({r['fused'] / r['host']:.2f}x), shares policy {r['pol']:.2f} physics {r['phys']:.2f} "
               f"select {r['sel']:.2f}, {r['tflops']:.1f} TFLOP/s, {r['gbps']:.0f} GB/s", flush=True)
     print()
-    print("| decoder | sampler | precision | conv | N, weak call | E | fused episode-steps/s | min per 1000 x 300 cell | "
+    print("| decoder | sampler | precision | conv | N, weak call | E | devices | fused episode-steps/s | min per 1000 x 300 cell | "
           "host loop steps/s | fused / host | policy | physics | select | TFLOP/s | % peak | GB/s |")
-    print("|---|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         nw = f"{r['n']} + {r['n']}, {r['weak_call']}" if r["n"] else ""
-        print(f"| {r['decoder']} | {r['sampler']} | {r['precision']} | {r['conv']} | {nw} | {r['e']} | {r['fused']:,.0f} | "
+        print(f"| {r['decoder']} | {r['sampler']} | {r['precision']} | {r['conv']} | {nw} | {r['e']} | {r['devices']} | {r['fused']:,.0f} | "
               f"{1000 * 300 / r['fused'] / 60:.2f} | {r['host']:,.0f} | {r['fused'] / r['host']:.2f} | {r['pol']:.2f} | "
               f"{r['phys']:.2f} | {r['sel']:.2f} | {r['tflops']:.1f} | {100 * r['tflops'] / FLAGS.peak_tflops:.1f} | "
               f"{r['gbps']:.0f} |")
     print()
-    for line in regimes(rows):
+    for line in regimes(rows) + scaling(rows):
         print(f"# {line}")
 
 

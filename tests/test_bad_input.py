@@ -153,7 +153,6 @@ CASES = [
 ]
 
 
-PER_PROCESS = 9  # cases one interpreter runs in turn: a script's many cases split over both cores
 WRITES_TO_OUT = ("demo_stats", "trace_nan")  # scripts with --out and no --workdir
 
 DRIVER = r"""
@@ -194,11 +193,8 @@ def outcomes(bad, tmp_path_factory):
         workdir = str(tmp_path_factory.mktemp(f"out{i}") / "out")
         if script not in WRITES_TO_OUT and not any(a.startswith("--workdir=") for a in args):
             args.append(f"--workdir={workdir}")
-        # one process per script's PER_PROCESS cases (two run at a time); the train script's
-        # config flag cannot be parsed twice
-        seen = sum(CASES[j][0] == script for j in range(i))
-        key = f"train{i}" if script == "train" else f"{script}{seen // PER_PROCESS}"
-        by_script.setdefault(key, []).append((i, args, workdir))
+        # one process per script; the train script's config flag cannot be parsed twice
+        by_script.setdefault(script if script != "train" else f"train{i}", []).append((i, args, workdir))
     env = dict(os.environ, JAX_PLATFORMS="cpu")
 
     def run(cases):
