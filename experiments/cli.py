@@ -141,8 +141,12 @@ def define_config_dict(name: str, config, help_text: str) -> None:
     try:
         config_flags.DEFINE_config_dict(name, config, help_text, lock_config=True)
     except (AttributeError, KeyError) as e:
-        names = [a.split("=")[0] for a in sys.argv[1:] if a.startswith(f"--{name}.")]
-        _flag_error(f"a config override names a field the config does not have ({e}); overrides given: {names}")
+        _flag_error(_unknown_field(e, sys.argv[1:], name))
+
+
+def _unknown_field(e: Exception, argv, name: str = "config") -> str:
+    names = [a.split("=")[0] for a in argv if a.startswith(f"--{name}.")]
+    return f"a config override names a field the config does not have ({e}); overrides given: {names}"
 
 
 def _flag_error(message: str) -> None:
@@ -160,10 +164,9 @@ def parse_flags(argv):
         lines = [line.strip() for line in str(e).splitlines() if line.strip()]
         message = lines[0] if "Traceback" not in str(e) else f"{lines[0]} {lines[-1]}"
     except (AttributeError, KeyError) as e:  # ml_collections' error for a --config.<field> it lacks
-        names = [a.split("=")[0] for a in argv if a.startswith("--config.")]
-        if not names:
+        if not any(a.startswith("--config.") for a in argv):
             raise
-        message = f"a config override names a field the config does not have ({e}); overrides given: {names}"
+        message = _unknown_field(e, argv)
     _flag_error(message)
 
 

@@ -21,6 +21,7 @@ from aloha_jax.eval import report, rollout
 from aloha_jax.utils import distributed, io
 from aloha_jax.utils.progress import Progress
 from aloha_jax.utils.seeds import episode_seeds
+from envs.base import apply_overrides
 
 
 def episode_keys(seed: int, episodes: int) -> jax.Array:
@@ -217,10 +218,4 @@ def eval_config(section, overrides: dict):
     """A run's `eval` config section with `overrides` ({entry: value}; None keeps the run's)
     applied; a ValueError names an entry the section lacks."""
     given = {k: v for k, v in overrides.items() if v is not None and v != ""}
-    unknown = sorted(set(given) - set(section.keys()))
-    if unknown:
-        raise ValueError(f"unknown eval config entries {unknown}; valid: {sorted(section.keys())}")
-    cfg = section.copy_and_resolve_references()
-    with cfg.unlocked():
-        cfg.update(given)
-    return cfg
+    return apply_overrides(section, given, "the run's eval config")

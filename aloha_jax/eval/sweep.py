@@ -130,7 +130,7 @@ def sweep(env, policy, params, decoders: dict, grid: Grid, *, weak: tuple | None
     for name, dec in decoders.items():  # every decoder fits the policy before the first cell runs
         check_fits(dec, env, policy, name)
     settings = grid.settings or {"nominal": {}}
-    _, magnitudes = robust_magnitudes(settings)
+    kinds, magnitudes = robust_magnitudes(settings)
     keys = [episode_keys(grid.seed + s, grid.episodes) for s in range(grid.seeds)]
     done = done or {}
     cells, compiled = [], []  # one Evaluator per static form: e.g. every open-loop horizon shares one
@@ -140,7 +140,7 @@ def sweep(env, policy, params, decoders: dict, grid: Grid, *, weak: tuple | None
         ev = next((ev for ev in compiled if ev.serves(dec) and ev.record == (name in grid.record)), None)
         if ev is None and pending:
             ev = _evaluator(env, policy, dec, grid, weak[0] if bid and weak else None, name in grid.record,
-                            hooks.progress is not None)
+                            hooks.progress is not None, kinds)
             compiled.append(ev)
         for setting, robust in magnitudes.items():
             for level in grid.noise_levels:
@@ -162,9 +162,9 @@ def sweep(env, policy, params, decoders: dict, grid: Grid, *, weak: tuple | None
     return cells
 
 
-def _evaluator(env, policy, dec, grid: Grid, weak_policy, record: bool, progress: bool) -> Evaluator:
-    """The compiled rollout of one decoder static form for `grid`'s cells."""
-    kinds, _ = robust_magnitudes(grid.settings or {"nominal": {}})
+def _evaluator(env, policy, dec, grid: Grid, weak_policy, record: bool, progress: bool, kinds: dict) -> Evaluator:
+    """The compiled rollout of one decoder static form for `grid`'s cells (`kinds`: the robustness
+    models it carries, `robust_magnitudes`')."""
     steps = grid.max_steps or int(env.config.episode_length)
     spec = RolloutSpec(num_steps=steps, noise=make_action_noise(grid.noise_model), record=record,
                        weak_policy=weak_policy, every=progress_interval(steps) if progress else 0,

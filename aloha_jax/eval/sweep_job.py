@@ -16,6 +16,7 @@ from aloha_jax.eval.evaluator import train_seed_overlap
 from aloha_jax.eval.sweep import Grid, Hooks, robustness_settings, sweep
 from aloha_jax.utils import distributed, io, overrides
 from aloha_jax.utils.progress import Progress
+from envs.base import apply_overrides
 
 _NONNEG = ("init_shift", "init_yaw_deg", "obs_noise")
 _POSITIVE = ("episodes", "seeds", "batch_size", "max_steps", "bid_samples")
@@ -67,10 +68,8 @@ def load_policies(config):
 def with_overrides(policy, text: str):
     """The same policy with "key=value;key=value" over its config (e.g. its sampler, steps,
     dtype, temperature); parameters are untouched, so one checkpoint serves every setting."""
-    given = overrides.parse(policy.config, text, f"config.policy_overrides ({policy.config.name} policy)")
-    cfg = policy.config.copy_and_resolve_references()
-    with cfg.unlocked():
-        cfg.update(given)
+    what = f"config.policy_overrides ({policy.config.name} policy)"
+    cfg = apply_overrides(policy.config, overrides.parse(policy.config, text, what), what)
     return policies.make(cfg, policy.normalizer, policy.action_size)
 
 
@@ -198,10 +197,11 @@ def run(config, workdir: str, *, resume: bool = False, progress: bool = True, co
                   progress=(lambda label, total: Progress(total, f"  {label}", unit="ep-step", interval_s=30))
                   if progress else None)
     raw = sweep(env, policy, params, decoders, grid, weak=(weak, weak_params), hooks=hooks, done=done)
+    cells = named(raw)
     if writes:
         write(raw, True)
-        _outputs(workdir, named(raw), env, noise, {n: kept[n] for n in videos_of if n in kept}, level, log)
-    return named(raw)
+        _outputs(workdir, cells, env, noise, {n: kept[n] for n in videos_of if n in kept}, level, log)
+    return cells
 
 
 def _announce(config, run_cfg, step, weak_step, seed, overlap, decoders, log) -> None:
