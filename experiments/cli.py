@@ -202,3 +202,12 @@ def env_overrides(env_name: str, text: str) -> dict:
     from aloha_jax.utils import overrides
 
     return overrides.parse(envs.get_default_config(env_name), text, env_name)
+
+
+def expert_overrides(env_name: str, text: str) -> dict:
+    """'key=value;key=value' -> overrides of the settings of `env_name`'s expert
+    (`experts.tunables`), each cast to the type of its default; one-line ValueError otherwise."""
+    from aloha_jax import experts
+    from aloha_jax.utils import overrides
+
+    return overrides.parse(experts.tunables(env_name), text, f"{env_name}'s expert")

@@ -1,6 +1,6 @@
 """Generates expert demonstrations for an environment and reports the expert's success rate.
 
-    python -m experiments.generate_demos --env=pusht --num_episodes=50 --workdir=DEMOS
+    python -m experiments.generate_demos --env=pusht --episodes=50 --workdir=DEMOS
 
 Writes DEMOS/demos.npz (successful episodes), DEMOS/meta.json and DEMOS/summary.json; see WORKSPACE.md.
 """
@@ -21,6 +21,8 @@ flags.DEFINE_integer("seed", None, "first episode seed, the episode-seed set: ep
 flags.DEFINE_integer("batch_size", None, "episodes simulated at once (absent: up to 64)", lower_bound=1)
 flags.DEFINE_integer("max_steps", None, "steps per episode (absent: the task's episode_length)", lower_bound=1)
 flags.DEFINE_string("env_config", "", "env config overrides 'key=value;key=value' (e.g. 'n_substeps=5;timestep=0.004')")
+flags.DEFINE_string("expert_config", "", "overrides of the expert's settings 'key=value;key=value' "
+                    "(aloha_jax.experts.tunables: e.g. insertion's 'grasp_height=0.004')")
 flags.DEFINE_string("demonstrator", "scripted", "the expert's variability (aloha_jax.experts.demonstrator LEVELS, "
                     "PUSHT_LEVELS): scripted (the scripts, the greedy Push-T planner), varied, human (ALOHA: uneven "
                     "speed, hesitations, re-grasps; Push-T: pace and hesitations, two-sided approaches, detours and "
@@ -41,7 +43,7 @@ def main(argv):
     from aloha_jax.utils.progress import Progress
 
     env = envs.load(FLAGS.env, obs_type=FLAGS.obs_type, **cli.env_overrides(FLAGS.env, FLAGS.env_config))
-    expert = experts.make(FLAGS.env, env, FLAGS.demonstrator)
+    expert = experts.make(FLAGS.env, env, FLAGS.demonstrator, cli.expert_overrides(FLAGS.env, FLAGS.expert_config))
     max_steps = FLAGS.max_steps or int(env.config.episode_length)
     seed = FLAGS.seed or 0
     bar = Progress(FLAGS.episodes, f"{FLAGS.env} expert", unit="ep", enabled=FLAGS.progress)
@@ -56,7 +58,7 @@ def main(argv):
     summary = demos.summary(FLAGS.env, counts)
     meta = {
         "env": FLAGS.env, "env_config": env.config.to_dict(), "expert": type(expert).__name__,
-        "demonstrator": FLAGS.demonstrator,
+        "expert_config": experts.tunables(expert), "demonstrator": FLAGS.demonstrator,
         "strategy_names": list(expert.STRATEGIES), "seed": seed, "max_steps": max_steps,
         "phase_names": list(getattr(expert, "PHASES", ())),
         "kept_episodes": counts["successes"], "kept_steps": int(len(arrays.get("action", []))),

@@ -10,8 +10,11 @@ It runs in its own environment, since gym-aloha pins mujoco 3.x; of this project
 the JAX-free `experiments.cli` and `aloha_jax.utils.io`, so run it from the project root:
 
     python -m venv /tmp/gym_aloha && /tmp/gym_aloha/bin/pip install gym-aloha==0.1.5 absl-py
-    /tmp/gym_aloha/bin/python -m experiments.replay_gym_aloha --demos=workdir/demos/insertion_30 \
-        --episodes=30 --out=workdir/replay/insertion.json
+    /tmp/gym_aloha/bin/python -m experiments.replay_gym_aloha --demos=workdir/demos/cube,workdir/demos/insertion \
+        --episodes=30 --out=workdir/replay/results.json
+
+Each demos folder is one row of the output: its task, env and expert settings, the success
+counts with Wilson intervals, the agreement, the error statistics and every episode's figures.
 """
 
 from __future__ import annotations
@@ -22,11 +25,12 @@ import os
 import numpy as np
 from absl import flags
 
-from aloha_jax.utils import io
+from aloha_jax.utils import io, stats
 from experiments import cli
 
-flags.DEFINE_string("demos", None, "a demos folder written by experiments.generate_demos (ALOHA task)", required=True)
-flags.DEFINE_integer("episodes", 30, "episodes to replay (the first ones)", lower_bound=1)
+flags.DEFINE_list("demos", None, "demos folders written by experiments.generate_demos (ALOHA tasks), one row each",
+                  required=True)
+flags.DEFINE_integer("episodes", 30, "episodes to replay per folder (the first ones)", lower_bound=1)
 flags.DEFINE_integer("within", 300, "also report success within this many steps (gym-aloha's limit)", lower_bound=1)
 flags.DEFINE_string("out", None, "JSON file to write the figures to (absent: print only)")
 flags.DEFINE_bool("progress", True, "print each episode's line as it is replayed")
@@ -40,6 +44,8 @@ OBS_TYPES = ("state", "qpos_object")  # both start with the 14 normalised joint 
 
 def load_demos(folder: str):
     """-> (meta dict, demos npz); a one-line ValueError for what cannot be replayed."""
+    if not folder:
+        raise ValueError("--demos: an empty folder name; pass demos folders separated by commas")
     meta_path, npz_path = os.path.join(folder, "meta.json"), os.path.join(folder, "demos.npz")
     if not (os.path.isfile(meta_path) and os.path.isfile(npz_path)):
         raise ValueError(f"--demos={folder}: no meta.json and demos.npz there (write them with experiments.generate_demos)")
@@ -75,6 +81,23 @@ def first_success(rewards, max_reward):
 
 def main(argv):
     del argv
+    from importlib import metadata
+
+    folders = [(f, *load_demos(f)) for f in FLAGS.demos]  # every folder checked before any replay
+    rows = [replay_folder(folder, meta, d, FLAGS.episodes, FLAGS.within) for folder, meta, d in folders]
+    versions = ", ".join(f"{p} {metadata.version(p)}" for p in ("gym-aloha", "mujoco", "dm_control"))
+    result = {"replayer": versions, "command": cli.command(), "git_commit": io.git_commit(), "card": io.card(),
+              "rows": rows}
+    for row in rows:
+        print(json.dumps({k: v for k, v in row.items() if k != "episodes_detail"}, indent=1))
+    if FLAGS.out:
+        io.write_result(FLAGS.out, result)
+    return 0
+
+
+def replay_folder(folder: str, meta: dict, d, episodes: int, within: int) -> dict:
+    """The first `episodes` episodes of one demos folder replayed in gym-aloha's scene of its task
+    -> the folder's row (`summarize`, with the demos' task, settings and commit)."""
     from dm_control import mujoco
     from gym_aloha.constants import ASSETS_DIR, DT
     from gym_aloha.tasks import sim
@@ -82,17 +105,14 @@ def main(argv):
     from envs.aloha.constants import ARM_INDEX, GRIPPER_INDEX
 
     arm, grippers = list(ARM_INDEX), list(GRIPPER_INDEX)  # of the 14 joint positions
-
-    meta, d = load_demos(FLAGS.demos)
     xml, task_name, n_obj = TASKS[meta["env"]]
     physics = mujoco.Physics.from_xml_path(str(ASSETS_DIR / xml))
     task = getattr(sim, task_name)()
     n_sub = int(round(DT / physics.timestep()))
     ends = np.asarray(d["episode_ends"])
     starts = np.concatenate([[0], ends[:-1]])
-    n = min(FLAGS.episodes, len(ends))
     rows = []
-    for e in range(n):
+    for e in range(min(episodes, len(ends))):
         sl = slice(int(starts[e]), int(ends[e]))
         obs, act = d["obs"][sl], d["action"][sl]
         joints, objects, rewards = replay(physics, task, sim, d["initial_state"][e].astype(np.float64), act, n_sub)
@@ -106,26 +126,25 @@ def main(argv):
                      "object_err_max_m": float(np.max(np.linalg.norm(pos(objects) - pos(ours_objects), axis=-1))),
                      "object_err_final_m": float(np.max(np.linalg.norm(pos(objects)[-1] - pos(ours_objects)[-1], axis=-1)))})
         if FLAGS.progress:
-            print(f"episode {e}: ours {ours_success}, gym-aloha {rows[-1]['gym_success_step']} (first success step); "
-                  f"arm joints max err {rows[-1]['arm_joint_err_max_rad']:.4f} rad, objects max err {rows[-1]['object_err_max_m'] * 1e3:.1f} mm")
-    summary = summarize(rows, FLAGS.within)
-    summary.update(env=meta["env"], demos=FLAGS.demos, demos_git_commit=meta.get("git_commit"),
-                   env_config=meta["env_config"], command=cli.command(), git_commit=io.git_commit(), card=io.card())
-    print(json.dumps({k: v for k, v in summary.items() if k != "episodes_detail"}, indent=1))
-    if FLAGS.out:
-        io.write_result(FLAGS.out, summary)
-    return 0
+            print(f"{folder} episode {e}: ours {ours_success}, gym-aloha {rows[-1]['gym_success_step']} (first success "
+                  f"step); arm joints max err {rows[-1]['arm_joint_err_max_rad']:.4f} rad, objects max err "
+                  f"{rows[-1]['object_err_max_m'] * 1e3:.1f} mm")
+    return {"task": meta["env"], "demos": folder, "demos_git_commit": meta.get("git_commit"),
+            "env_config": meta["env_config"], "expert_config": meta.get("expert_config"), **summarize(rows, within)}
 
 
 def summarize(rows, within):
-    """Success counts and agreement (within the episode and within `within` steps) and the
-    tracking errors' medians and maxima over the replayed episodes."""
+    """Success counts with their Wilson 95% intervals and the agreement (within the episode and
+    within `within` steps), and the tracking errors' medians and maxima over the replayed
+    episodes."""
     ok = lambda s, limit=None: s is not None and (limit is None or s <= limit)
     out = {"episodes": len(rows), "within": within}
     for tag, limit in (("", None), (f"_within_{within}", within)):
         ours = [ok(r["ours_success_step"], limit) for r in rows]
         gym = [ok(r["gym_success_step"], limit) for r in rows]
-        out[f"ours_successes{tag}"], out[f"gym_successes{tag}"] = sum(ours), sum(gym)
+        for side, hits in (("ours", ours), ("gym", gym)):
+            out[f"{side}_successes{tag}"] = int(sum(hits))
+            out[f"{side}_successes{tag}_ci95"] = list(stats.wilson_interval(int(sum(hits)), len(rows)))
         out[f"agreement{tag}"] = float(np.mean(np.equal(ours, gym)))
     for key in ("arm_joint_err_max_rad", "arm_joint_err_mean_rad", "gripper_err_max", "object_err_max_m",
                 "object_err_final_m"):

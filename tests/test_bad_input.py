@@ -118,6 +118,8 @@ CASES = [
     ("generate_demos", ["--episodes=0"], 1, "flag --episodes=0"),
     ("generate_demos", ["--env_config=substeps=5"], 2, "unknown config key 'substeps' for pusht"),
     ("generate_demos", ["--obs_type=rgb"], 2, "unknown obs_type 'rgb'"),
+    ("generate_demos", ["--expert_config=grasp_height=0.004"], 2, "unknown config key 'grasp_height' for pusht's expert; valid keys: ['lookahead', 'orbit_margin', 'staging']"),
+    ("generate_demos", ["--env=aloha_insertion", "--expert_config=grasp_height=low"], 2, "bad value 'low' for aloha_insertion's expert config key 'grasp_height' (float)"),
     ("generate_demos", ["--demonstrator=sloppy"], 2, "unknown Push-T demonstrator 'sloppy'; valid: ['human', 'scripted', 'varied']"),
     ("merge_sweeps", ["--sweeps={no_run}", "--keys=chunk"], 2, "'chunk' is not NAME=dotted.key"),
     ("merge_sweeps", ["--sweeps={no_run}"], 2, "results.json is missing"),

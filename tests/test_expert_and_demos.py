@@ -8,7 +8,7 @@ import pytest
 
 from aloha_jax.utils import io, stats
 from aloha_jax.data import demos
-from aloha_jax.experts import PushTExpert, make
+from aloha_jax.experts import PushTExpert, make, tunables
 
 
 def test_expert_succeeds_on_random_resets(pusht_demo_run):
@@ -36,6 +36,24 @@ def test_expert_strategies_give_distinct_trajectories(pusht):
                 path.append(np.asarray(state.obs[:2]))
             paths.append(np.stack(path))
         assert np.abs(paths[0] - paths[1]).max() > 20.0  # going round the other side changes the path
+
+
+def test_expert_overrides_change_that_expert_only(pusht):
+    """An override reaches the expert's actions (a shorter lookahead: a PD target nearer the
+    agent), leaves the class's default and a fresh expert as they were, and is refused for a
+    setting the expert lacks."""
+    env, _, step = pusht
+    state = jax.jit(env.reset_to)(jax.random.PRNGKey(0), jnp.asarray([100.0, 100.0, 300.0, 300.0, 0.5]))
+    first = {}
+    for name, over in (("default", None), ("short", {"lookahead": 5.0})):
+        expert = make("pusht", env, overrides=over)
+        first[name] = np.asarray(expert.act(expert.init(jax.random.PRNGKey(1), 0), state)[0])
+        assert tunables(expert)["lookahead"] == (5.0 if over else 50.0)
+    agent = np.asarray(state.obs[:2])
+    assert np.linalg.norm(first["short"] - agent) < np.linalg.norm(first["default"] - agent) - 10.0
+    assert PushTExpert.lookahead == 50.0 and tunables("pusht")["lookahead"] == 50.0
+    with pytest.raises(ValueError, match=r"unknown expert setting 'grasp_height' for pusht; valid settings: \['lookahead'"):
+        make("pusht", env, overrides={"grasp_height": 0.004})
 
 
 def test_no_expert_for_unknown_env(pusht):
@@ -83,6 +101,7 @@ def test_generate_demos_writes_dataset_and_summary(pusht_demo_run):
     assert meta["strategy_names"] == ["counter_clockwise", "clockwise"] and meta["git_commit"]
     assert meta["card"] == io.card()  # sets made on two CPUs may differ in the last float
     assert meta["seed"] == 3 and "--episodes=8" in meta["command"]
+    assert meta["expert_config"] == tunables("pusht")  # the settings the demos were made with
     assert meta["command"].startswith("python -m experiments.generate_demos ")  # no machine path
     data = demos.load(out)
     n = len(data["action"])

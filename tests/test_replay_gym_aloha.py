@@ -1,0 +1,43 @@
+"""The gym-aloha replayer's bookkeeping (the replay itself needs gym-aloha's own environment:
+results/gym_aloha_replay/): success counts, Wilson intervals and agreement within the episode
+and within gym-aloha's step limit; demos folders it cannot replay refused in one line."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+
+from aloha_jax.utils import stats
+from experiments import replay_gym_aloha as replay
+
+
+def _row(ours, gym):
+    errors = dict.fromkeys(("arm_joint_err_max_rad", "arm_joint_err_mean_rad", "gripper_err_max",
+                            "object_err_max_m", "object_err_final_m"), 0.01)
+    return {"ours_success_step": ours, "gym_success_step": gym, **errors}
+
+
+def test_counts_intervals_and_agreement():
+    rows = [_row(303, 300), _row(None, None), _row(250, 310), _row(120, None)]
+    out = replay.summarize(rows, within=300)
+    assert (out["ours_successes"], out["gym_successes"], out["agreement"]) == (3, 2, 0.75)
+    # within 300 steps: ours succeeds in episodes 2 and 3, gym-aloha in episode 0 only
+    assert (out["ours_successes_within_300"], out["gym_successes_within_300"]) == (2, 1)
+    assert out["agreement_within_300"] == 0.25
+    assert out["gym_successes_ci95"] == list(stats.wilson_interval(2, 4))
+    assert out["ours_successes_within_300_ci95"] == list(stats.wilson_interval(2, 4))
+    assert out["episodes_detail"] is rows and out["object_err_max_m_worst"] == 0.01
+
+
+def test_folders_it_cannot_replay_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="--demos: an empty folder name"):
+        replay.load_demos("")
+    with pytest.raises(ValueError, match=f"--demos={tmp_path}: no meta.json and demos.npz there"):
+        replay.load_demos(str(tmp_path))
+    with open(os.path.join(tmp_path, "meta.json"), "w") as f:
+        json.dump({"env": "pusht", "env_config": {"obs_type": "state"}}, f)
+    open(os.path.join(tmp_path, "demos.npz"), "wb").close()
+    with pytest.raises(ValueError, match=r"task 'pusht' has no gym-aloha scene; valid: \['aloha_transfer_cube'"):
+        replay.load_demos(str(tmp_path))
