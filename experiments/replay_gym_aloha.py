@@ -9,7 +9,7 @@ gym-aloha's registered 300 steps) and the tracking error of the joints and the o
 It runs in its own environment, since gym-aloha pins mujoco 3.x; of this project it imports only
 the JAX-free `experiments.cli` and `aloha_jax.utils.io`, so run it from the project root:
 
-    python -m venv /tmp/gym_aloha && /tmp/gym_aloha/bin/pip install gym-aloha==0.1.5 absl-py
+    python -m venv /tmp/gym_aloha && /tmp/gym_aloha/bin/pip install gym-aloha==0.1.5 absl-py matplotlib
     /tmp/gym_aloha/bin/python -m experiments.replay_gym_aloha --demos=workdir/demos/cube,workdir/demos/insertion \
         --episodes=30 --out=workdir/replay/results.json
 
@@ -33,6 +33,8 @@ flags.DEFINE_list("demos", None, "demos folders written by experiments.generate_
 flags.DEFINE_integer("episodes", 30, "episodes to replay per folder (the first ones)", lower_bound=1)
 flags.DEFINE_integer("within", 300, "also report success within this many steps (gym-aloha's limit)", lower_bound=1)
 flags.DEFINE_string("out", None, "JSON file to write the figures to (absent: print only)")
+flags.DEFINE_string("plot", None, "PNG file to draw the rows to: success in each simulator, the objects' worst error "
+                    "(needs matplotlib; absent: no plot)")
 flags.DEFINE_bool("progress", True, "print each episode's line as it is replayed")
 FLAGS = flags.FLAGS
 
@@ -92,7 +94,34 @@ def main(argv):
         print(json.dumps({k: v for k, v in row.items() if k != "episodes_detail"}, indent=1))
     if FLAGS.out:
         io.write_result(FLAGS.out, result)
+    if FLAGS.plot:
+        plot(rows, FLAGS.plot)
     return 0
+
+
+def plot(rows: list, path: str) -> None:
+    """Per row (a demos folder): success in ours and in gym-aloha with Wilson 95% intervals, and the
+    distribution over episodes of the objects' worst position error."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = [f"{r['task'].removeprefix('aloha_')}\n({os.path.basename(os.path.normpath(r['demos']))})" for r in rows]
+    x = np.arange(len(rows))
+    fig, (left, right) = plt.subplots(1, 2, figsize=(5 + 2.2 * len(rows), 4))
+    for offset, side, name in ((-0.2, "ours", "ours (MJX)"), (0.2, "gym", "replayed in gym-aloha")):
+        rate = np.array([r[f"{side}_successes"] / r["episodes"] for r in rows])
+        ci = np.array([r[f"{side}_successes_ci95"] for r in rows])
+        left.bar(x + offset, rate, 0.4, yerr=[rate - ci[:, 0], ci[:, 1] - rate], capsize=4, label=name)
+    left.set(xticks=x, xticklabels=labels, ylabel="success (whole episode)", ylim=(0, 1.05))
+    left.legend(fontsize=8)
+    right.boxplot([[e["object_err_max_m"] * 1e3 for e in r["episodes_detail"]] for r in rows])
+    right.set(xticks=x + 1, xticklabels=labels, ylabel="max object position error (mm)")
+    fig.tight_layout()
+    with io.atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
 
 
 def replay_folder(folder: str, meta: dict, d, episodes: int, within: int) -> dict:

@@ -41,3 +41,15 @@ def test_folders_it_cannot_replay_are_refused(tmp_path):
     open(os.path.join(tmp_path, "demos.npz"), "wb").close()
     with pytest.raises(ValueError, match=r"task 'pusht' has no gym-aloha scene; valid: \['aloha_transfer_cube'"):
         replay.load_demos(str(tmp_path))
+
+
+def test_plot_draws_every_row(tmp_path):
+    rows = []
+    for task, folder in (("aloha_transfer_cube", "cube"), ("aloha_insertion", "former/")):
+        row = replay.summarize([_row(300, 299), _row(None, 310)], within=300)
+        rows.append({"task": task, "demos": folder, **row})
+    path = os.path.join(tmp_path, "replay.png")
+    replay.plot(rows, path)
+    with open(path, "rb") as f:
+        assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+    assert os.listdir(tmp_path) == ["replay.png"]  # written atomically, nothing else left
