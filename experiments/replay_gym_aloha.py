@@ -42,6 +42,9 @@ FLAGS = flags.FLAGS
 TASKS = {"aloha_transfer_cube": ("bimanual_viperx_transfer_cube.xml", "TransferCubeTask", 1),
          "aloha_insertion": ("bimanual_viperx_insertion.xml", "InsertionTask", 2)}
 OBS_TYPES = ("state", "qpos_object")  # both start with the 14 normalised joint positions
+# Of those 14: envs.aloha.constants' indices, written out because importing `envs` imports JAX,
+# which this environment lacks (tests/test_replay_gym_aloha.py holds them equal).
+ARM_INDEX, GRIPPER_INDEX = (*range(6), *range(7, 13)), (6, 13)
 
 
 def load_demos(folder: str):
@@ -131,9 +134,7 @@ def replay_folder(folder: str, meta: dict, d, episodes: int, within: int) -> dic
     from gym_aloha.constants import ASSETS_DIR, DT
     from gym_aloha.tasks import sim
 
-    from envs.aloha.constants import ARM_INDEX, GRIPPER_INDEX
-
-    arm, grippers = list(ARM_INDEX), list(GRIPPER_INDEX)  # of the 14 joint positions
+    arm, grippers = list(ARM_INDEX), list(GRIPPER_INDEX)
     xml, task_name, n_obj = TASKS[meta["env"]]
     physics = mujoco.Physics.from_xml_path(str(ASSETS_DIR / xml))
     task = getattr(sim, task_name)()

@@ -53,3 +53,31 @@ def test_plot_draws_every_row(tmp_path):
     with open(path, "rb") as f:
         assert f.read(8) == b"\x89PNG\r\n\x1a\n"
     assert os.listdir(tmp_path) == ["replay.png"]  # written atomically, nothing else left
+
+
+def test_runs_without_jax():
+    """The replayer runs in gym-aloha's environment, which has no JAX: it imports nothing that
+    imports JAX (so no `envs`), and its joint indices are envs.aloha.constants'."""
+    import ast
+    import subprocess
+    import sys
+
+    from envs.aloha import constants
+
+    assert (replay.ARM_INDEX, replay.GRIPPER_INDEX) == (constants.ARM_INDEX, constants.GRIPPER_INDEX)
+    tree = ast.parse(open(replay.__file__).read())
+    modules = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    modules |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    ours = {m for m in modules if m.split(".")[0] in ("aloha_jax", "envs", "experiments")}
+    assert ours == {"aloha_jax.utils", "experiments"}, ours
+    # Those imports and what the script calls of them (the card, the commit) work with JAX gone.
+    code = ("import sys; sys.modules['jax'] = None\n"
+            "from experiments import replay_gym_aloha as r\n"
+            "from aloha_jax.utils import io\n"
+            "row = dict.fromkeys(['arm_joint_err_max_rad', 'arm_joint_err_mean_rad', 'gripper_err_max',"
+            " 'object_err_max_m', 'object_err_final_m'], 0.0)\n"
+            "row.update(ours_success_step=5, gym_success_step=None)\n"
+            "print(io.card()); print(r.summarize([row], 300)['ours_successes'])")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.splitlines()[1] == "1" and "threads" in res.stdout.splitlines()[0]

@@ -122,10 +122,12 @@ def card() -> str:
     """The device a result is computed on, as results record it: the accelerator's kind (e.g.
     "NVIDIA H100 80GB HBM3"), or on CPU the processor's model and thread count. Sets made on two
     CPUs can differ in the last float (XLA compiles for the processor it runs on)."""
-    import jax
-
-    d = jax.devices()[0]
-    if d.platform != "cpu":
+    try:
+        import jax
+    except ImportError:  # a process without JAX (e.g. a reference simulator's environment) computes on the CPU
+        jax = None
+    d = jax.devices()[0] if jax else None
+    if d is not None and d.platform != "cpu":
         return d.device_kind
     model = "cpu"
     if os.path.exists("/proc/cpuinfo"):
