@@ -17,6 +17,19 @@
                        chunk-size head on the encoder's output (mean over its tokens); () = ACT
     chunk_head         hidden widths of that head
     ce_weight          weight of its cross-entropy (the paper's lambda)
+    backbone_width     the camera ResNet-18's first-stage width (64: ResNet-18)
+    backbone_norm      its norm: "group" (GroupNorm, trained from scratch) or "frozen_batch"
+                       (BatchNorm at fixed statistics, the released ACT's with its pretrained
+                       backbone; for imported weights)
+    position_2d        the image tokens' 2-D sine positions: "sine" (raw positions 0..n-1) or
+                       "sine_normalized" (DETR's normalize=True, positions scaled to (0, 2 pi],
+                       as the released ACT and LeRobot build them)
+    layer_norm_eps     the transformer's LayerNorm epsilon (torch's, the released ACT's: 1e-5)
+
+Three defaults are not the released code's, and are kept so that runs trained with them load
+as they were: position_2d "sine" (the released: "sine_normalized"), layer_norm_eps 1e-6
+(released 1e-5) and backbone_norm "group" (no pretrained backbone can be fetched here). A
+LeRobot import sets the released values (experiments.import_policy).
 """
 
 from __future__ import annotations
@@ -51,13 +64,27 @@ def default_config() -> ml_collections.ConfigDict:
     # Camera backbone: ResNet-18 (GroupNorm, trained from scratch) with this first-stage width;
     # 64 is ResNet-18, a smaller width an option for CPU-sized runs.
     c.backbone_width = 64
+    c.backbone_norm = "group"
+    c.position_2d = "sine"
+    c.layer_norm_eps = 1e-6
     return c
+
+
+POSITIONS_2D = ("sine", "sine_normalized")
 
 
 def validate(c: ml_collections.ConfigDict) -> None:
     """Raises ValueError, quoting the values, where fields contradict each other."""
+    from aloha_jax.policies.nets.resnet import NORMS
+
+    if c.backbone_norm not in NORMS:
+        raise ValueError(f"act backbone_norm {c.backbone_norm!r}; valid: {list(NORMS)}")
+    if c.position_2d not in POSITIONS_2D:
+        raise ValueError(f"act position_2d {c.position_2d!r}; valid: {list(POSITIONS_2D)}")
+    if not c.layer_norm_eps > 0:
+        raise ValueError(f"act layer_norm_eps {c.layer_norm_eps} must be > 0")
     widths = [k * c.backbone_width for k in (1, 2, 4, 8)]
-    if c.backbone_width < 1 or any(w % max(1, w // 16) for w in widths):
+    if c.backbone_width < 1 or (c.backbone_norm == "group" and any(w % max(1, w // 16) for w in widths)):
         raise ValueError(f"act backbone_width {c.backbone_width}: stage widths {widths} do not divide into "
                          "GroupNorm's groups (channels // 16 of them); e.g. 16, 32 or 64 (ResNet-18)")
     if c.obs_horizon != 1:

@@ -23,7 +23,7 @@ from aloha_jax.policies.act.config import validate
 from aloha_jax.policies.base import Policy, dtype_of, split_obs
 from aloha_jax.policies.nets import chunk_head
 from aloha_jax.policies.nets import transformer as tf
-from aloha_jax.policies.nets.resnet import ResNet18
+from aloha_jax.policies.nets.resnet import ResNet18, keep_frozen
 
 
 class _Net(nn.Module):
@@ -42,13 +42,18 @@ class _Net(nn.Module):
     chunk_head: tuple = (256,)
     attention_dropout: float = 0.0
     backbone_width: int = 64
+    backbone_norm: str = "group"
+    position_2d: str = "sine"
+    layer_norm_eps: float = 1e-6
 
     def setup(self):
         d, dt = self.d, self.dtype
         self.cls = self.param("cls", nn.initializers.normal(0.02), (1, d))
         self.cvae_state = nn.Dense(d, dtype=dt)
         self.cvae_action = nn.Dense(d, dtype=dt)
-        self.cvae_encoder = tf.Encoder(d, self.heads, self.ff, self.dropout, dt, self.attention_dropout, layers=self.cvae_layers)
+        sizes = dict(dim=d, heads=self.heads, ff_dim=self.ff, dropout=self.dropout, dtype=dt,
+                     attention_dropout=self.attention_dropout, layer_norm_eps=self.layer_norm_eps)
+        self.cvae_encoder = tf.Encoder(**sizes, layers=self.cvae_layers)
         # PyTorch's default Linear init (uniform, variance 1/(3 fan_in)), as ACT's reference has:
         # with lecun-normal the initial posterior sits ~16 nats from the prior and the
         # kl_weight-10 term swamps the L1 term for the first thousands of steps.
@@ -56,10 +61,10 @@ class _Net(nn.Module):
         self.latent_in = nn.Dense(d, dtype=dt)
         self.state_in = nn.Dense(d, dtype=dt)
         self.extra_pos = self.param("extra_pos", nn.initializers.normal(0.02), (2, d))
-        self.backbone = ResNet18(dt, self.backbone_width)
+        self.backbone = ResNet18(dt, self.backbone_width, self.backbone_norm)
         self.feat_proj = nn.Conv(d, (1, 1), dtype=dt)
-        self.encoder = tf.Encoder(d, self.heads, self.ff, self.dropout, dt, self.attention_dropout, layers=self.enc_layers)
-        self.decoder = tf.Decoder(d, self.heads, self.ff, self.dropout, dt, self.attention_dropout, layers=self.dec_layers)
+        self.encoder = tf.Encoder(**sizes, layers=self.enc_layers)
+        self.decoder = tf.Decoder(**sizes, layers=self.dec_layers)
         self.queries = self.param("queries", nn.initializers.normal(0.02), (self.chunk, d))
         self.head = nn.Dense(self.action_size)
         if self.num_sizes:
@@ -87,7 +92,8 @@ class _Net(nn.Module):
             f = self.feat_proj(self.backbone(images[key]))  # [B, h, w, d]
             _, h, w, _ = f.shape
             tokens.append(f.reshape(b, h * w, self.d))
-            pos.append(jnp.broadcast_to(tf.sinusoidal_2d(h, w, self.d), (b, h * w, self.d)))
+            table = tf.sinusoidal_2d(h, w, self.d, normalize=self.position_2d == "sine_normalized")
+            pos.append(jnp.broadcast_to(table, (b, h * w, self.d)))
         memory = jnp.concatenate([t.astype(self.dtype) for t in tokens], axis=1)
         memory_pos = jnp.concatenate(pos, axis=1).astype(self.dtype)
         memory = self.encoder(memory, memory_pos, train)
@@ -104,7 +110,8 @@ class ACTPolicy(Policy):
         self.net = _Net(self.action_size, config.horizon, config.d_model, config.heads, config.ff_dim,
                         config.enc_layers, config.dec_layers, config.cvae_layers, config.latent_dim,
                         config.dropout, dtype_of(config.dtype), len(self.sizes), tuple(config.chunk_head),
-                        config.attention_dropout, config.backbone_width)
+                        config.attention_dropout, config.backbone_width, config.backbone_norm,
+                        config.position_2d, config.layer_norm_eps)
 
     def _inputs(self, obs):
         images, state = split_obs(self.normalizer, obs)
@@ -136,6 +143,10 @@ class ACTPolicy(Policy):
         l1 = jnp.mean(jnp.abs(pred - actions) * valid)  # ACT: padded steps count as zero error
         kl = jnp.mean(jnp.sum(-0.5 * (1 + logvar - mu ** 2 - jnp.exp(logvar)), axis=-1))
         return self.finish_loss(l1 + self.config.kl_weight * kl, {"l1": l1, "kl": kl}, logits, batch)
+
+    def after_update(self, old, new, batch, step):
+        """The backbone's frozen BatchNorm statistics (backbone_norm "frozen_batch") stay as they were."""
+        return keep_frozen(old, new) if self.config.backbone_norm == "frozen_batch" else new
 
     def sample_chunk(self, params, obs_history, rng, num_samples: int, *, init_noise=None, noise_scale=1.0,
                      with_past: bool = False, return_chunk_size: bool = False):

@@ -22,11 +22,22 @@ def sinusoidal(length: int, dim: int) -> np.ndarray:
     return out
 
 
-def sinusoidal_2d(h: int, w: int, dim: int) -> np.ndarray:
-    """[h * w, dim] table for a feature map: half the channels encode y, half x (DETR's sine)."""
+def sinusoidal_2d(h: int, w: int, dim: int, normalize: bool = False) -> np.ndarray:
+    """[h * w, dim] table for a feature map, row-major: half the channels encode y, half x.
+    normalize=True is DETR's PositionEmbeddingSine(normalize=True) as ACT and LeRobot build it:
+    positions 1..n scaled to (0, 2 pi] (n + 1e-6 in the denominator); False: raw positions 0..n-1."""
     half = dim // 2
-    y = np.repeat(sinusoidal(h, half), w, axis=0)
-    x = np.tile(sinusoidal(w, half), (h, 1))
+
+    def axis(n):
+        if not normalize:
+            return sinusoidal(n, half)
+        pos = np.arange(1, n + 1, dtype=np.float32)[:, None] / np.float32(n + 1e-6) * np.float32(2 * np.pi)
+        freq = np.float32(10000) ** (2 * (np.arange(half, dtype=np.float32) // 2) / np.float32(half))
+        angle = pos / freq
+        return np.where(np.arange(half) % 2 == 0, np.sin(angle), np.cos(angle)).astype(np.float32)
+
+    y = np.repeat(axis(h), w, axis=0)
+    x = np.tile(axis(w), (h, 1))
     return np.concatenate([y, x], axis=-1)
 
 
@@ -54,10 +65,11 @@ class _Sizes(nn.Module):
     dropout: float
     dtype: jnp.dtype
     attention_dropout: float
+    layer_norm_eps: float  # torch's LayerNorm (ACT's) 1e-5; flax's default 1e-6
 
     def _sizes(self) -> dict:
         return dict(dim=self.dim, heads=self.heads, ff_dim=self.ff_dim, dropout=self.dropout, dtype=self.dtype,
-                    attention_dropout=self.attention_dropout)
+                    attention_dropout=self.attention_dropout, layer_norm_eps=self.layer_norm_eps)
 
     def _attention(self, train: bool) -> nn.Module:
         # Masks drawn per example and head, as torch's nn.MultiheadAttention (ACT's code) draws
@@ -69,7 +81,7 @@ class _Sizes(nn.Module):
     def _residual(self, x, y, drop: nn.Dropout):
         """Post-norm residual: LayerNorm(x + drop(y)). One Dropout per layer, called for each of
         its residuals, draws them different masks from the layer's own stream."""
-        return nn.LayerNorm(dtype=self.dtype)(x + drop(y))
+        return nn.LayerNorm(epsilon=self.layer_norm_eps, dtype=self.dtype)(x + drop(y))
 
 
 class EncoderLayer(_Sizes):
@@ -112,4 +124,4 @@ class Decoder(_Sizes):
     def __call__(self, x, memory, query_pos, memory_pos, train: bool = False):
         for _ in range(self.layers):
             x = DecoderLayer(**self._sizes())(x, memory, query_pos, memory_pos, train)
-        return nn.LayerNorm(dtype=self.dtype)(x)
+        return nn.LayerNorm(epsilon=self.layer_norm_eps, dtype=self.dtype)(x)

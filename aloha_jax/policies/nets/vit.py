@@ -33,5 +33,5 @@ class ViT(nn.Module):
         x = jnp.concatenate([jnp.broadcast_to(cls, (b, 1, self.dim)).astype(x.dtype), x], axis=1)
         pos = self.param("pos", nn.initializers.normal(0.02), (x.shape[1], self.dim)).astype(self.dtype)
         x = tf.Encoder(self.dim, self.heads, self.ff_dim, self.dropout, self.dtype,
-                       attention_dropout=self.dropout, layers=self.layers)(x, pos, train)
+                       attention_dropout=self.dropout, layer_norm_eps=1e-6, layers=self.layers)(x, pos, train)
         return x[:, 0]
