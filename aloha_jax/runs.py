@@ -172,28 +172,44 @@ def export(policy_dir: str, workdir: str, step: int | None = None) -> dict:
     (naming the run and step it came from), norm_stats.npz and checkpoints/<step>/, no optimizer
     state; built in a temporary folder beside it and renamed at the end, so a failure leaves
     nothing. -> {"step", "weights", "bytes"}."""
-    import shutil
-    import tempfile
-
     if os.path.exists(workdir):
         raise ValueError(f"{workdir} exists; choose a new folder")
     meta = read_meta(policy_dir)
     weights = meta["config"].eval.weights
     _, _, _, params, step = load(policy_dir, weights, step)
+    exported = {"workdir": io.portable(os.path.abspath(policy_dir)), "step": int(step), "weights": weights}
+    meta = dict(meta, config=meta["config"].to_dict(), exported_from=exported)
+    size = _write_folder(workdir, meta, read_normalizer(os.path.join(policy_dir, STATS)), params, int(step), weights)
+    return {"step": int(step), "weights": weights, "bytes": size}
+
+
+def write_run(workdir: str, config: ml_collections.ConfigDict, normalizer: Normalizer, params, **meta) -> int:
+    """A run folder made from parameters (e.g. imported ones) rather than by training: config.json
+    (`describe(config, **meta)`), norm_stats.npz and checkpoint 0 holding `params` as the run's
+    eval.weights; atomic as `export`, `workdir` must not exist. -> its size in bytes."""
+    if os.path.exists(workdir):
+        raise ValueError(f"{workdir} exists; choose a new folder")
+    return _write_folder(workdir, describe(config, **meta), normalizer, params, 0, config.eval.weights)
+
+
+def _write_folder(workdir: str, meta: dict, normalizer: Normalizer, params, step: int, weights: str) -> int:
+    """config.json, norm_stats.npz and checkpoints/<step>/ {weights_key(weights): params}, built
+    in a temporary folder beside `workdir` and renamed onto it -> the folder's size in bytes."""
+    import shutil
+    import tempfile
+
     parent = os.path.dirname(os.path.abspath(workdir))
     os.makedirs(parent, exist_ok=True)
     tmp = tempfile.mkdtemp(prefix="." + os.path.basename(workdir) + ".", dir=parent)
     try:
-        exported = {"workdir": io.portable(os.path.abspath(policy_dir)), "step": int(step), "weights": weights}
-        io.write_json(os.path.join(tmp, CONFIG), dict(meta, config=meta["config"].to_dict(), exported_from=exported))
-        shutil.copy(os.path.join(policy_dir, STATS), os.path.join(tmp, STATS))
+        io.write_json(os.path.join(tmp, CONFIG), meta)
+        io.write_npz(os.path.join(tmp, STATS), normalizer.to_arrays())
         with ocp.CheckpointManager(os.path.join(tmp, CHECKPOINTS)) as mgr:
-            mgr.save(int(step), args=ocp.args.Composite(state=ocp.args.StandardSave({weights_key(weights): params})))
+            mgr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave({weights_key(weights): params})))
             mgr.wait_until_finished()
         os.chmod(tmp, 0o755)  # mkdtemp makes it private; a run folder is meant to be shared
         os.replace(tmp, workdir)
     finally:
         if os.path.exists(tmp):
             shutil.rmtree(tmp)
-    size = sum(os.path.getsize(os.path.join(r, f)) for r, _, fs in os.walk(workdir) for f in fs)
-    return {"step": int(step), "weights": weights, "bytes": size}
+    return sum(os.path.getsize(os.path.join(r, f)) for r, _, fs in os.walk(workdir) for f in fs)

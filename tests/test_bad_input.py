@@ -114,6 +114,10 @@ CASES = [
      2, "dataset observations have shape (5,), the env's are 20"),  # the default: Diffusion Policy's keypoints
     ("train", ["--config=experiments/configs/pusht_diffusion.py:state,image"], 1, "each pick the observation"),
     ("train", ["--config=experiments/configs/pusht_diffusion.py", "--config.train.lr_typo=1"], 1, "'lr_typo'"),
+    ("import_policy", ["--lerobot=/nonexistent", "--env=aloha_transfer_cube", "--workdir={no_run}"], 2,
+     "/nonexistent: no config.json (a LeRobot pretrained_model folder holds config.json and model.safetensors)"),
+    ("import_policy", ["--lerobot=tests/data/lerobot/act/pretrained_model", "--env=aloha_transfer_cube", "--workdir={no_run}"], 2,
+     "LeRobot ACT weights lack 'backbone.conv1.weight': model.safetensors is not a whole ACT of this config"),
     ("generate_demos", ["--env=pushq"], 2, "unknown environment 'pushq'"),
     ("generate_demos", ["--episodes=0"], 1, "flag --episodes=0"),
     ("generate_demos", ["--env_config=substeps=5"], 2, "unknown config key 'substeps' for pusht"),

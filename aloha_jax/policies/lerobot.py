@@ -160,6 +160,8 @@ def act_params(weights: dict[str, np.ndarray], config) -> dict:
     used = set()
 
     def take(key):
+        if key not in w:
+            raise ValueError(f"LeRobot ACT weights lack {key!r}: model.safetensors is not a whole ACT of this config")
         used.add(key)
         return w[key]
 
