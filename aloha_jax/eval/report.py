@@ -218,11 +218,12 @@ def plot_by_key(cells, keys, path: str, title: str, band=None) -> None:
                          marker="o", capsize=3, label=label)
     if band is not None:
         axes[0].axhspan(*band, color="0.85", zorder=0, label=f"band [{band[0]:g}, {band[1]:g}]")
-    for ax, what in zip(axes, ("mean max reward (95% CI)", "success rate (95% CI)")):
+    top = max([1.0] + [c["mean_max_reward_ci95"][1] for c in cells])  # staged rewards reach 4 (ALOHA)
+    for ax, what, high in zip(axes, ("mean max reward (95% CI)", "success rate (95% CI)"), (top, 1.0)):
         ax.set_xticks(range(len(values)), values, fontsize=8, rotation=20, ha="right")
         ax.set_xlabel(" / ".join(keys))
         ax.set_ylabel(what)
-        ax.set_ylim(-0.02, 1.02)
+        ax.set_ylim(-0.02 * high, 1.02 * high)
         ax.legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
