@@ -30,7 +30,7 @@ import time
 
 from absl import app, flags
 
-from benchmarks.rows import merge_rows, traced
+from benchmarks.rows import device_counts, merge_rows, traced
 from experiments import cli
 
 FLAGS = flags.FLAGS
@@ -324,7 +324,7 @@ def wanted_rows() -> list[dict]:
     bad = [s for _, s, _ in base if not (s[:4] in ("ddim", "ddpm") and s[4:].isdigit())]
     if bad:
         raise app.UsageError(f"--samplers / --rows: {bad} are not ddimK or ddpmK")
-    counts = device_counts()
+    counts = device_counts(FLAGS.devices)
     rows = []
     for prec in FLAGS.precisions:
         for conv in FLAGS.conv_impls:
@@ -338,21 +338,6 @@ def wanted_rows() -> list[dict]:
     if bad:
         raise app.UsageError(f"--batches / --rows: E must divide by the device count, got (E, devices) {bad}")
     return rows
-
-
-def device_counts() -> list[int]:
-    """--devices as counts, each between 1 and the devices there are (empty: all of them)."""
-    import jax
-
-    there = len(jax.devices())
-    try:
-        counts = [int(x) for x in FLAGS.devices] or [there]
-    except ValueError:
-        raise app.UsageError(f"--devices must be device counts, got {FLAGS.devices}") from None
-    bad = [k for k in counts if not 1 <= k <= there]
-    if bad:
-        raise app.UsageError(f"--devices: {bad} out of range; this machine has {there} devices")
-    return counts
 
 
 def compile_all(specs) -> None:

@@ -17,6 +17,23 @@ def merge_rows(path: str, rows: list[dict], key: tuple) -> None:
     io.write_result(path, {"rows": kept + rows})
 
 
+def device_counts(values: list[str]) -> list[int]:
+    """A --devices flag's values as device counts, each between 1 and the devices there are
+    (empty: all of them); a bad one raises app.UsageError."""
+    import jax
+    from absl import app
+
+    there = len(jax.devices())
+    try:
+        counts = [int(x) for x in values] or [there]
+    except ValueError:
+        raise app.UsageError(f"--devices must be device counts, got {values}") from None
+    bad = [k for k in counts if not 1 <= k <= there]
+    if bad:
+        raise app.UsageError(f"--devices: {bad} out of range; this machine has {there} devices")
+    return counts
+
+
 def traced(call, trace_dir: str, what: str) -> None:
     """Runs `call()` (a jitted call, compiled already) under `jax.profiler.trace` into `trace_dir`
     and prints where its device time went (`benchmarks.trace_summary`), or why it cannot say."""

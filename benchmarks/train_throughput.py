@@ -11,6 +11,10 @@ dataset on the device and each batch gathered inside the jitted update (no host 
 and FLOPs are XLA's own count for one update (`benchmarks.flops.hlo_flops`); MFU is the achieved
 FLOP rate over `--peak_tflops`. Rows are merged, by card, policy, batch and precision, into `--out`
 (benchmarks/results/train_throughput.json).
+
+`--devices=1,2,4,8` times each row on the first n devices of the host, the batch (the total)
+sharded over them as experiments.train shards it, and prints each multi-device row's speed-up
+over the same row on one device of this run and its efficiency (speed-up / devices).
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ import time
 
 from absl import app, flags
 
-from benchmarks.rows import merge_rows, traced
+from benchmarks.rows import device_counts, merge_rows, traced
 from experiments import cli
 
 FLAGS = flags.FLAGS
@@ -37,9 +41,11 @@ flags.DEFINE_string("conv_impl", "auto", "the U-Net's convolution (policies.diff
 flags.DEFINE_string("trace_dir", "", "write a jax.profiler trace of one jitted call of each row under this folder "
                     "and print its device time by kernel kind")
 flags.DEFINE_bool("small", False, "tiny shapes (a CPU smoke run)")
+flags.DEFINE_list("devices", [], "device counts each row runs on, its batch sharded over the first n devices "
+                  "(e.g. 1,2,4,8; empty: all of them); the batch is the total, so it must divide by each count")
 flags.DEFINE_string("out", os.path.join("benchmarks", "results", "train_throughput.json"), "rows file (merged)")
 
-KEY = ("card", "policy", "batch", "precision", "conv")
+KEY = ("card", "policy", "batch", "precision", "conv", "devices")
 PRECISION = {"float32": "fp32", "bfloat16": "bf16"}
 
 # model -> (policy, policy overrides, obs spec {key: (shape, dtype)} or (shape, dtype), action size, batch)
@@ -51,7 +57,9 @@ MODELS = {
 }
 
 
-def build(model: str, dtype: str, batch_size: int = 0, conv_impl: str = ""):
+def build(model: str, dtype: str, batch_size: int = 0, conv_impl: str = "", devices: int = 0):
+    """-> (a Trainer of `model` on synthetic data over the first `devices` devices (0: all), its batch)."""
+    import jax
     import numpy as np
 
     from aloha_jax import policies, train
@@ -89,7 +97,7 @@ def build(model: str, dtype: str, batch_size: int = 0, conv_impl: str = ""):
     tc = train.default_config()
     tc.update(dict(batch_size=batch, steps_per_call=FLAGS.steps_per_call, log_every=FLAGS.steps_per_call,
                    ckpt_every=FLAGS.steps_per_call, num_steps=FLAGS.steps_per_call * 1000))
-    return train.Trainer(tc, policy, data), batch
+    return train.Trainer(tc, policy, data, devices=jax.devices()[:devices] if devices else None), batch
 
 
 def policy_name(model: str, config) -> str:
@@ -113,20 +121,20 @@ def traffic_floor_bytes(state) -> int:
     return 2 * nbytes(state) + 2 * nbytes(state.params)
 
 
-def time_model(model: str, dtype: str, batch_size: int = 0):
+def time_model(model: str, dtype: str, batch_size: int = 0, devices: int = 0):
     import jax
 
     from aloha_jax.policies.nets.unet1d import resolve_conv_impl
     from benchmarks.flops import hlo_flops
 
-    trainer, batch = build(model, dtype, batch_size)
+    trainer, batch = build(model, dtype, batch_size, devices=devices)
     state = trainer.init_state()
     params = sum(x.size for x in jax.tree.leaves(state.params))
     floor_bytes = traffic_floor_bytes(state)
     # one update (see benchmarks.flops), its epoch order drawn inside as a lone step does; the
     # model's FLOPs, counted on XLA's convolution for the U-Net (im2col's matmul also multiplies
     # the padding's zeros)
-    counted = build(model, dtype, batch_size, "nwc")[0] if MODELS[model][0] == "diffusion" else trainer
+    counted = build(model, dtype, batch_size, "nwc", devices)[0] if MODELS[model][0] == "diffusion" else trainer
     flops_step = hlo_flops(lambda s, d: counted._one(s, d, None), state, counted.data)
     state, m = trainer.update(state)  # warm up
     jax.block_until_ready(m)
@@ -142,6 +150,7 @@ def time_model(model: str, dtype: str, batch_size: int = 0):
     tflops = flops_step * steps / dt / 1e12
     conv = resolve_conv_impl(trainer.policy.config.conv_impl) if "conv_impl" in trainer.policy.config else None
     return {"model": model, "policy": policy_name(model, trainer.policy.config), "dtype": dtype, "batch": batch, "conv": conv,
+            "devices": trainer.mesh.size,
             "params_M": params / 1e6, "steps_s": steps / dt,
             "samples_s": steps * batch / dt, "tflops": tflops, "gflop_step": flops_step / 1e9, "loss": float(m["loss"]),
             "floor_ms": 1e3 * floor_bytes / (FLAGS.peak_gbps * 1e9),
@@ -159,7 +168,17 @@ def write_rows(rows: list[dict]) -> None:
                             "batch": r["batch"], "precision": PRECISION[r["dtype"]], "steps_per_s": r["steps_s"],
                             "mfu": mfu(r), "conv": r["conv"], "gflop_step": r["gflop_step"], "params_M": r["params_M"],
                             "floor_ms": r["floor_ms"], "peak_gbps": FLAGS.peak_gbps,
-                            "mfu_at_floor": finite(r["mfu_at_floor"])} for r in rows], KEY)
+                            "mfu_at_floor": finite(r["mfu_at_floor"]), "devices": r["devices"]} for r in rows], KEY)
+
+
+def scaling(rows: list[dict]) -> list[str]:
+    """Each multi-device row's speed-up over the same model, precision and batch on one device of
+    this run, and its efficiency (speed-up / devices)."""
+    same = lambda r: (r["model"], r["dtype"], r["batch"])
+    one = {same(r): r["steps_s"] for r in rows if r["devices"] == 1}
+    return [f"{r['model']} {r['dtype']} batch {r['batch']} on {r['devices']} devices: "
+            f"{r['steps_s'] / one[same(r)]:.2f}x one device's rate, efficiency {r['steps_s'] / one[same(r)] / r['devices']:.2f}"
+            for r in rows if r["devices"] > 1 and same(r) in one]
 
 
 def main(argv):
@@ -176,29 +195,34 @@ def main(argv):
         batches = [int(b) for b in FLAGS.batches]
     except ValueError:
         raise app.UsageError(f"--batches must be integers, got {FLAGS.batches}") from None
+    counts = device_counts(FLAGS.devices)
     rows = []
     for model in FLAGS.models:
         for b in batches:
             for dtype in FLAGS.dtypes:
-                try:
-                    r = time_model(model, dtype, b)
-                except Exception as err:  # e.g. out of device memory at the largest batch: the rest still run
-                    print(f"  ... {model} {dtype} batch {b}: failed: {str(err).splitlines()[0][:200]}", flush=True)
-                    continue
-                rows.append(r)
-                write_rows([r])  # each row as it is timed: a run cut short keeps what it measured
-                print(f"  ... {model} {dtype} batch {r['batch']}: {r['steps_s']:.1f} steps/s, {r['tflops']:.1f} TFLOP/s",
-                      flush=True)
+                for k in counts:
+                    try:
+                        r = time_model(model, dtype, b, k)
+                    except Exception as err:  # e.g. out of device memory at the largest batch: the rest still run
+                        print(f"  ... {model} {dtype} batch {b} on {k} devices: failed: {str(err).splitlines()[0][:200]}",
+                              flush=True)
+                        continue
+                    rows.append(r)
+                    write_rows([r])  # each row as it is timed: a run cut short keeps what it measured
+                    print(f"  ... {model} {dtype} batch {r['batch']} on {k} devices: {r['steps_s']:.1f} steps/s, "
+                          f"{r['tflops']:.1f} TFLOP/s", flush=True)
     print()
-    print("| model | compute | batch | params (M) | GFLOP/step | steps/s | samples/s | TFLOP/s | % of peak | x float32 "
-          "| floor ms | % of peak at the floor |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("| model | compute | batch | devices | params (M) | GFLOP/step | steps/s | samples/s | TFLOP/s | % of peak "
+          "| x float32 | floor ms | % of peak at the floor |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         ref = next((x for x in rows if x["model"] == r["model"] and x["batch"] == r["batch"]
-                    and x["dtype"] == "float32"), r)
-        print(f"| {r['model']} | {r['dtype']} | {r['batch']} | {r['params_M']:.1f} | {r['gflop_step']:.2f} | {r['steps_s']:.1f} | "
+                    and x["devices"] == r["devices"] and x["dtype"] == "float32"), r)
+        print(f"| {r['model']} | {r['dtype']} | {r['batch']} | {r['devices']} | {r['params_M']:.1f} | {r['gflop_step']:.2f} | {r['steps_s']:.1f} | "
               f"{r['samples_s']:,.0f} | {r['tflops']:.2f} | {100 * r['tflops'] / FLAGS.peak_tflops:.2f} | "
               f"{r['steps_s'] / ref['steps_s']:.2f} | {r['floor_ms']:.2f} | {100 * min(r['mfu_at_floor'], 1):.1f} |")
+    for line in scaling(rows):
+        print(line)
 
 
 if __name__ == "__main__":

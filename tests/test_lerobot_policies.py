@@ -90,20 +90,20 @@ def test_act_options_we_lack_are_refused(tmp_path):
 
 
 def test_import_writes_a_run_that_loads_the_same_weights(act, tmp_path):
-    """experiments.import_policy's run folder (its config and the library's write_run) loads back
+    """experiments.import_policy's run folder (its config, common.imported, and runs.write_run) loads back
     through runs.load with the imported parameters, leaf for leaf; the env check refuses an env
     whose observation is not the policy's, in one line."""
     from aloha_jax import runs
-    from experiments import import_policy
+    from experiments.configs import common
 
     policy, params, _ = act
     with open(os.path.join(DATA, "act", "pretrained_model", "config.json")) as f:
         lr = json.load(f)
-    config = import_policy.run_config(lr, policy.config, "aloha_transfer_cube", "")
+    config = common.imported(lr, policy.config, "aloha_transfer_cube", "")
     assert config.env_config == "cameras=('top',);image_size=(64,96)" and config.eval.decoder == "open_loop"
     with pytest.raises(ValueError, match=r"--env=aloha_transfer_cube: observation agent_pos is 14, "
                                          r"the policy's observation.state is 4"):
-        import_policy.check_env(config, lr)
+        lerobot.check_env(runs.make_env(config), lr, f"--env={config.env}")
     out = os.path.join(tmp_path, "run")
     runs.write_run(out, config, policy.normalizer, params, imported_from={"lerobot": "fixture"})
     loaded_config, _, loaded, loaded_params, step = runs.load(out)

@@ -1,4 +1,4 @@
-"""The gym-aloha replayer's bookkeeping (the replay itself needs gym-aloha's own environment:
+"""The gym-aloha replayer's bookkeeping, aloha_jax.utils.replay (the replay itself needs gym-aloha's own environment:
 results/gym_aloha_replay/): success counts, Wilson intervals and agreement within the episode
 and within gym-aloha's step limit; demos folders it cannot replay refused in one line."""
 
@@ -10,7 +10,7 @@ import os
 import pytest
 
 from aloha_jax.utils import stats
-from experiments import replay_gym_aloha as replay
+from aloha_jax.utils import replay
 
 
 def _row(ours, gym):
@@ -65,14 +65,18 @@ def test_runs_without_jax():
     from envs.aloha import constants
 
     assert (replay.ARM_INDEX, replay.GRIPPER_INDEX) == (constants.ARM_INDEX, constants.GRIPPER_INDEX)
-    tree = ast.parse(open(replay.__file__).read())
-    modules = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
-    modules |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
-    ours = {m for m in modules if m.split(".")[0] in ("aloha_jax", "envs", "experiments")}
-    assert ours == {"aloha_jax.utils", "experiments"}, ours
+    for path, allowed in ((replay.__file__, {"aloha_jax.utils"}),
+                          (os.path.join(os.path.dirname(__file__), "..", "experiments", "replay_gym_aloha.py"),
+                           {"aloha_jax.utils", "aloha_jax.utils.replay", "experiments"})):
+        tree = ast.parse(open(path).read())
+        modules = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+        modules |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        ours = {m for m in modules if m.split(".")[0] in ("aloha_jax", "envs", "experiments")}
+        assert ours == allowed, (path, ours)
     # Those imports and what the script calls of them (the card, the commit) work with JAX gone.
     code = ("import sys; sys.modules['jax'] = None\n"
-            "from experiments import replay_gym_aloha as r\n"
+            "from experiments import replay_gym_aloha\n"
+            "from aloha_jax.utils import replay as r\n"
             "from aloha_jax.utils import io\n"
             "row = dict.fromkeys(['arm_joint_err_max_rad', 'arm_joint_err_mean_rad', 'gripper_err_max',"
             " 'object_err_max_m', 'object_err_final_m'], 0.0)\n"

@@ -251,6 +251,22 @@ def _resnet(take):
     return out
 
 
+def check_env(env, lr: dict, what: str) -> None:
+    """An env's observation and action sizes against a LeRobot policy's features (`lr`: its
+    config.json); a mismatch raises a one-line ValueError starting with `what`."""
+    obs = env.observation_size  # {"agent_pos": 14, "pixels": {camera: (H, W, 3)}}
+    obs = obs if isinstance(obs, dict) else {}
+    sizes = {"agent_pos": obs.get("agent_pos"), **{f"pixels.{cam}": s for cam, s in obs.get("pixels", {}).items()}}
+    for name, feature in lr["input_features"].items():
+        shape = list(feature["shape"])
+        want = shape[0] if feature["type"] != "VISUAL" else (shape[1], shape[2], shape[0])
+        if sizes.get(our_key(name)) != want:
+            raise ValueError(f"{what}: observation {our_key(name)} is {sizes.get(our_key(name))}, the policy's {name} is {want}")
+    action = lr["output_features"]["action"]["shape"][0]
+    if env.action_size != action:
+        raise ValueError(f"{what}: {env.action_size} actions, the policy has {action}")
+
+
 def read_act(folder: str):
     """A LeRobot ACT `pretrained_model/` folder -> (our ACT config, parameters, Normalizer)."""
     lr, weights, stats = read_folder(folder)

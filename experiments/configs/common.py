@@ -32,3 +32,21 @@ def parse(arg: str, valid: set[str]) -> set[str]:
     if bad:
         raise ValueError(f"unknown config option(s) {bad}; valid: {sorted(valid)}")
     return opts
+
+
+def imported(lr: dict, policy_config: ml_collections.ConfigDict, env: str, env_config: str) -> ml_collections.ConfigDict:
+    """A run of a LeRobot ACT (`lr`: its config.json; `policy_config`: ours,
+    `aloha_jax.policies.lerobot.act_config`) on `env`, observed as the policy's inputs name it:
+    pixels_agent_pos with its cameras at its image size (`env_config` adds overrides); its eval
+    decoder LeRobot's (temporal ensembling where temporal_ensemble_coeff is set, else open loop)."""
+    cameras = [k.removeprefix("observation.images.") for k, f in lr["input_features"].items() if f["type"] == "VISUAL"]
+    _, height, width = lr["input_features"][f"observation.images.{cameras[0]}"]["shape"]
+    c = base(env, "pixels_agent_pos", "", "act")
+    c.policy = policy_config
+    c.env_config = ";".join(filter(None, [f"cameras={tuple(cameras)!r}", f"image_size=({height},{width})", env_config]))
+    c.eval.weights, c.eval.episodes = "params", 0
+    coeff = lr.get("temporal_ensemble_coeff")
+    if coeff is not None and coeff != 0.01:
+        raise ValueError(f"temporal_ensemble_coeff={coeff}: our temporal_ensemble decoder weighs by exp(-0.01 i)")
+    c.eval.decoder = "temporal_ensemble" if coeff is not None else "open_loop"
+    return c
