@@ -42,8 +42,9 @@ def main(argv):
     from aloha_jax.utils import io
     from aloha_jax.utils.progress import Progress
 
+    expert_config = cli.expert_overrides(FLAGS.env, FLAGS.expert_config)  # checked before anything loads
     env = envs.load(FLAGS.env, obs_type=FLAGS.obs_type, **cli.env_overrides(FLAGS.env, FLAGS.env_config))
-    expert = experts.make(FLAGS.env, env, FLAGS.demonstrator, cli.expert_overrides(FLAGS.env, FLAGS.expert_config))
+    expert = experts.make(FLAGS.env, env, FLAGS.demonstrator, expert_config)
     max_steps = FLAGS.max_steps or int(env.config.episode_length)
     seed = FLAGS.seed or 0
     bar = Progress(FLAGS.episodes, f"{FLAGS.env} expert", unit="ep", enabled=FLAGS.progress)

@@ -48,26 +48,13 @@ def test_frozen_batch_norm_is_torchvisions_and_stays_frozen():
     assert float(kept["backbone"]["Conv_0"]["kernel"][0]) == pytest.approx(0.9)
 
 
-def test_options_reach_the_network_and_the_defaults_are_unchanged():
-    """Each option changes the actions of one image ACT (same parameters where the tree allows);
-    the defaults are the earlier network's (raw positions, flax's LayerNorm epsilon, GroupNorm)."""
+def test_defaults_are_the_earlier_networks():
+    """Runs trained before these options load as they were: raw positions, flax's LayerNorm
+    epsilon, GroupNorm. (That each option reaches the network, tests/test_lerobot_policies.py
+    shows: with either of the earlier values, or without frozen BatchNorm, LeRobot's actions are
+    not matched.)"""
     d = policies.default_config("act")
     assert (d.backbone_norm, d.position_2d, d.layer_norm_eps) == ("group", "sine", 1e-6)
-    obs, action, ends = synthetic(images=True)
-    chunks = {}
-    for name, over in (("default", {}), ("normalized", {"position_2d": "sine_normalized"}),
-                       ("eps", {"layer_norm_eps": 0.5}), ("frozen", {"backbone_norm": "frozen_batch"})):
-        policy, data = make("act", obs, action, ends, backbone_width=16, **over)
-        batch = data.gather(jnp.arange(2))
-        params = jax.jit(policy.init)(jax.random.PRNGKey(0), batch)
-        hist = jax.tree.map(lambda x: x[0], batch["obs"])
-        chunks[name] = np.asarray(policy.sample_chunk(params, hist, jax.random.PRNGKey(1), 1))
-        if name == "frozen":
-            paths = ["/".join(map(str, p)) for p, _ in jax.tree_util.tree_leaves_with_path(params)]
-            assert any("FrozenBatchNorm" in p and "running_var" in p for p in paths)
-            assert not any("GroupNorm" in p for p in paths)
-    for name in ("normalized", "eps", "frozen"):
-        assert np.abs(chunks[name] - chunks["default"]).max() > 1e-4, name
 
 
 @pytest.mark.parametrize("over, message", [
