@@ -210,4 +210,6 @@ def expert_overrides(env_name: str, text: str) -> dict:
     from aloha_jax import experts
     from aloha_jax.utils import overrides
 
+    if not text.strip():
+        return {}
     return overrides.parse(experts.tunables(env_name), text, f"{env_name}'s expert")

@@ -55,9 +55,10 @@ def test_act_import_fills_exactly_our_tree(act):
 def test_act_actions_are_lerobots(act):
     """z = 0, uint8 camera and state in, actions in env units out: LeRobot's to 1e-5 (fp32, CPU)."""
     policy, params, io = act
+    sample = jax.jit(lambda p, o: policy.sample_chunk(p, o, jax.random.PRNGKey(0), 1)[0])
     for i in range(len(io["state"])):
         obs = {"agent_pos": jnp.asarray(io["state"][i:i + 1]), "pixels.top": jnp.asarray(io["image"][i:i + 1])}
-        chunk = policy.sample_chunk(params, obs, jax.random.PRNGKey(0), 1)[0]
+        chunk = sample(params, obs)
         np.testing.assert_allclose(chunk, io["actions"][i], atol=1e-5, rtol=0)
 
 
